@@ -1,0 +1,618 @@
+asyncapi: 3.0.0
+info:
+  title: pegtwin
+  version: 0.1.0
+  description: Live digital twin of English peg solitaire over MQTT. Every payload is a msgpack map carrying type, version
+    and ts; on MQTT 5 the content type and a 'type' user property are set too.
+defaultContentType: application/msgpack
+servers:
+  local:
+    host: localhost:1883
+    protocol: mqtt
+    protocolVersion: '5'
+    description: mosquitto from deploy/ or the embedded broker
+channels:
+  requests:
+    address: pegtwin/v1/requests/game
+    description: A client asks for a game; solver instances share this subscription.
+    messages:
+      game_request:
+        $ref: '#/components/messages/game_request'
+  moves:
+    address: pegtwin/v1/games/{game_id}/moves
+    description: Each move as soon as it is known, in seq order.
+    messages:
+      move:
+        $ref: '#/components/messages/move'
+    parameters:
+      game_id:
+        description: the game id
+  solution:
+    address: pegtwin/v1/games/{game_id}/solution
+    description: The whole game; replaces the paper's CSV file.
+    messages:
+      solution:
+        $ref: '#/components/messages/solution'
+    parameters:
+      game_id:
+        description: the game id
+  status:
+    address: pegtwin/v1/games/{game_id}/status
+    description: 'Where the game stands: accepted, solving, streaming, done or failed.'
+    messages:
+      game_status:
+        $ref: '#/components/messages/game_status'
+    parameters:
+      game_id:
+        description: the game id
+  plan:
+    address: pegtwin/v1/games/{game_id}/plan
+    description: Motion primitives with parameters, path and events.
+    messages:
+      plan_segment:
+        $ref: '#/components/messages/plan_segment'
+    parameters:
+      game_id:
+        description: the game id
+  pose:
+    address: pegtwin/v1/games/{game_id}/pose
+    description: Skeleton poses at the game's frame rate.
+    messages:
+      pose:
+        $ref: '#/components/messages/pose'
+    parameters:
+      game_id:
+        description: the game id
+  frame:
+    address: pegtwin/v1/games/{game_id}/frame
+    description: Rendered JPEG frames.
+    messages:
+      frame:
+        $ref: '#/components/messages/frame'
+    parameters:
+      game_id:
+        description: the game id
+  stats:
+    address: pegtwin/v1/games/{game_id}/stats
+    description: Per-frame render statistics.
+    messages:
+      render_stats:
+        $ref: '#/components/messages/render_stats'
+    parameters:
+      game_id:
+        description: the game id
+  scene:
+    address: pegtwin/v1/scene
+    description: Skeleton, board geometry and units.
+    messages:
+      scene:
+        $ref: '#/components/messages/scene'
+  services:
+    address: pegtwin/v1/services/{service}/{instance}
+    description: Birth (online) and last will (offline) of every service instance.
+    messages:
+      service_status:
+        $ref: '#/components/messages/service_status'
+    parameters:
+      service:
+        description: the service
+      instance:
+        description: the instance
+  claims:
+    address: pegtwin/v1/claims/{service}/{game_id}
+    description: Which instance of a service handles a game.
+    messages:
+      game_claim:
+        $ref: '#/components/messages/game_claim'
+    parameters:
+      service:
+        description: the service
+      game_id:
+        description: the game id
+  deadletter:
+    address: pegtwin/v1/deadletter/{service}
+    description: Every rejected input, with the reason and the original topic.
+    messages:
+      dead_letter:
+        $ref: '#/components/messages/dead_letter'
+    parameters:
+      service:
+        description: the service
+operations:
+  requestsPublish:
+    action: send
+    channel:
+      $ref: '#/channels/requests'
+    summary: published by client
+    messages:
+    - $ref: '#/channels/requests/messages/game_request'
+    bindings:
+      mqtt:
+        qos: 1
+        retain: false
+        bindingVersion: 0.2.0
+  movesPublish:
+    action: send
+    channel:
+      $ref: '#/channels/moves'
+    summary: published by solver
+    messages:
+    - $ref: '#/channels/moves/messages/move'
+    bindings:
+      mqtt:
+        qos: 1
+        retain: false
+        bindingVersion: 0.2.0
+  solutionPublish:
+    action: send
+    channel:
+      $ref: '#/channels/solution'
+    summary: published by solver
+    messages:
+    - $ref: '#/channels/solution/messages/solution'
+    bindings:
+      mqtt:
+        qos: 1
+        retain: true
+        bindingVersion: 0.2.0
+  statusPublish:
+    action: send
+    channel:
+      $ref: '#/channels/status'
+    summary: published by solver
+    messages:
+    - $ref: '#/channels/status/messages/game_status'
+    bindings:
+      mqtt:
+        qos: 1
+        retain: true
+        bindingVersion: 0.2.0
+  planPublish:
+    action: send
+    channel:
+      $ref: '#/channels/plan'
+    summary: published by planner
+    messages:
+    - $ref: '#/channels/plan/messages/plan_segment'
+    bindings:
+      mqtt:
+        qos: 1
+        retain: false
+        bindingVersion: 0.2.0
+  posePublish:
+    action: send
+    channel:
+      $ref: '#/channels/pose'
+    summary: published by animator
+    messages:
+    - $ref: '#/channels/pose/messages/pose'
+    bindings:
+      mqtt:
+        qos: 0
+        retain: false
+        bindingVersion: 0.2.0
+  framePublish:
+    action: send
+    channel:
+      $ref: '#/channels/frame'
+    summary: published by renderer
+    messages:
+    - $ref: '#/channels/frame/messages/frame'
+    bindings:
+      mqtt:
+        qos: 0
+        retain: false
+        bindingVersion: 0.2.0
+  statsPublish:
+    action: send
+    channel:
+      $ref: '#/channels/stats'
+    summary: published by renderer
+    messages:
+    - $ref: '#/channels/stats/messages/render_stats'
+    bindings:
+      mqtt:
+        qos: 0
+        retain: false
+        bindingVersion: 0.2.0
+  scenePublish:
+    action: send
+    channel:
+      $ref: '#/channels/scene'
+    summary: published by animator
+    messages:
+    - $ref: '#/channels/scene/messages/scene'
+    bindings:
+      mqtt:
+        qos: 1
+        retain: true
+        bindingVersion: 0.2.0
+  servicesPublish:
+    action: send
+    channel:
+      $ref: '#/channels/services'
+    summary: published by any
+    messages:
+    - $ref: '#/channels/services/messages/service_status'
+    bindings:
+      mqtt:
+        qos: 1
+        retain: true
+        bindingVersion: 0.2.0
+  claimsPublish:
+    action: send
+    channel:
+      $ref: '#/channels/claims'
+    summary: published by any
+    messages:
+    - $ref: '#/channels/claims/messages/game_claim'
+    bindings:
+      mqtt:
+        qos: 1
+        retain: true
+        bindingVersion: 0.2.0
+  deadletterPublish:
+    action: send
+    channel:
+      $ref: '#/channels/deadletter'
+    summary: published by any
+    messages:
+    - $ref: '#/channels/deadletter/messages/dead_letter'
+    bindings:
+      mqtt:
+        qos: 1
+        retain: false
+        bindingVersion: 0.2.0
+components:
+  messages:
+    dead_letter:
+      name: pegtwin.dead_letter
+      title: DeadLetter
+      summary: An input a service rejected, with the reason; the original bytes travel with it.
+      contentType: application/vnd.pegtwin.dead_letter.v1+msgpack
+      payload:
+        schemaFormat: application/schema+json;version=draft-2020-12
+        schema:
+          $ref: ./pegtwin.dead_letter.schema.json
+      examples:
+      - name: dead_letter-example
+        payload:
+          version: 1
+          ts: 1760000000.0
+          type: pegtwin.dead_letter
+          service: solver
+          instance: solver-0
+          topic: pegtwin/v1/requests/game
+          reason: not msgpack
+          payload: AA==
+          payload_size: 1
+    frame:
+      name: pegtwin.frame
+      title: Frame
+      summary: A rendered JPEG of the game at pose ``frame``.
+      contentType: application/vnd.pegtwin.frame.v1+msgpack
+      payload:
+        schemaFormat: application/schema+json;version=draft-2020-12
+        schema:
+          $ref: ./pegtwin.frame.schema.json
+      examples:
+      - name: frame-example
+        payload:
+          version: 1
+          ts: 1760000000.0
+          type: pegtwin.frame
+          game_id: g1
+          frame: 0
+          t: 0.0
+          width: 2
+          height: 2
+          jpeg: _9j_2Q==
+    game_claim:
+      name: pegtwin.game_claim
+      title: GameClaim
+      summary: Retained record of which instance of a service handles a game (see bus.ownership).
+      contentType: application/vnd.pegtwin.game_claim.v1+msgpack
+      payload:
+        schemaFormat: application/schema+json;version=draft-2020-12
+        schema:
+          $ref: ./pegtwin.game_claim.schema.json
+      examples:
+      - name: game_claim-example
+        payload:
+          version: 1
+          ts: 1760000000.0
+          type: pegtwin.game_claim
+          game_id: g1
+          service: planner
+          instance: planner-0
+    game_request:
+      name: pegtwin.game_request
+      title: GameRequest
+      summary: 'A client asks for a game: a target score from the standard start, or a board to continue.'
+      contentType: application/vnd.pegtwin.game_request.v1+msgpack
+      payload:
+        schemaFormat: application/schema+json;version=draft-2020-12
+        schema:
+          $ref: ./pegtwin.game_request.schema.json
+      examples:
+      - name: game_request-example
+        payload:
+          version: 1
+          ts: 1760000000.0
+          type: pegtwin.game_request
+          game_id: g1
+          score: 1
+          board: null
+          realtime: true
+          fps: 60
+          seed: null
+    game_status:
+      name: pegtwin.game_status
+      title: GameStatus
+      summary: Where a game stands (retained); ``error`` says why when ``phase`` is failed.
+      contentType: application/vnd.pegtwin.game_status.v1+msgpack
+      payload:
+        schemaFormat: application/schema+json;version=draft-2020-12
+        schema:
+          $ref: ./pegtwin.game_status.schema.json
+      examples:
+      - name: game_status-example
+        payload:
+          version: 1
+          ts: 1760000000.0
+          type: pegtwin.game_status
+          game_id: g1
+          phase: streaming
+          service: solver
+          error: null
+          score: 1
+          moves_total: 31
+          achievable: null
+    move:
+      name: pegtwin.move
+      title: Move
+      summary: One jump, published as soon as the solver knows it (QoS 1, in ``seq`` order).
+      contentType: application/vnd.pegtwin.move.v1+msgpack
+      payload:
+        schemaFormat: application/schema+json;version=draft-2020-12
+        schema:
+          $ref: ./pegtwin.move.schema.json
+      examples:
+      - name: move-example
+        payload:
+          version: 1
+          ts: 1760000000.0
+          type: pegtwin.move
+          game_id: g1
+          seq: 1
+          from_cell: 26
+          to_cell: 24
+          over_cell: 25
+          pegs_left: 31
+          total: 31
+    plan_segment:
+      name: pegtwin.plan_segment
+      title: PlanSegment
+      summary: One primitive of the plan, published as soon as its move is planned (QoS 1).
+      contentType: application/vnd.pegtwin.plan_segment.v1+msgpack
+      payload:
+        schemaFormat: application/schema+json;version=draft-2020-12
+        schema:
+          $ref: ./pegtwin.plan_segment.schema.json
+      examples:
+      - name: plan_segment-example
+        payload:
+          version: 1
+          ts: 1760000000.0
+          type: pegtwin.plan_segment
+          game_id: g1
+          index: 0
+          seq: 1
+          primitive: run
+          state: RunForward
+          t0: 0.0
+          duration: 1.0
+          params:
+          - t: 0.0
+            speed: 0.0
+            throw: false
+            dance: 0
+          path:
+          - t: 0.0
+            x: 0.0
+            z: 0.0
+            heading: 0.0
+          events:
+          - t: 1.0
+            kind: grab
+            peg: 26
+            cell: 26
+          target: null
+          last: false
+    pose:
+      name: pegtwin.pose
+      title: Pose
+      summary: 'One frame of the avatar: state, parameters, root, local joint rotations, held peg, events.'
+      contentType: application/vnd.pegtwin.pose.v1+msgpack
+      payload:
+        schemaFormat: application/schema+json;version=draft-2020-12
+        schema:
+          $ref: ./pegtwin.pose.schema.json
+      examples:
+      - name: pose-example
+        payload:
+          version: 1
+          ts: 1760000000.0
+          type: pegtwin.pose
+          game_id: g1
+          frame: 0
+          t: 0.0
+          seq: 0
+          state: Idle
+          speed: 0.0
+          throw: false
+          dance: 0
+          root_pos:
+          - 0.0
+          - 0.95
+          - 0.0
+          root_rot:
+          - 0.0
+          - 0.0
+          - 0.0
+          - 1.0
+          rotations: AAAAAAAAAAAAAAAAAACAPwAAAAAAAAAAAAAAAAAAgD8AAAAAAAAAAAAAAAAAAIA_AAAAAAAAAAAAAAAAAACAPwAAAAAAAAAAAAAAAAAAgD8=
+          held_peg: null
+          held_pos: null
+          events:
+          - kind: remove
+            peg: 25
+            cell: 25
+          last: false
+    render_stats:
+      name: pegtwin.render_stats
+      title: RenderStats
+      summary: Per-frame profile, like the paper's Tables VI and VII.
+      contentType: application/vnd.pegtwin.render_stats.v1+msgpack
+      payload:
+        schemaFormat: application/schema+json;version=draft-2020-12
+        schema:
+          $ref: ./pegtwin.render_stats.schema.json
+      examples:
+      - name: render_stats-example
+        payload:
+          version: 1
+          ts: 1760000000.0
+          type: pegtwin.render_stats
+          game_id: g1
+          frame: 0
+          cpu_ms: 20.0
+          encode_ms: 1.0
+          draw_calls: 40
+          triangles: 23000
+          rss_mb: 200.0
+          fps: 30.0
+          dropped: 0
+          backend: osmesa
+    scene:
+      name: pegtwin.scene
+      title: Scene
+      summary: 'What a client needs before the first pose: skeleton, board, units (retained).'
+      contentType: application/vnd.pegtwin.scene.v1+msgpack
+      payload:
+        schemaFormat: application/schema+json;version=draft-2020-12
+        schema:
+          $ref: ./pegtwin.scene.schema.json
+      examples:
+      - name: scene-example
+        payload:
+          version: 1
+          ts: 1760000000.0
+          type: pegtwin.scene
+          units: m
+          up: +Y
+          skeleton:
+            name: example
+            joints:
+            - name: pelvis
+              parent: -1
+              offset:
+              - 0.0
+              - 0.95
+              - 0.0
+            - name: hand_r
+              parent: 0
+              offset:
+              - -0.3
+              - 0.1
+              - 0.0
+            - name: hand_l
+              parent: 0
+              offset:
+              - 0.3
+              - 0.1
+              - 0.0
+            - name: foot_r
+              parent: 0
+              offset:
+              - -0.1
+              - -0.9
+              - 0.0
+            - name: foot_l
+              parent: 0
+              offset:
+              - 0.1
+              - -0.9
+              - 0.0
+            hands:
+            - hand_r
+            - hand_l
+            feet:
+            - foot_r
+            - foot_l
+            foot_clearance: 0.0
+          board:
+            name: english
+            rows: 7
+            cols: 7
+            spacing: 0.5
+            top_y: 0.0
+            hole_radius: 0.09
+            peg_radius: 0.06
+            peg_height: 0.22
+            cells:
+            - cell: 24
+              x: 0.0
+              y: 0.0
+              z: 0.0
+            start: []
+          rotation_layout: xyzw-float32-le
+    service_status:
+      name: pegtwin.service_status
+      title: ServiceStatus
+      summary: Retained presence of one service instance; the broker publishes ``offline`` as its will.
+      contentType: application/vnd.pegtwin.service_status.v1+msgpack
+      payload:
+        schemaFormat: application/schema+json;version=draft-2020-12
+        schema:
+          $ref: ./pegtwin.service_status.schema.json
+      examples:
+      - name: service_status-example
+        payload:
+          version: 1
+          ts: 1760000000.0
+          type: pegtwin.service_status
+          service: solver
+          instance: solver-0
+          state: online
+          pid: 1
+          host: null
+          protocol: '5'
+          started: null
+          package_version: null
+    solution:
+      name: pegtwin.solution
+      title: Solution
+      summary: 'The whole game (retained): what the paper''s CSV file carried.'
+      contentType: application/vnd.pegtwin.solution.v1+msgpack
+      payload:
+        schemaFormat: application/schema+json;version=draft-2020-12
+        schema:
+          $ref: ./pegtwin.solution.schema.json
+      examples:
+      - name: solution-example
+        payload:
+          version: 1
+          ts: 1760000000.0
+          type: pegtwin.solution
+          game_id: g1
+          start:
+          - 26
+          - 25
+          moves:
+          - from_cell: 26
+            to_cell: 24
+            over_cell: 25
+          score: 1
+          best: 1
+          source: table

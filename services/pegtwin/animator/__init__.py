@@ -1,0 +1,1 @@
+"""The animator: plan segments in, skeleton poses out, and the checker that proves the stream true to the game."""

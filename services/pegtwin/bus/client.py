@@ -1,0 +1,417 @@
+"""The one place that talks paho-mqtt.
+
+Services hand typed messages to :class:`Bus` and get typed messages back; the
+bus owns the connection (MQTT 5 first, 3.1.1 when the broker refuses it),
+reconnects with backoff and resubscribes, publishes a retained birth status and
+leaves a retained last will, sets TCP_NODELAY (paho never does, and Nagle plus
+delayed ACKs add up to 40 ms a message), and sends every payload it cannot
+decode, and every one a handler rejects, to the service's dead-letter topic.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import queue
+import socket
+import ssl
+import threading
+import time
+import uuid
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import paho.mqtt.client as mqtt
+from paho.mqtt.enums import CallbackAPIVersion, MQTTProtocolVersion
+from paho.mqtt.packettypes import PacketTypes
+from paho.mqtt.properties import Properties
+from paho.mqtt.reasoncodes import ReasonCode
+
+from .. import __version__
+from ..contracts import DeadLetter, DecodeError, Message, ServiceStatus, decode
+from ..contracts import encode as _encode
+from ..contracts import topics as t
+from .url import BrokerURL, parse_broker_url
+
+log = logging.getLogger("pegtwin.bus")
+
+Handler = Callable[[str, Any], None]
+RawHandler = Callable[[str, bytes], None]
+DEAD_LETTER_PAYLOAD_LIMIT = 64 * 1024
+SESSION_EXPIRY_S = 3600
+V5_PROBE_S = 2.0
+
+
+class BusError(RuntimeError):
+    """The bus could not do what was asked (connect, mostly); the message says why in one line."""
+
+
+@dataclass
+class _Subscription:
+    topic_filter: str
+    handler: Handler | RawHandler
+    accept: tuple[type[Message], ...]
+    shared: bool
+    raw: bool
+    qos: int
+
+    def wire_filter(self, group: str, shared_ok: bool) -> str:
+        if self.shared and shared_ok:
+            return f"$share/{group}/{self.topic_filter}"
+        return self.topic_filter
+
+
+@dataclass
+class BusStats:
+    """Counters a service exposes on /metrics or in benches."""
+
+    received: int = 0
+    published: int = 0
+    dead_letters: int = 0
+    dropped: int = 0  # QoS 0 messages dropped because the dispatch queue was full
+    connects: int = 0
+    per_channel_in: dict[str, int] = field(default_factory=dict)
+    per_channel_out: dict[str, int] = field(default_factory=dict)
+
+
+def _channel_name(topic: str) -> str:
+    ch = t.channel_for(topic)
+    return ch.name if ch else "other"
+
+
+class Bus:
+    """A typed, self-healing MQTT client for one service instance."""
+
+    def __init__(
+        self,
+        broker: BrokerURL | str,
+        service: str,
+        instance: str | None = None,
+        *,
+        persistent: bool = False,
+        keepalive: int = 15,
+        queue_size: int = 10_000,
+        qos_overrides: dict[str, int] | None = None,
+        shared_subscriptions: bool | None = None,
+        announce: bool = True,
+        protocol: str | None = None,
+        share_group: str | None = None,
+    ) -> None:
+        self.url = parse_broker_url(broker) if isinstance(broker, str) else broker
+        self.service = service
+        self.instance = instance or f"{socket.gethostname()}-{os.getpid()}"
+        self.persistent = persistent
+        self.keepalive = keepalive
+        self.stats = BusStats()
+        self.protocol: str = "?"
+        self.started = time.time()
+        self._announce = announce
+        self.share_group = share_group or service
+        # "auto" tries MQTT 5 first; "3.1.1" skips the probe (the embedded amqtt sets it for its children).
+        self._protocol_pref = protocol or os.environ.get("PEGTWIN_MQTT_PROTOCOL", "auto")
+        if self._protocol_pref not in ("auto", "5", "3.1.1"):
+            raise ValueError(f"MQTT protocol must be auto, 5 or 3.1.1, not {self._protocol_pref!r}")
+        self._qos_overrides = qos_overrides or {}
+        self._shared_pref = shared_subscriptions
+        self._subs: list[_Subscription] = []
+        self._queue: queue.Queue[tuple[str, bytes, int] | None] = queue.Queue(maxsize=queue_size)
+        self._client: mqtt.Client | None = None
+        self._connected = threading.Event()
+        self._closing = False
+        self._lock = threading.Lock()
+        self._dispatcher: threading.Thread | None = None
+        self._props_cache: dict[str, Properties] = {}
+        self.client_id = f"pegtwin-{service}-{self.instance}"[:120] if persistent else (
+            f"pegtwin-{service}-{self.instance}-{uuid.uuid4().hex[:6]}"[:120]
+        )
+        self.on_connect_hooks: list[Callable[[], None]] = []
+
+    # ----------------------------------------------------------------- setup
+    def subscribe(
+        self, topic_filter: str, handler: Handler, *accept: type[Message], shared: bool = False, qos: int = 1
+    ) -> None:
+        """Deliver decoded messages matching ``topic_filter`` to ``handler(topic, message)``.
+
+        ``accept`` limits the message types welcome here; anything else is dead-lettered.
+        ``shared`` makes instances of this service split the messages (MQTT shared subscription).
+        """
+        sub = _Subscription(topic_filter, handler, tuple(accept), shared, False, qos)
+        self._add(sub)
+
+    def subscribe_raw(self, topic_filter: str, handler: RawHandler, qos: int = 1) -> None:
+        """Deliver payloads undecoded (recorders, watchers, bridges)."""
+        self._add(_Subscription(topic_filter, handler, (), False, True, qos))
+
+    def _add(self, sub: _Subscription) -> None:
+        with self._lock:
+            self._subs.append(sub)
+        client = self._client
+        if client is not None and self._connected.is_set():
+            client.subscribe(sub.wire_filter(self.share_group, self.shared_ok), qos=sub.qos)
+
+    @property
+    def shared_ok(self) -> bool:
+        """Shared subscriptions are used on MQTT 5 unless disabled (the embedded amqtt ignores them)."""
+        if self._shared_pref is not None:
+            return self._shared_pref
+        return self.protocol == "5"
+
+    # ------------------------------------------------------------- lifecycle
+    def start(self, timeout: float = 10.0) -> None:
+        """Connect (MQTT 5, else 3.1.1), publish the birth status, start delivering messages."""
+        if self._dispatcher is None:
+            self._dispatcher = threading.Thread(target=self._dispatch_loop, name=f"bus-{self.service}", daemon=True)
+            self._dispatcher.start()
+        deadline = time.monotonic() + timeout
+        last_error = "no answer"
+        protos = {"auto": (MQTTProtocolVersion.MQTTv5, MQTTProtocolVersion.MQTTv311),
+                  "5": (MQTTProtocolVersion.MQTTv5,), "3.1.1": (MQTTProtocolVersion.MQTTv311,)}[self._protocol_pref]
+        for proto in protos:
+            client = self._make_client(proto)
+            outcome: dict[str, Any] = {}
+            done = threading.Event()
+
+            def first_connect(c: mqtt.Client, u: Any, f: Any, rc: ReasonCode, p: Any, o: dict[str, Any] = outcome,
+                              d: threading.Event = done) -> None:
+                o["rc"] = rc
+                d.set()
+
+            def first_disconnect(c: mqtt.Client, u: Any, f: Any, rc: ReasonCode, p: Any,
+                                 o: dict[str, Any] = outcome, d: threading.Event = done) -> None:
+                o.setdefault("rc", rc)
+                o["dropped"] = True
+                d.set()
+
+            client.on_connect = first_connect
+            client.on_disconnect = first_disconnect
+            try:
+                self._connect(client, proto)
+            except (OSError, ssl.SSLError) as exc:
+                raise BusError(f"cannot reach broker {self.url}: {exc}") from None
+            client.loop_start()
+            # A 3.1.1-only broker (amqtt) neither answers nor closes on a v5 CONNECT: give v5 a short try.
+            budget = deadline - time.monotonic()
+            probing = proto == MQTTProtocolVersion.MQTTv5 and len(protos) > 1
+            done.wait(max(0.1, min(budget, V5_PROBE_S) if probing else budget))
+            rc: ReasonCode | None = outcome.get("rc")
+            if rc is not None and not rc.is_failure and not outcome.get("dropped"):
+                self.protocol = "5" if proto == MQTTProtocolVersion.MQTTv5 else "3.1.1"
+                self._client = client
+                client.on_connect = self._on_connect
+                client.on_disconnect = self._on_disconnect
+                self._on_connect(client, None, None, rc, None)
+                return
+            client.loop_stop()
+            client.disconnect()
+            last_error = str(rc) if rc is not None else "no CONNACK before the timeout"
+            if rc is not None and rc.is_failure and ("protocol" not in str(rc).lower()) and (
+                "not authorized" in str(rc).lower() or "bad user" in str(rc).lower()
+            ):
+                break  # a credentials problem: 3.1.1 would fail the same way
+            if time.monotonic() >= deadline:
+                break
+        raise BusError(f"cannot connect to broker {self.url} as {self.service}/{self.instance}: {last_error}")
+
+    def _make_client(self, proto: MQTTProtocolVersion) -> mqtt.Client:
+        v5 = proto == MQTTProtocolVersion.MQTTv5
+        client = mqtt.Client(
+            callback_api_version=CallbackAPIVersion.VERSION2,
+            client_id=self.client_id,
+            protocol=proto,
+            clean_session=None if v5 else not self.persistent,
+            reconnect_on_failure=True,
+        )
+        client.enable_logger(logging.getLogger("pegtwin.paho"))
+        client.reconnect_delay_set(min_delay=1, max_delay=8)
+        client.max_inflight_messages_set(200)
+        client.max_queued_messages_set(0)
+        if self.url.username:
+            client.username_pw_set(self.url.username, self.url.password)
+        if self.url.tls:
+            ctx = ssl.create_default_context(cafile=self.url.ca_file)
+            if self.url.cert_file:
+                ctx.load_cert_chain(self.url.cert_file, self.url.key_file)
+            client.tls_set_context(ctx)
+        client.on_socket_open = _set_nodelay
+        client.on_message = self._on_message
+        if self._announce:
+            will = self._status("offline")
+            client.will_set(self._status_topic, _encode(will), qos=1, retain=True,
+                            properties=self._props(will) if v5 else None)
+        return client
+
+    def _connect(self, client: mqtt.Client, proto: MQTTProtocolVersion) -> None:
+        if proto == MQTTProtocolVersion.MQTTv5:
+            props = Properties(PacketTypes.CONNECT)
+            props.SessionExpiryInterval = SESSION_EXPIRY_S if self.persistent else 0
+            client.connect(self.url.host, self.url.port, keepalive=self.keepalive,
+                           clean_start=not self.persistent, properties=props)
+        else:
+            client.connect(self.url.host, self.url.port, keepalive=self.keepalive)
+
+    def close(self, timeout: float = 3.0) -> None:
+        """Say offline (retained), flush, disconnect, stop delivering."""
+        self._closing = True
+        client = self._client
+        if client is not None:
+            if self._announce and self._connected.is_set():
+                info = self._publish_bytes(self._status_topic, _encode(self._status("offline")), 1, True,
+                                           self._status("offline"))
+                try:
+                    info.wait_for_publish(timeout)
+                except (RuntimeError, ValueError):
+                    pass
+            client.disconnect()
+            client.loop_stop()
+        self._queue.put(None)
+        if self._dispatcher is not None and self._dispatcher is not threading.current_thread():
+            self._dispatcher.join(timeout)
+
+    def wait_connected(self, timeout: float) -> bool:
+        return self._connected.wait(timeout)
+
+    @property
+    def connected(self) -> bool:
+        return self._connected.is_set()
+
+    # -------------------------------------------------------------- publish
+    def publish(self, topic: str, message: Message, *, qos: int | None = None, retain: bool | None = None) -> None:
+        """Publish a message; QoS and retain default to the contract's channel table."""
+        ch = t.channel_for(topic)
+        if qos is None:
+            qos = self._qos_overrides.get(ch.name, ch.qos) if ch else 1
+        if retain is None:
+            retain = ch.retain if ch else False
+        self._publish_bytes(topic, _encode(message), qos, retain, message)
+
+    def publish_raw(self, topic: str, payload: bytes, *, qos: int = 0, retain: bool = False) -> None:
+        """Publish bytes as they are (replay, benches)."""
+        self._publish_bytes(topic, payload, qos, retain, None)
+
+    def clear_retained(self, topic: str) -> None:
+        self._publish_bytes(topic, b"", 1, True, None)
+
+    def _publish_bytes(self, topic: str, payload: bytes, qos: int, retain: bool,
+                       message: Message | None) -> mqtt.MQTTMessageInfo:
+        client = self._client
+        if client is None:
+            raise BusError("publish before start()")
+        props = self._props(message) if (message is not None and self.protocol == "5") else None
+        info = client.publish(topic, payload, qos=qos, retain=retain, properties=props)
+        self.stats.published += 1
+        name = _channel_name(topic)
+        self.stats.per_channel_out[name] = self.stats.per_channel_out.get(name, 0) + 1
+        return info
+
+    def reject(self, topic: str, payload: bytes, reason: str) -> None:
+        """Send an input this service will not act on to its dead-letter topic, with the reason."""
+        self.stats.dead_letters += 1
+        log.warning("dead letter from %s: %s", topic, reason)
+        letter = DeadLetter(
+            service=self.service, instance=self.instance[:128], topic=topic[:65535], reason=reason[:4000],
+            payload=payload[:DEAD_LETTER_PAYLOAD_LIMIT], payload_size=len(payload),
+        )
+        try:
+            self.publish(t.dead_letter(self.service), letter)
+        except BusError:
+            log.error("dead letter lost (not connected): %s", reason)
+
+    # ------------------------------------------------------------ internals
+    @property
+    def _status_topic(self) -> str:
+        return t.service_status(self.service, self.instance)
+
+    def _status(self, state: str) -> ServiceStatus:
+        return ServiceStatus(
+            service=self.service, instance=self.instance, state=state, pid=os.getpid(),  # type: ignore[arg-type]
+            host=socket.gethostname(), protocol=self.protocol, started=self.started, package_version=__version__,
+        )
+
+    def _props(self, message: Message | None) -> Properties | None:
+        if message is None:
+            return None
+        cached = self._props_cache.get(message.TYPE)
+        if cached is None:
+            cached = Properties(PacketTypes.PUBLISH)
+            cached.ContentType = message.content_type()
+            cached.UserProperty = [("type", message.TYPE)]
+            self._props_cache[message.TYPE] = cached
+        return cached
+
+    def _on_connect(self, client: mqtt.Client, userdata: Any, flags: Any, rc: ReasonCode, props: Any) -> None:
+        if rc.is_failure:
+            log.warning("connect to %s refused: %s", self.url, rc)
+            return
+        self.stats.connects += 1
+        with self._lock:
+            subs = list(self._subs)
+        if subs:
+            client.subscribe([(s.wire_filter(self.share_group, self.shared_ok), s.qos) for s in subs])
+        if self._announce:
+            status = self._status("online")
+            self._publish_bytes(self._status_topic, _encode(status), 1, True, status)
+        self._connected.set()
+        log.info("%s/%s connected to %s (MQTT %s)", self.service, self.instance, self.url, self.protocol)
+        for hook in list(self.on_connect_hooks):
+            try:
+                hook()
+            except Exception:
+                log.exception("on-connect hook failed")
+
+    def _on_disconnect(self, client: mqtt.Client, userdata: Any, flags: Any, rc: ReasonCode, props: Any) -> None:
+        self._connected.clear()
+        if not self._closing:
+            log.warning("%s/%s lost the broker (%s); reconnecting", self.service, self.instance, rc)
+
+    def _on_message(self, client: mqtt.Client, userdata: Any, msg: mqtt.MQTTMessage) -> None:
+        item = (msg.topic, bytes(msg.payload), msg.qos)
+        if msg.qos == 0:
+            try:
+                self._queue.put_nowait(item)
+            except queue.Full:
+                self.stats.dropped += 1  # stale telemetry: newer poses follow
+        else:
+            self._queue.put(item)  # QoS 1: back-pressure the broker rather than lose it
+
+    def _dispatch_loop(self) -> None:
+        while True:
+            item = self._queue.get()
+            if item is None:
+                return
+            topic, payload, _qos = item
+            self.stats.received += 1
+            name = _channel_name(topic)
+            self.stats.per_channel_in[name] = self.stats.per_channel_in.get(name, 0) + 1
+            with self._lock:
+                subs = [s for s in self._subs if mqtt.topic_matches_sub(s.topic_filter, topic)]
+            for sub in subs:
+                self._deliver(sub, topic, payload)
+
+    def _deliver(self, sub: _Subscription, topic: str, payload: bytes) -> None:
+        if sub.raw:
+            try:
+                sub.handler(topic, payload)
+            except Exception as exc:
+                log.exception("raw handler for %s failed", topic)
+                self.reject(topic, payload, f"handler error: {type(exc).__name__}: {exc}")
+            return
+        if not payload:
+            return  # a cleared retained message: nothing to act on
+        try:
+            message = decode(payload, *sub.accept)
+        except DecodeError as exc:
+            self.reject(topic, payload, str(exc))
+            return
+        try:
+            sub.handler(topic, message)
+        except Exception as exc:
+            log.exception("handler for %s failed", topic)
+            self.reject(topic, payload, f"handler error: {type(exc).__name__}: {exc}")
+
+
+def _set_nodelay(client: mqtt.Client, userdata: Any, sock: Any) -> None:
+    try:
+        sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+    except (OSError, AttributeError):
+        pass  # TLS-wrapped or non-TCP sockets: nothing to tune

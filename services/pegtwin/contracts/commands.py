@@ -1,0 +1,31 @@
+"""``pegtwin schemas [--check]``: write or verify ``schemas/`` from the models."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from ..cli import CliError
+
+
+def add_commands(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    p = sub.add_parser("schemas", help="generate schemas/ (JSON Schema + AsyncAPI 3) from the message models")
+    p.add_argument("--out", default="schemas", help="directory (default: ./schemas)")
+    p.add_argument("--check", action="store_true", help="exit 1 when the files are stale instead of writing")
+    p.set_defaults(handler=_schemas)
+
+
+def _schemas(args: argparse.Namespace) -> int:
+    from . import schema_gen
+
+    out = Path(args.out)
+    if args.check:
+        bad = schema_gen.stale(out)
+        if bad:
+            raise CliError(f"{len(bad)} file(s) in {out} are stale ({', '.join(bad[:5])}); run: pegtwin schemas",
+                           code=1)
+        print(f"{out}: up to date")
+        return 0
+    names = schema_gen.write(out)
+    print(f"wrote {len(names)} files to {out}")
+    return 0

@@ -1,0 +1,80 @@
+"""Messages of a game's life: the request, each move, the whole solution, the status."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import Field, model_validator
+
+from .base import Cell, GameId, Message, Part
+
+
+class GameRequest(Message):
+    """A client asks for a game: a target score from the standard start, or a board to continue."""
+
+    type: Literal["pegtwin.game_request"] = "pegtwin.game_request"
+    game_id: GameId | None = Field(default=None, description="client-chosen id; generated when absent")
+    score: int | None = Field(default=None, ge=1, le=32, description="target number of pegs left")
+    board: list[Cell] | None = Field(
+        default=None, max_length=49, description="occupied cells of a mid-game board; best continuation"
+    )
+    realtime: bool = Field(default=True, description="pace poses at wall clock (false: as fast as possible)")
+    fps: int = Field(default=60, ge=1, le=240)
+    seed: int | None = Field(default=None, ge=0, le=2**63 - 1, description="picks among equal games")
+
+    @model_validator(mode="after")
+    def _score_or_board(self) -> GameRequest:
+        if self.score is None and self.board is None:
+            raise ValueError("give either 'score' or 'board'")
+        if self.board is not None and len(set(self.board)) != len(self.board):
+            raise ValueError("'board' lists a cell twice")
+        return self
+
+
+class Move(Message):
+    """One jump, published as soon as the solver knows it (QoS 1, in ``seq`` order)."""
+
+    type: Literal["pegtwin.move"] = "pegtwin.move"
+    game_id: GameId
+    seq: int = Field(ge=1, le=48, description="1-based move number")
+    from_cell: Cell = Field(description="the peg that moves (the paper's move_index_1)")
+    to_cell: Cell = Field(description="the hole it lands in (move_index_2)")
+    over_cell: Cell = Field(description="the peg jumped over and removed (move_index_3)")
+    pegs_left: int = Field(ge=1, le=48, description="pegs on the board after this move")
+    total: int | None = Field(default=None, ge=0, le=48, description="moves in the whole game, when known")
+
+
+class MoveStep(Part):
+    """A move inside a solution: the same cells as :class:`Move`."""
+
+    from_cell: Cell
+    to_cell: Cell
+    over_cell: Cell
+
+
+class Solution(Message):
+    """The whole game (retained): what the paper's CSV file carried."""
+
+    type: Literal["pegtwin.solution"] = "pegtwin.solution"
+    game_id: GameId
+    start: list[Cell] = Field(max_length=49, description="occupied cells before the first move")
+    moves: list[MoveStep] = Field(max_length=48)
+    score: int = Field(ge=1, le=49, description="pegs left at the end")
+    best: int | None = Field(default=None, description="best score reachable from the start board, when known")
+    source: Literal["table", "search"] = Field(description="census lookup, or bounded search")
+
+
+Phase = Literal["accepted", "solving", "streaming", "done", "failed"]
+
+
+class GameStatus(Message):
+    """Where a game stands (retained); ``error`` says why when ``phase`` is failed."""
+
+    type: Literal["pegtwin.game_status"] = "pegtwin.game_status"
+    game_id: GameId
+    phase: Phase
+    service: str = Field(default="solver", max_length=32, description="which service set this phase")
+    error: str | None = Field(default=None, max_length=2000)
+    score: int | None = None
+    moves_total: int | None = None
+    achievable: list[int] | None = Field(default=None, description="scores that can be reached, on a score error")

@@ -1,0 +1,57 @@
+"""Plan segments: motion primitives with their animator parameters, path and events."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import Field
+
+from .base import GameId, Message, Part
+
+Primitive = Literal["idle", "run", "pick", "carry", "place", "dance"]
+AnimState = Literal["Idle", "RunForward", "MiningLoop", "Dance"]
+
+
+class ParamKey(Part):
+    """Animator parameters (Table I) from time ``t`` on, seconds from the segment start."""
+
+    t: float = Field(ge=0)
+    speed: float = Field(ge=0)
+    throw: bool
+    dance: int = Field(ge=0)
+
+
+class PathPoint(Part):
+    """Root position on the board at time ``t`` (segment-relative), heading about +Y in radians."""
+
+    t: float = Field(ge=0)
+    x: float
+    z: float
+    heading: float
+
+
+class PlanEvent(Part):
+    """A board event: peg ``peg`` (named by its starting cell) grabbed, released or removed at ``cell``."""
+
+    t: float = Field(ge=0)
+    kind: Literal["grab", "release", "remove"]
+    peg: int = Field(ge=0)
+    cell: int = Field(ge=0)
+
+
+class PlanSegment(Message):
+    """One primitive of the plan, published as soon as its move is planned (QoS 1)."""
+
+    type: Literal["pegtwin.plan_segment"] = "pegtwin.plan_segment"
+    game_id: GameId
+    index: int = Field(ge=0, description="0-based position of the segment in the game's plan")
+    seq: int = Field(ge=0, description="move this segment belongs to; 0 before the first move")
+    primitive: Primitive
+    state: AnimState = Field(description="animator state the primitive plays in")
+    t0: float = Field(ge=0, description="start, seconds since the game's first frame")
+    duration: float = Field(gt=0)
+    params: list[ParamKey] = Field(min_length=1, max_length=4096)
+    path: list[PathPoint] = Field(default_factory=list, max_length=4096)
+    events: list[PlanEvent] = Field(default_factory=list, max_length=16)
+    target: tuple[float, float, float] | None = Field(default=None, description="hand target, world metres")
+    last: bool = Field(default=False, description="the game's final segment")

@@ -1,0 +1,97 @@
+"""Topic names and the channel table: the one place that says who publishes what, how."""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+
+ROOT = "pegtwin/v1"
+REQUESTS_GAME = f"{ROOT}/requests/game"
+SCENE = f"{ROOT}/scene"
+GAME_CHANNELS = ("moves", "solution", "plan", "pose", "frame", "status", "stats")
+_GAME_ID = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
+
+
+def game(game_id: str, channel: str) -> str:
+    """Topic of one of a game's channels, e.g. ``pegtwin/v1/games/g1/moves``."""
+    if channel not in GAME_CHANNELS:
+        raise ValueError(f"unknown game channel {channel!r}")
+    if not _GAME_ID.match(game_id):
+        raise ValueError(f"bad game id {game_id!r}")
+    return f"{ROOT}/games/{game_id}/{channel}"
+
+
+def game_filter(channel: str) -> str:
+    """Filter matching one channel of every game."""
+    return f"{ROOT}/games/+/{channel}"
+
+
+def service_status(service: str, instance: str) -> str:
+    return f"{ROOT}/services/{service}/{instance}"
+
+
+def claim(game_id: str, service: str) -> str:
+    """Retained record of the instance of ``service`` that owns ``game_id``."""
+    return f"{ROOT}/claims/{service}/{game_id}"
+
+
+def dead_letter(service: str) -> str:
+    return f"{ROOT}/deadletter/{service}"
+
+
+def game_id_of(topic: str) -> str | None:
+    """The game id inside a game topic, or None when the topic is not one."""
+    parts = topic.split("/")
+    if len(parts) == 5 and "/".join(parts[:3]) == f"{ROOT}/games":
+        return parts[3]
+    return None
+
+
+@dataclass(frozen=True)
+class Channel:
+    """One row of the contract's channel table (feeds QoS defaults, AsyncAPI and the ACL)."""
+
+    name: str
+    address: str
+    message: str
+    publisher: str
+    qos: int
+    retain: bool
+    description: str
+
+
+CHANNELS: tuple[Channel, ...] = (
+    Channel("requests", REQUESTS_GAME, "pegtwin.game_request", "client", 1, False,
+            "A client asks for a game; solver instances share this subscription."),
+    Channel("moves", f"{ROOT}/games/{{game_id}}/moves", "pegtwin.move", "solver", 1, False,
+            "Each move as soon as it is known, in seq order."),
+    Channel("solution", f"{ROOT}/games/{{game_id}}/solution", "pegtwin.solution", "solver", 1, True,
+            "The whole game; replaces the paper's CSV file."),
+    Channel("status", f"{ROOT}/games/{{game_id}}/status", "pegtwin.game_status", "solver", 1, True,
+            "Where the game stands: accepted, solving, streaming, done or failed."),
+    Channel("plan", f"{ROOT}/games/{{game_id}}/plan", "pegtwin.plan_segment", "planner", 1, False,
+            "Motion primitives with parameters, path and events."),
+    Channel("pose", f"{ROOT}/games/{{game_id}}/pose", "pegtwin.pose", "animator", 0, False,
+            "Skeleton poses at the game's frame rate."),
+    Channel("frame", f"{ROOT}/games/{{game_id}}/frame", "pegtwin.frame", "renderer", 0, False,
+            "Rendered JPEG frames."),
+    Channel("stats", f"{ROOT}/games/{{game_id}}/stats", "pegtwin.render_stats", "renderer", 0, False,
+            "Per-frame render statistics."),
+    Channel("scene", SCENE, "pegtwin.scene", "animator", 1, True,
+            "Skeleton, board geometry and units."),
+    Channel("services", f"{ROOT}/services/{{service}}/{{instance}}", "pegtwin.service_status", "any", 1, True,
+            "Birth (online) and last will (offline) of every service instance."),
+    Channel("claims", f"{ROOT}/claims/{{service}}/{{game_id}}", "pegtwin.game_claim", "any", 1, True,
+            "Which instance of a service handles a game."),
+    Channel("deadletter", f"{ROOT}/deadletter/{{service}}", "pegtwin.dead_letter", "any", 1, False,
+            "Every rejected input, with the reason and the original topic."),
+)
+
+
+def channel_for(topic: str) -> Channel | None:
+    """The channel a concrete topic belongs to."""
+    for ch in CHANNELS:
+        pattern = "^" + re.sub(r"\\\{[a-z_]+\\\}", "[^/]+", re.escape(ch.address)) + "$"
+        if re.match(pattern, topic):
+            return ch
+    return None

@@ -1,0 +1,67 @@
+"""Turning an HTTP body into a :class:`GameRequest`, with one readable reason when it cannot be one.
+
+Pure, so the 422 reasons are unit-tested without a server.
+"""
+
+from __future__ import annotations
+
+import json
+import uuid
+from typing import Any
+
+from pydantic import ValidationError
+
+from ..contracts import GameRequest
+
+MAX_BODY = 64 * 1024
+ENVELOPE = ("type", "version", "ts")  # set by the gateway, never by a client
+
+
+class InvalidRequest(ValueError):
+    """The body is not a game request; ``str()`` is the reason the client gets."""
+
+
+def new_game_id() -> str:
+    return "g" + uuid.uuid4().hex[:12]
+
+
+def parse_game_request(body: bytes | str, holes: frozenset[int] | None = None) -> GameRequest:
+    """Validate a JSON body such as ``{"score": 1, "realtime": true}`` or ``{"board": [...]}``.
+
+    ``holes`` are the board's playable cells: a board naming any other cell is refused here
+    rather than failing later in the solver.
+    """
+    if len(body) > MAX_BODY:
+        raise InvalidRequest(f"body of {len(body)} bytes exceeds {MAX_BODY}")
+    try:
+        data: Any = json.loads(body) if body else None
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise InvalidRequest(f"body is not JSON: {exc}") from None
+    if not isinstance(data, dict):
+        raise InvalidRequest("body must be a JSON object such as {\"score\": 1}")
+    fields = {k: v for k, v in data.items() if k not in ENVELOPE}
+    unknown = sorted(set(fields) - set(GameRequest.model_fields))
+    if unknown:
+        raise InvalidRequest(f"unknown field(s): {', '.join(unknown)}")
+    if fields.get("game_id") is None:
+        fields["game_id"] = new_game_id()
+    try:
+        request = GameRequest.model_validate(fields)
+    except ValidationError as exc:
+        raise InvalidRequest(validation_reason(exc)) from None
+    if request.board is not None and holes is not None:
+        bad = sorted(set(request.board) - holes)
+        if bad:
+            raise InvalidRequest(f"board: cell(s) {', '.join(map(str, bad))} are not holes of this board")
+        if not request.board:
+            raise InvalidRequest("board: no pegs given")
+    return request
+
+
+def validation_reason(exc: ValidationError) -> str:
+    """pydantic's errors as one line: ``score: Input should be less than or equal to 32``."""
+    parts = []
+    for e in exc.errors()[:5]:
+        loc = ".".join(str(p) for p in e["loc"]) or "body"
+        parts.append(f"{loc}: {e['msg']}")
+    return "; ".join(parts)

@@ -1,0 +1,224 @@
+"""The gateway's HTTP and WebSocket routes (aiohttp); all logic lives in the hub, state and api modules.
+
+Routes: the viewer (``/``, ``/static/``), ``POST /api/games``, ``GET /api/games[/{id}]``,
+``GET /api/census``, ``GET /api/board``, ``GET /api/services``, ``/ws/games/{id}``,
+``/api/games/{id}/video.mjpeg``, ``/api/games/{id}/frame.jpg``, ``/healthz`` and ``/metrics``.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import re
+import time
+from collections.abc import Callable
+from importlib import resources
+from pathlib import Path
+from aiohttp import WSMsgType, web
+
+from ..boards import load_board
+from ..contracts import GAME_ID_PATTERN
+from .api import InvalidRequest, parse_game_request
+from .census import Census
+from .hub import ALL_VIEWER_CHANNELS, DEFAULT_VIEWER_CHANNELS, GameExists, Hub
+
+BOUNDARY = "pegtwinframe"
+MJPEG_IDLE_CLOSE_S = 5.0  # a finished game's stream ends after this long without a frame
+_GAME_ID = re.compile(GAME_ID_PATTERN)
+
+HUB: web.AppKey[Hub] = web.AppKey("hub", Hub)
+CENSUS: web.AppKey[Census] = web.AppKey("census", Census)
+CONNECTED: web.AppKey[Callable[[], bool]] = web.AppKey("connected", Callable[[], bool])  # type: ignore[arg-type]
+BUS_DROPPED: web.AppKey[Callable[[], int]] = web.AppKey("bus_dropped", Callable[[], int])  # type: ignore[arg-type]
+
+
+def static_dir() -> Path:
+    return Path(str(resources.files("pegtwin") / "gateway" / "static"))
+
+
+def _error(status: int, reason: str) -> web.Response:
+    return web.json_response({"error": reason}, status=status)
+
+
+def _game_id(request: web.Request) -> str:
+    game_id = request.match_info["game_id"]
+    if not _GAME_ID.match(game_id):
+        raise web.HTTPUnprocessableEntity(text='{"error": "bad game id"}', content_type="application/json")
+    return game_id
+
+
+async def index(request: web.Request) -> web.FileResponse:
+    return web.FileResponse(static_dir() / "index.html", headers={"Cache-Control": "no-cache"})
+
+
+async def create_game(request: web.Request) -> web.Response:
+    hub = request.app[HUB]
+    body = await request.read()
+    board = load_board()
+    try:
+        game = parse_game_request(body, holes=board.cell_set)
+    except InvalidRequest as exc:
+        hub.metrics.count_request("invalid")
+        return _error(422, str(exc))
+    if not request.app[CONNECTED]():
+        hub.metrics.count_request("unavailable")
+        return _error(503, "the gateway is not connected to the broker; try again shortly")
+    try:
+        game_id = hub.request_game(game)
+    except GameExists as exc:
+        hub.metrics.count_request("conflict")
+        return _error(409, str(exc))
+    hub.metrics.count_request("accepted")
+    base = f"/api/games/{game_id}"
+    return web.json_response(
+        {"game_id": game_id, "status": base, "ws": f"/ws/games/{game_id}", "video": f"{base}/video.mjpeg",
+         "viewer": f"/?game={game_id}"},
+        status=202, headers={"Location": base},
+    )
+
+
+async def list_games(request: web.Request) -> web.Response:
+    games = request.app[HUB].games.all()
+    return web.json_response([{"game_id": g.game_id, "phase": g.phase, "created": g.created} for g in games])
+
+
+async def get_game(request: web.Request) -> web.Response:
+    game = request.app[HUB].games.get(_game_id(request))
+    if game is None:
+        return _error(404, "no such game")
+    return web.json_response(game.summary())
+
+
+async def census(request: web.Request) -> web.Response:
+    try:
+        table = await request.app[CENSUS].get()
+    except Exception as exc:  # the census is optional: say why it is missing
+        return _error(503, f"census not available: {type(exc).__name__}: {exc}")
+    return web.json_response(table)
+
+
+async def board(request: web.Request) -> web.Response:
+    b = load_board()
+    return web.json_response({"name": b.name, "rows": b.rows, "cols": b.cols, "cells": list(b.cells),
+                              "start": sorted(b.start)})
+
+
+async def services(request: web.Request) -> web.Response:
+    return web.json_response(request.app[HUB].services_json())
+
+
+async def healthz(request: web.Request) -> web.Response:
+    ok = request.app[CONNECTED]()
+    return web.json_response({"status": "ok" if ok else "degraded", "broker": "connected" if ok else "disconnected"},
+                             status=200 if ok else 503)
+
+
+async def metrics(request: web.Request) -> web.Response:
+    hub = request.app[HUB]
+    text = hub.metrics.render(games=hub.games.phases(), bus_connected=request.app[CONNECTED](),
+                              bus_dropped=request.app[BUS_DROPPED]())
+    return web.Response(text=text, content_type="text/plain", charset="utf-8",
+                        headers={"X-Content-Type-Options": "nosniff"})
+
+
+def _channels(request: web.Request) -> frozenset[str]:
+    wanted = request.query.get("channels")
+    if not wanted:
+        return DEFAULT_VIEWER_CHANNELS
+    names = frozenset(c.strip() for c in wanted.split(",") if c.strip())
+    unknown = names - ALL_VIEWER_CHANNELS
+    if unknown:
+        raise web.HTTPUnprocessableEntity(
+            text=f'{{"error": "unknown channel(s): {", ".join(sorted(unknown))}"}}', content_type="application/json")
+    return names | {"scene"}
+
+
+async def game_socket(request: web.Request) -> web.WebSocketResponse:
+    """Binary msgpack frames, the bus payloads as they are: scene and state first, then live."""
+    game_id = _game_id(request)
+    channels = _channels(request)
+    hub = request.app[HUB]
+    ws = web.WebSocketResponse(heartbeat=20.0, max_msg_size=64 * 1024, compress=False)
+    await ws.prepare(request)
+    viewer = hub.join(game_id, channels)
+
+    async def pump() -> None:
+        while True:
+            items = await viewer.take()
+            for channel, payload in items:
+                await ws.send_bytes(payload)
+                hub.metrics.count_out(channel, "ws")
+            if viewer.closed_reason is not None:
+                await ws.close(code=1013, message=viewer.closed_reason.encode()[:120])
+                return
+
+    sender = asyncio.create_task(pump())
+    try:
+        async for msg in ws:
+            if msg.type == WSMsgType.ERROR:
+                break  # the client is gone; it sends nothing we act on
+    finally:
+        hub.leave(viewer)
+        sender.cancel()
+        with contextlib.suppress(asyncio.CancelledError, ConnectionError):
+            await sender
+    return ws
+
+
+async def video(request: web.Request) -> web.StreamResponse:
+    """The renderer's JPEG frames as ``multipart/x-mixed-replace``: an ``<img>`` plays it as video."""
+    game_id = _game_id(request)
+    hub = request.app[HUB]
+    resp = web.StreamResponse(headers={
+        "Content-Type": f"multipart/x-mixed-replace; boundary={BOUNDARY}",
+        "Cache-Control": "no-cache, no-store, private", "Pragma": "no-cache",
+    })
+    await resp.prepare(request)
+    viewer = hub.join_mjpeg(game_id)
+    try:
+        while True:
+            jpeg = await viewer.take(timeout=1.0)
+            if jpeg is None:
+                game = hub.games.get(game_id)
+                if game is not None and game.finished and time.time() - game.last_activity > MJPEG_IDLE_CLOSE_S:
+                    break
+                continue
+            head = f"--{BOUNDARY}\r\nContent-Type: image/jpeg\r\nContent-Length: {len(jpeg)}\r\n\r\n".encode()
+            await resp.write(head + jpeg + b"\r\n")
+            hub.metrics.count_out("frame", "mjpeg")
+    except (ConnectionError, asyncio.CancelledError):
+        pass
+    finally:
+        hub.leave_mjpeg(viewer)
+    return resp
+
+
+async def latest_frame(request: web.Request) -> web.Response:
+    game = request.app[HUB].games.get(_game_id(request))
+    if game is None or game.last_frame is None:
+        return _error(404, "no frame yet")
+    return web.Response(body=game.last_frame.jpeg, content_type="image/jpeg",
+                        headers={"Cache-Control": "no-cache", "X-Frame": str(game.last_frame.frame)})
+
+
+def make_app(hub: Hub, census_table: Census, connected: Callable[[], bool],
+             bus_dropped: Callable[[], int] = lambda: 0) -> web.Application:
+    app = web.Application(client_max_size=64 * 1024)
+    app[HUB] = hub
+    app[CENSUS] = census_table
+    app[CONNECTED] = connected
+    app[BUS_DROPPED] = bus_dropped
+    app.router.add_get("/", index)
+    app.router.add_static("/static/", static_dir(), append_version=False)
+    app.router.add_post("/api/games", create_game)
+    app.router.add_get("/api/games", list_games)
+    app.router.add_get("/api/games/{game_id}", get_game)
+    app.router.add_get("/api/games/{game_id}/video.mjpeg", video)
+    app.router.add_get("/api/games/{game_id}/frame.jpg", latest_frame)
+    app.router.add_get("/api/census", census)
+    app.router.add_get("/api/board", board)
+    app.router.add_get("/api/services", services)
+    app.router.add_get("/ws/games/{game_id}", game_socket)
+    app.router.add_get("/healthz", healthz)
+    app.router.add_get("/metrics", metrics)
+    return app

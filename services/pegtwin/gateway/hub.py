@@ -1,0 +1,206 @@
+"""Fan-out from the bus to browsers, on the gateway's event loop.
+
+Every WebSocket viewer has its own queue: state (status, moves, plan, poses
+with board events) is never dropped, plain poses and frames beyond a short
+backlog are (the newest supersedes them), so one slow browser neither stalls
+the others nor grows without bound; a viewer whose backlog of state still
+grows past a hard cap is closed with a reason. MJPEG viewers hold only the
+latest frame.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+from ..contracts import DeadLetter, Frame, GameRequest, Message, ServiceStatus
+from .metrics import Metrics
+from .state import Games, is_durable
+
+ALL_VIEWER_CHANNELS = frozenset({"scene", "status", "solution", "moves", "plan", "pose", "frame", "stats"})
+DEFAULT_VIEWER_CHANNELS = ALL_VIEWER_CHANNELS - {"frame", "stats"}  # frames go to the MJPEG stream
+
+
+class GameExists(ValueError):
+    """A client chose a game id that is already in use."""
+
+
+@dataclass(eq=False)
+class Viewer:
+    """One WebSocket's outgoing queue."""
+
+    game_id: str
+    channels: frozenset[str]
+    max_telemetry: int = 16
+    max_durable: int = 20_000
+    queue: deque[tuple[str, bytes, bool]] = field(default_factory=deque)
+    telemetry: int = 0
+    closed_reason: str | None = None
+    ready: asyncio.Event = field(default_factory=asyncio.Event)
+
+    def offer(self, channel: str, payload: bytes, durable: bool) -> str | None:
+        """Queue a message; returns the channel of a message dropped to make room, if one was."""
+        if self.closed_reason is not None or channel not in self.channels:
+            return None
+        dropped = None
+        if durable:
+            if len(self.queue) - self.telemetry >= self.max_durable:
+                self.closed_reason = "viewer too slow: backlog of game state exceeded"
+                self.ready.set()
+                return None
+        else:
+            if self.telemetry >= self.max_telemetry:
+                for i, (ch, _, d) in enumerate(self.queue):
+                    if not d:
+                        del self.queue[i]
+                        self.telemetry -= 1
+                        dropped = ch
+                        break
+            self.telemetry += 1
+        self.queue.append((channel, payload, durable))
+        self.ready.set()
+        return dropped
+
+    async def take(self) -> list[tuple[str, bytes]]:
+        """Everything queued, waiting until there is something (or the viewer is closed)."""
+        while not self.queue and self.closed_reason is None:
+            self.ready.clear()
+            await self.ready.wait()
+        items = [(ch, p) for ch, p, _ in self.queue]
+        self.queue.clear()
+        self.telemetry = 0
+        return items
+
+
+@dataclass(eq=False)
+class MjpegViewer:
+    """One MJPEG stream: only the newest frame waits to be sent."""
+
+    game_id: str
+    jpeg: bytes | None = None
+    frame: int = -1
+    ready: asyncio.Event = field(default_factory=asyncio.Event)
+
+    def offer(self, frame: Frame) -> bool:
+        """Keep the frame; True when it replaced one not yet sent."""
+        replaced = self.jpeg is not None
+        self.jpeg, self.frame = frame.jpeg, frame.frame
+        self.ready.set()
+        return replaced
+
+    async def take(self, timeout: float) -> bytes | None:
+        try:
+            await asyncio.wait_for(self.ready.wait(), timeout)
+        except TimeoutError:
+            return None
+        self.ready.clear()
+        jpeg, self.jpeg = self.jpeg, None
+        return jpeg
+
+
+class Hub:
+    """Game state, viewers and counters; every method runs on the gateway's event loop."""
+
+    def __init__(self, games: Games, metrics: Metrics, publish_request: Callable[[GameRequest], None]) -> None:
+        self.games = games
+        self.metrics = metrics
+        self._publish_request = publish_request
+        self.viewers: dict[str, set[Viewer]] = {}
+        self.mjpeg: dict[str, set[MjpegViewer]] = {}
+        self.services: dict[tuple[str, str], ServiceStatus] = {}
+
+    # ---------------------------------------------------------------- bus side
+    def deliver(self, topic: str, msg: Message, payload: bytes) -> None:
+        """A decoded bus message (validated on the bus thread) arrives on the loop."""
+        if isinstance(msg, ServiceStatus):
+            self.services[(msg.service, msg.instance)] = msg
+            self.metrics.count_in("services", None)
+            return
+        if isinstance(msg, DeadLetter):
+            self.metrics.count_in("deadletter", None)
+            self.metrics.count_dead_letter(msg.service)
+            return
+        game_id, channel = self.games.apply(topic, msg, payload)
+        self.metrics.count_in(channel, time.time() - msg.ts)
+        if game_id is None:
+            if channel == "scene":
+                for viewers in self.viewers.values():
+                    for v in viewers:
+                        self._offer(v, channel, payload, True)
+            return
+        durable = is_durable(channel, msg)
+        for v in self.viewers.get(game_id, ()):
+            self._offer(v, channel, payload, durable)
+        if isinstance(msg, Frame):
+            for m in self.mjpeg.get(game_id, ()):
+                if m.offer(msg):
+                    self.metrics.count_drop("frame")
+
+    def count_invalid(self) -> None:
+        self.metrics.invalid_in += 1
+
+    def _offer(self, viewer: Viewer, channel: str, payload: bytes, durable: bool) -> None:
+        dropped = viewer.offer(channel, payload, durable)
+        if dropped is not None:
+            self.metrics.count_drop(dropped)
+
+    # ------------------------------------------------------------- client side
+    def request_game(self, request: GameRequest) -> str:
+        """Publish a validated request; the game is known (phase ``requested``) from now on."""
+        assert request.game_id is not None
+        existing = self.games.get(request.game_id)
+        if existing is not None and (existing.request is not None or existing.status is not None):
+            raise GameExists(f"game {request.game_id!r} already exists")
+        self._publish_request(request)
+        self.games.ensure(request.game_id).request = request
+        return request.game_id
+
+    def join(self, game_id: str, channels: frozenset[str] = DEFAULT_VIEWER_CHANNELS) -> Viewer:
+        """Register a WebSocket viewer and queue what it needs to catch up, with no gap before live messages."""
+        viewer = Viewer(game_id, channels)
+        self.viewers.setdefault(game_id, set()).add(viewer)
+        self.metrics.viewer("ws", 1)
+        if self.games.scene_payload is not None:
+            viewer.offer("scene", self.games.scene_payload, True)
+        game = self.games.get(game_id)
+        if game is not None:
+            for channel, payload in game.snapshot():
+                viewer.offer(channel, payload, True)
+        return viewer
+
+    def leave(self, viewer: Viewer) -> None:
+        viewers = self.viewers.get(viewer.game_id)
+        if viewers is not None and viewer in viewers:
+            viewers.discard(viewer)
+            self.metrics.viewer("ws", -1)
+            if viewer.closed_reason is not None and viewer.closed_reason.startswith("viewer too slow"):
+                self.metrics.slow_viewers_closed += 1
+            if not viewers:
+                del self.viewers[viewer.game_id]
+
+    def join_mjpeg(self, game_id: str) -> MjpegViewer:
+        viewer = MjpegViewer(game_id)
+        self.mjpeg.setdefault(game_id, set()).add(viewer)
+        self.metrics.viewer("mjpeg", 1)
+        game = self.games.get(game_id)
+        if game is not None and game.last_frame is not None:
+            viewer.offer(game.last_frame)
+        return viewer
+
+    def leave_mjpeg(self, viewer: MjpegViewer) -> None:
+        viewers = self.mjpeg.get(viewer.game_id)
+        if viewers is not None and viewer in viewers:
+            viewers.discard(viewer)
+            self.metrics.viewer("mjpeg", -1)
+            if not viewers:
+                del self.mjpeg[viewer.game_id]
+
+    def services_json(self) -> list[dict[str, object]]:
+        return [
+            {"service": s.service, "instance": s.instance, "state": s.state, "pid": s.pid, "host": s.host,
+             "protocol": s.protocol, "started": s.started}
+            for (_, _), s in sorted(self.services.items())
+        ]

@@ -1,0 +1,140 @@
+"""Wires the gateway to the bus: game requests out, every game channel in.
+
+The bus calls handlers on its own dispatch thread; this module decodes and
+validates there (so a bad payload is dead-lettered without touching the web
+loop) and hands each good message to the aiohttp loop with
+``call_soon_threadsafe``. The web server runs on its own thread and loop, so
+``attach`` returns at once like every other service's.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import threading
+
+from aiohttp import web
+
+from ..bus import Bus
+from ..contracts import DecodeError, GameRequest, decode, model_for
+from ..contracts import topics as t
+from .app import make_app
+from .census import Census
+from .hub import Hub
+from .metrics import Metrics
+from .state import Games
+
+log = logging.getLogger("pegtwin.gateway")
+
+SUBSCRIPTIONS = (
+    f"{t.ROOT}/games/+/+",
+    t.SCENE,
+    t.service_status("+", "+"),
+    t.dead_letter("+"),
+)
+
+
+class GatewayService:
+    """The aiohttp server on a thread of its own, fed by a :class:`Bus`."""
+
+    def __init__(self, bus: Bus, host: str = "127.0.0.1", port: int = 8080, *, max_games: int = 256,
+                 census: Census | None = None) -> None:
+        self.bus = bus
+        self.host = host
+        self.port = port
+        self.games = Games(max_games)
+        self.metrics = Metrics()
+        self.census = census or Census()
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._runner: web.AppRunner | None = None
+        self._thread: threading.Thread | None = None
+        self.hub: Hub | None = None
+
+    @property
+    def url(self) -> str:
+        host = "127.0.0.1" if self.host in ("0.0.0.0", "") else self.host
+        return f"http://{host}:{self.port}"
+
+    def start(self, timeout: float = 10.0) -> None:
+        """Start serving, then subscribe (so no message arrives before the loop can take it)."""
+        ready = threading.Event()
+        errors: list[BaseException] = []
+
+        def run() -> None:
+            loop = asyncio.new_event_loop()
+            asyncio.set_event_loop(loop)
+            self._loop = loop
+            try:
+                loop.run_until_complete(self._serve())
+            except BaseException as exc:  # reported to the starting thread
+                errors.append(exc)
+                ready.set()
+                return
+            ready.set()
+            loop.run_forever()
+            loop.run_until_complete(self._shutdown())
+            loop.close()
+
+        self._thread = threading.Thread(target=run, name="gateway-http", daemon=True)
+        self._thread.start()
+        if not ready.wait(timeout):
+            raise RuntimeError(f"gateway did not start listening on {self.host}:{self.port} in {timeout} s")
+        if errors:
+            raise RuntimeError(f"gateway cannot listen on {self.host}:{self.port}: {errors[0]}") from errors[0]
+        for topic_filter in SUBSCRIPTIONS:
+            self.bus.subscribe_raw(topic_filter, self._on_raw)
+        log.info("gateway serving %s", self.url)
+
+    async def _serve(self) -> None:
+        self.hub = Hub(self.games, self.metrics, self._publish_request)
+        app = make_app(self.hub, self.census, lambda: self.bus.connected, lambda: self.bus.stats.dropped)
+        self._runner = web.AppRunner(app, handle_signals=False, access_log=None, shutdown_timeout=2.0)
+        await self._runner.setup()
+        site = web.TCPSite(self._runner, self.host, self.port, reuse_address=True)
+        await site.start()
+        if self.port == 0:
+            self.port = int(self._runner.addresses[0][1])
+
+    async def _shutdown(self) -> None:
+        if self._runner is not None:
+            await self._runner.cleanup()
+
+    def _publish_request(self, request: GameRequest) -> None:
+        self.bus.publish(t.REQUESTS_GAME, request)
+
+    def _on_raw(self, topic: str, payload: bytes) -> None:
+        """Bus thread: decode and check, then hand over to the web loop."""
+        if not payload:
+            return  # a cleared retained message
+        loop, hub = self._loop, self.hub
+        if loop is None or hub is None:
+            return
+        channel = t.channel_for(topic)
+        expected = model_for(channel.message) if channel else None
+        try:
+            msg = decode(payload, expected) if expected else decode(payload)
+            game_id = t.game_id_of(topic)
+            named = getattr(msg, "game_id", game_id)
+            if game_id is not None and named != game_id:
+                raise DecodeError(f"message of game {named!r} on a topic of game {game_id!r}")
+        except DecodeError as exc:
+            if channel is not None and channel.name == "deadletter":
+                return  # never answer a bad dead letter with another
+            self.bus.reject(topic, payload, str(exc))
+            loop.call_soon_threadsafe(hub.count_invalid)
+            return
+        loop.call_soon_threadsafe(hub.deliver, topic, msg, payload)
+
+    def close(self) -> None:
+        loop = self._loop
+        if loop is not None and loop.is_running():
+            loop.call_soon_threadsafe(loop.stop)
+        if self._thread is not None:
+            self._thread.join(10)
+
+
+def attach(bus: Bus, host: str = "127.0.0.1", port: int = 8080, max_games: int = 256) -> GatewayService:
+    """Start the gateway on ``bus``; the returned object's ``close()`` stops it."""
+    service = GatewayService(bus, host, port, max_games=max_games)
+    service.start()
+    return service

@@ -1,0 +1,331 @@
+"""A lean offscreen pyrender: no forced MSAA, colour-only readback, tight shadows, dynamic buffers.
+
+Stock ``pyrender.OffscreenRenderer`` hard-codes 4x MSAA on EGL, reads and
+linearises the depth buffer every frame, renders 2048² shadow maps over the
+scene's whole bounding diagonal and re-creates GL buffers when geometry moves.
+In software (llvmpipe) each of those costs frame rate, so :class:`FrameRenderer`
+subclasses pyrender's ``Renderer`` and overrides exactly those steps, and
+:class:`DynamicPrimitive` lets the avatar's vertices and the pegs' instance
+matrices change every frame with one ``glBufferSubData`` each.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from . import gl
+
+pyrender = gl.load()
+from OpenGL import GL  # noqa: E402  (after gl.load() chose the platform)
+
+F32 = npt.NDArray[np.float32]
+FLOAT_SZ = 4
+
+
+class DynamicPrimitive(pyrender.Primitive):  # type: ignore[misc]
+    """A triangle primitive whose vertex positions/normals or instance matrices are rewritten per frame.
+
+    ``capacity`` instance matrices are allocated once; only the first ``count``
+    are drawn, so hidden pegs cost nothing.  Vertices are laid out as pyrender
+    does (position, normal, colour), so updates reuse its VAO unchanged.
+    """
+
+    def __init__(
+        self,
+        positions: F32,
+        normals: F32,
+        colors: F32,
+        indices: npt.NDArray[np.uint32],
+        material: Any,
+        capacity: int | None = None,
+    ) -> None:
+        self._capacity_poses: F32 | None = None
+        self._count = 0
+        self._adding = False
+        poses = None
+        if capacity is not None:
+            poses = np.tile(np.eye(4, dtype=np.float32), (max(capacity, 1), 1, 1))
+        super().__init__(
+            positions=positions, normals=normals, color_0=colors, indices=indices,
+            material=material, mode=pyrender.GLTF.TRIANGLES, poses=poses,
+        )
+        if capacity is not None:
+            self._count = capacity
+        self._interleaved = np.ascontiguousarray(
+            np.hstack((positions, normals, self.color_0)).astype(np.float32)
+        )
+        self._vertex_dirty = False
+        self._instance_dirty = False
+
+    # pyrender sizes the instance buffer from ``poses`` when it adds the primitive,
+    # then draws ``len(poses)`` instances: expose the capacity while adding, the count after.
+    @property
+    def poses(self) -> F32 | None:
+        if self._capacity_poses is None:
+            return None
+        return self._capacity_poses if self._adding else self._capacity_poses[: self._count]
+
+    @poses.setter
+    def poses(self, value: Any) -> None:
+        if value is None:
+            self._capacity_poses = None
+            return
+        arr = np.ascontiguousarray(np.asarray(value, dtype=np.float32).reshape(-1, 4, 4))
+        self._capacity_poses = arr
+        self._count = len(arr)
+        self._bounds = None
+
+    @property
+    def instance_count(self) -> int:
+        return self._count if self._capacity_poses is not None else 1
+
+    def _add_to_context(self) -> None:
+        self._adding = True
+        try:
+            super()._add_to_context()
+        finally:
+            self._adding = False
+        self._vertex_dirty = self._instance_dirty = True
+
+    def set_instances(self, matrices: F32) -> None:
+        """Draw these (n, 4, 4) world matrices, n at most the capacity."""
+        assert self._capacity_poses is not None, "primitive was made without instances"
+        n = len(matrices)
+        if n > len(self._capacity_poses):
+            raise ValueError(f"{n} instances exceed the capacity {len(self._capacity_poses)}")
+        self._capacity_poses[:n] = matrices
+        self._count = n
+        self._instance_dirty = True
+
+    def set_vertices(self, positions: F32, normals: F32) -> None:
+        """Replace every vertex position and normal (same count and order as built)."""
+        self._interleaved[:, 0:3] = positions
+        self._interleaved[:, 3:6] = normals
+        self._vertex_dirty = True
+
+    def upload(self) -> None:
+        """Send pending changes to the GL buffers (context must be current, primitive in context)."""
+        if not self._in_context():
+            return
+        if self._vertex_dirty:
+            GL.glBindBuffer(GL.GL_ARRAY_BUFFER, self._buffers[0])
+            GL.glBufferSubData(GL.GL_ARRAY_BUFFER, 0, self._interleaved.nbytes, self._interleaved)
+            self._vertex_dirty = False
+        if self._instance_dirty and self._capacity_poses is not None and self._count:
+            data = np.ascontiguousarray(np.transpose(self._capacity_poses[: self._count], (0, 2, 1)))
+            GL.glBindBuffer(GL.GL_ARRAY_BUFFER, self._buffers[1])
+            GL.glBufferSubData(GL.GL_ARRAY_BUFFER, 0, data.nbytes, data)
+            self._instance_dirty = False
+        GL.glBindBuffer(GL.GL_ARRAY_BUFFER, 0)
+
+
+@dataclass
+class DrawCounts:
+    """What the last frame submitted, summed over the shadow and forward passes."""
+
+    draw_calls: int = 0
+    triangles: int = 0
+    shadow_draw_calls: int = 0
+
+
+@dataclass(frozen=True)
+class ShadowBox:
+    """The world region shadows must cover: a sphere around ``center``."""
+
+    center: tuple[float, float, float]
+    radius: float
+
+
+class FrameRenderer(pyrender.Renderer):  # type: ignore[misc]
+    """pyrender's Renderer with the offscreen costs that matter in software made configurable."""
+
+    def __init__(self, width: int, height: int, samples: int = 0, shadow_box: ShadowBox | None = None) -> None:
+        super().__init__(width, height)
+        self.samples = samples
+        self.shadow_box = shadow_box
+        self.counts = DrawCounts()
+        self._in_shadow_pass = False
+
+    # -- draw accounting --------------------------------------------------
+    def _bind_and_draw_primitive(self, primitive: Any, pose: Any, program: Any, flags: int) -> None:
+        n = len(primitive.poses) if primitive.poses is not None else 1
+        if n == 0:
+            return
+        tris = (primitive.indices.size if primitive.indices is not None else len(primitive.positions)) // 3
+        self.counts.draw_calls += 1
+        self.counts.triangles += tris * n
+        if self._in_shadow_pass:
+            self.counts.shadow_draw_calls += 1
+        super()._bind_and_draw_primitive(primitive, pose, program, flags)
+
+    # -- shadows: skip non-casters, size the viewport to the texture, fit the frustum ----
+    def _shadow_mapping_pass(self, scene: Any, light_node: Any, flags: int) -> None:
+        self._in_shadow_pass = True
+        try:
+            super()._shadow_mapping_pass(scene, light_node, flags)
+        finally:
+            self._in_shadow_pass = False
+
+    def _sorted_mesh_nodes(self, scene: Any) -> list[Any]:
+        # Opaque scene: draw order does not matter, so skip pyrender's per-frame distance sort.
+        nodes = list(scene.mesh_nodes)
+        if self._in_shadow_pass:
+            nodes = [n for n in nodes if getattr(n.mesh, "casts_shadow", True)]
+        return nodes
+
+    def _configure_shadow_mapping_viewport(self, light: Any, flags: int) -> None:
+        super()._configure_shadow_mapping_viewport(light, flags)
+        size = light.shadow_texture.width
+        GL.glViewport(0, 0, size, size)
+
+    def _get_light_cam_matrices(self, scene: Any, light_node: Any, flags: int) -> tuple[Any, Any]:
+        if self.shadow_box is None or not isinstance(light_node.light, pyrender.DirectionalLight):
+            return super()._get_light_cam_matrices(scene, light_node, flags)  # type: ignore[no-any-return]
+        r = self.shadow_box.radius
+        camera = pyrender.OrthographicCamera(xmag=r, ymag=r, znear=0.05, zfar=4.0 * r)
+        pose = scene.get_pose(light_node).copy()
+        direction = -pose[:3, 2]
+        pose[:3, 3] = np.asarray(self.shadow_box.center) - direction * 2.0 * r
+        return np.linalg.inv(pose), camera.get_projection_matrix()
+
+    # -- framebuffer: optional MSAA, colour-only readback -------------------
+    def _configure_main_framebuffer(self) -> None:
+        if self._main_fb is not None and (self.viewport_width, self.viewport_height) != self._main_fb_dims:
+            self._delete_main_framebuffer()
+        if self._main_fb is not None:
+            return
+        if self.samples > 0:
+            super()._configure_main_framebuffer()
+            if self.samples != 4:
+                self._realloc_msaa(self.samples)
+            return
+        w, h = self.viewport_width, self.viewport_height
+        self._main_cb, self._main_db = GL.glGenRenderbuffers(2)
+        GL.glBindRenderbuffer(GL.GL_RENDERBUFFER, self._main_cb)
+        GL.glRenderbufferStorage(GL.GL_RENDERBUFFER, GL.GL_RGBA8, w, h)
+        GL.glBindRenderbuffer(GL.GL_RENDERBUFFER, self._main_db)
+        GL.glRenderbufferStorage(GL.GL_RENDERBUFFER, GL.GL_DEPTH_COMPONENT24, w, h)
+        self._main_fb = GL.glGenFramebuffers(1)
+        GL.glBindFramebuffer(GL.GL_DRAW_FRAMEBUFFER, self._main_fb)
+        GL.glFramebufferRenderbuffer(GL.GL_DRAW_FRAMEBUFFER, GL.GL_COLOR_ATTACHMENT0, GL.GL_RENDERBUFFER, self._main_cb)
+        GL.glFramebufferRenderbuffer(GL.GL_DRAW_FRAMEBUFFER, GL.GL_DEPTH_ATTACHMENT, GL.GL_RENDERBUFFER, self._main_db)
+        # Without MSAA the forward pass draws straight into the resolved framebuffer.
+        self._main_fb_ms = self._main_fb
+        self._main_fb_dims = (w, h)
+
+    def _realloc_msaa(self, samples: int) -> None:
+        w, h = self._main_fb_dims
+        GL.glBindRenderbuffer(GL.GL_RENDERBUFFER, self._main_cb_ms)
+        GL.glRenderbufferStorageMultisample(GL.GL_RENDERBUFFER, samples, GL.GL_RGBA, w, h)
+        GL.glBindRenderbuffer(GL.GL_RENDERBUFFER, self._main_db_ms)
+        GL.glRenderbufferStorageMultisample(GL.GL_RENDERBUFFER, samples, GL.GL_DEPTH_COMPONENT24, w, h)
+
+    def _delete_main_framebuffer(self) -> None:
+        if self._main_fb is not None and self._main_fb_ms == self._main_fb:
+            GL.glDeleteFramebuffers(1, [self._main_fb])
+            GL.glDeleteRenderbuffers(2, [self._main_cb, self._main_db])
+            self._main_fb = self._main_cb = self._main_db = None
+            self._main_fb_ms = self._main_cb_ms = self._main_db_ms = None
+            self._main_fb_dims = (None, None)
+            return
+        super()._delete_main_framebuffer()
+
+    def _read_main_framebuffer(self, scene: Any, flags: int) -> bytes:
+        w, h = self._main_fb_dims
+        if self._main_fb_ms != self._main_fb:
+            GL.glBindFramebuffer(GL.GL_READ_FRAMEBUFFER, self._main_fb_ms)
+            GL.glBindFramebuffer(GL.GL_DRAW_FRAMEBUFFER, self._main_fb)
+            GL.glBlitFramebuffer(0, 0, w, h, 0, 0, w, h, GL.GL_COLOR_BUFFER_BIT, GL.GL_LINEAR)
+        GL.glBindFramebuffer(GL.GL_READ_FRAMEBUFFER, self._main_fb)
+        GL.glPixelStorei(GL.GL_PACK_ALIGNMENT, 1)
+        data = GL.glReadPixels(0, 0, w, h, GL.GL_RGB, GL.GL_UNSIGNED_BYTE)
+        return bytes(data) if not isinstance(data, bytes) else data
+
+
+class Image:
+    """One rendered frame: RGB bytes with rows bottom-up, as OpenGL reads them."""
+
+    __slots__ = ("data", "height", "width")
+
+    def __init__(self, data: bytes, width: int, height: int) -> None:
+        self.data = data
+        self.width = width
+        self.height = height
+
+    def array(self) -> npt.NDArray[np.uint8]:
+        """Top-down (h, w, 3) view-flipped copy, for PNG and video."""
+        a = np.frombuffer(self.data, dtype=np.uint8).reshape(self.height, self.width, 3)
+        return np.ascontiguousarray(a[::-1])
+
+
+class Offscreen:
+    """An offscreen GL context with a :class:`FrameRenderer`; use from one thread only."""
+
+    def __init__(self, width: int, height: int, samples: int = 0, shadow_box: ShadowBox | None = None) -> None:
+        self.backend = gl.backend()
+        self.width, self.height = int(width), int(height)
+        if self.width < 1 or self.height < 1:
+            raise ValueError(f"bad frame size {width}x{height}")
+        if self.backend == "egl":
+            from pyrender.platforms import egl
+
+            device = egl.get_device_by_index(int(os.environ.get("EGL_DEVICE_ID", "0")))
+            self._platform: Any = egl.EGLPlatform(self.width, self.height, device=device)
+        else:
+            from pyrender.platforms.osmesa import OSMesaPlatform
+
+            # Drawing goes to our framebuffer object; OSMesa's own buffer only has to exist.
+            self._platform = OSMesaPlatform(16, 16)
+        self._platform.init_context()
+        self._platform.make_current()
+        self.renderer = FrameRenderer(self.width, self.height, samples=samples, shadow_box=shadow_box)
+        self.renderer_name = _gl_string(GL.GL_RENDERER)
+
+    def resize(self, width: int, height: int) -> None:
+        self.width, self.height = int(width), int(height)
+
+    def render(self, scene: Any, shadows: bool = False) -> Image:
+        """Draw ``scene`` and read the colour buffer back."""
+        self._platform.make_current()
+        r = self.renderer
+        r.viewport_width, r.viewport_height = self.width, self.height
+        r.counts = DrawCounts()
+        flags = pyrender.RenderFlags.OFFSCREEN
+        if shadows:
+            flags |= pyrender.RenderFlags.SHADOWS_DIRECTIONAL
+        r._update_context(scene, flags)
+        for mesh in scene.meshes:
+            for prim in mesh.primitives:
+                if isinstance(prim, DynamicPrimitive):
+                    prim.upload()
+        data = r.render(scene, flags)
+        return Image(data, self.width, self.height)
+
+    def close(self) -> None:
+        if self._platform is None:
+            return
+        self._platform.make_current()
+        self.renderer.delete()
+        self._platform.delete_context()
+        self._platform = None
+
+    def __enter__(self) -> Offscreen:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def _gl_string(name: int) -> str:
+    value = GL.glGetString(name)
+    if isinstance(value, bytes):
+        return value.decode(errors="replace")
+    if value is None:
+        return ""
+    return ctypes.cast(value, ctypes.c_char_p).value.decode(errors="replace") if value else ""

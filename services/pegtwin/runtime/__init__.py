@@ -1,0 +1,1 @@
+"""Running pegtwin: brokers, service processes, the service shell."""

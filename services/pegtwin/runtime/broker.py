@@ -1,0 +1,185 @@
+"""A broker for when the user names none: mosquitto on a free port if installed, else amqtt in-process.
+
+amqtt speaks MQTT 3.1.1 only and ignores shared subscriptions, which is why the
+bus falls back to 3.1.1 and the services split games by claims, not by
+``$share`` alone.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import shutil
+import socket
+import subprocess
+import tempfile
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+MOSQUITTO_CONF = """\
+# written by pegtwin for an embedded broker
+listener {port} {host}
+allow_anonymous true
+set_tcp_nodelay true
+max_queued_messages 100000
+max_inflight_messages 200
+persistence {persistence}
+persistence_location {dir}/
+autosave_interval 5
+log_dest stderr
+log_type error
+log_type warning
+"""
+
+
+def free_port(host: str = "127.0.0.1") -> int:
+    with socket.socket() as s:
+        s.bind((host, 0))
+        port: int = s.getsockname()[1]
+        return port
+
+
+def wait_port(host: str, port: int, timeout: float) -> bool:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        with contextlib.suppress(OSError), socket.create_connection((host, port), timeout=0.2):
+            return True
+        time.sleep(0.05)
+    return False
+
+
+class MosquittoBroker:
+    """A private mosquitto with its own config and data directory (tests and the embedded default)."""
+
+    kind = "mosquitto"
+    protocol = "auto"
+
+    def __init__(self, port: int | None = None, host: str = "127.0.0.1", *, persistence: bool = True,
+                 extra_conf: str = "", workdir: str | None = None) -> None:
+        self.host = host
+        self.port = port or free_port(host)
+        self.persistence = persistence
+        self.extra_conf = extra_conf
+        self._tmp = tempfile.TemporaryDirectory(prefix="pegtwin-mosquitto-") if workdir is None else None
+        self.dir = Path(workdir or self._tmp.name)  # type: ignore[union-attr]
+        self.conf = self.dir / "mosquitto.conf"
+        self.proc: subprocess.Popen[bytes] | None = None
+
+    @property
+    def url(self) -> str:
+        return f"mqtt://{self.host}:{self.port}"
+
+    def write_config(self) -> None:
+        text = MOSQUITTO_CONF.format(port=self.port, host=self.host, dir=self.dir,
+                                     persistence="true" if self.persistence else "false")
+        self.conf.write_text(text + self.extra_conf)
+
+    def start(self, timeout: float = 10.0) -> str:
+        exe = shutil.which("mosquitto") or "/usr/sbin/mosquitto"
+        self.write_config()
+        self.proc = subprocess.Popen([exe, "-c", str(self.conf)], stdout=subprocess.DEVNULL,
+                                     stderr=open(self.dir / "mosquitto.log", "ab"))  # noqa: SIM115
+        if not wait_port(self.host, self.port, timeout):
+            self.stop()
+            log = (self.dir / "mosquitto.log").read_text(errors="replace")[-500:]
+            raise RuntimeError(f"mosquitto did not open {self.host}:{self.port}: {log}")
+        return self.url
+
+    def stop(self) -> None:
+        if self.proc is not None and self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(5)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+        self.proc = None
+
+    def restart(self, down_s: float = 0.5) -> None:
+        """Stop and start on the same port (persistent state survives when persistence is on)."""
+        self.stop()
+        time.sleep(down_s)
+        self.start()
+
+    def close(self) -> None:
+        self.stop()
+        if self._tmp is not None:
+            self._tmp.cleanup()
+
+
+class AmqttBroker:
+    """amqtt running on its own event loop in a daemon thread of this process."""
+
+    kind = "amqtt"
+    protocol = "3.1.1"
+
+    def __init__(self, port: int | None = None, host: str = "127.0.0.1") -> None:
+        self.host = host
+        self.port = port or free_port(host)
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._thread: threading.Thread | None = None
+        self._broker: Any = None
+
+    @property
+    def url(self) -> str:
+        return f"mqtt://{self.host}:{self.port}"
+
+    def start(self, timeout: float = 10.0) -> str:
+        from amqtt.broker import Broker
+
+        # amqtt logs every probe and refused v5 CONNECT as a warning; only its errors matter here.
+        logging.getLogger("amqtt").setLevel(logging.ERROR)
+        logging.getLogger("transitions").setLevel(logging.ERROR)
+
+        config = {
+            "listeners": {"default": {"type": "tcp", "bind": f"{self.host}:{self.port}", "max_connections": 1000}},
+            "plugins": {"amqtt.plugins.authentication.AnonymousAuthPlugin": {"allow_anonymous": True}},
+        }
+        ready = threading.Event()
+        errors: list[BaseException] = []
+
+        def run() -> None:
+            loop = asyncio.new_event_loop()
+            self._loop = loop
+            asyncio.set_event_loop(loop)
+            try:
+                self._broker = Broker(config, loop=loop)
+                loop.run_until_complete(self._broker.start())
+            except BaseException as exc:  # reported to the starting thread
+                errors.append(exc)
+                ready.set()
+                return
+            ready.set()
+            loop.run_forever()
+
+        self._thread = threading.Thread(target=run, name="amqtt", daemon=True)
+        self._thread.start()
+        ready.wait(timeout)
+        if errors:
+            raise RuntimeError(f"amqtt failed to start: {errors[0]}")
+        if not wait_port(self.host, self.port, timeout):
+            raise RuntimeError(f"amqtt did not open {self.host}:{self.port}")
+        return self.url
+
+    def close(self) -> None:
+        loop, broker = self._loop, self._broker
+        if loop is None or broker is None:
+            return
+        fut = asyncio.run_coroutine_threadsafe(broker.shutdown(), loop)
+        with contextlib.suppress(Exception):
+            fut.result(5)
+        loop.call_soon_threadsafe(loop.stop)
+        if self._thread is not None:
+            self._thread.join(5)
+
+    stop = close
+
+
+def embedded_broker(prefer: str = "auto") -> MosquittoBroker | AmqttBroker:
+    """The broker ``pegtwin up``/``demo`` start when no ``--broker`` is given."""
+    if prefer == "mosquitto" or (prefer == "auto" and (shutil.which("mosquitto") or Path("/usr/sbin/mosquitto").exists())):
+        return MosquittoBroker()
+    return AmqttBroker()

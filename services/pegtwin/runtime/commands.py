@@ -1,0 +1,89 @@
+"""``pegtwin up`` (every service, one process each) and ``pegtwin watch`` (print every message)."""
+
+from __future__ import annotations
+
+import argparse
+import base64
+import json
+import signal
+import sys
+import threading
+from typing import Any
+
+from ..cli import CliError
+from ..contracts import DecodeError, unpack
+from ..contracts import topics as t
+from .serve import add_bus_args, bus_from_args
+from .stack import SERVICES, Stack
+
+
+def add_commands(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    up = sub.add_parser("up", help="run all five services, each in its own process")
+    up.add_argument("--broker", default=None, help="mqtt://host:port; without it an embedded broker is started")
+    up.add_argument("--only", default=",".join(SERVICES), help="comma-separated services to run")
+    up.add_argument("--log-dir", default=None, help="write each service's log here")
+    up.set_defaults(handler=_up)
+
+    watch = sub.add_parser("watch", help="print every decoded message as a JSON line")
+    add_bus_args(watch, instance=False)
+    watch.add_argument("topic", nargs="?", default=f"{t.ROOT}/#", help="topic filter (default: everything)")
+    watch.add_argument("--count", type=int, default=0, help="exit after this many messages")
+    watch.add_argument("--full-bytes", action="store_true", help="print binary fields as base64, not their size")
+    watch.set_defaults(handler=_watch)
+
+
+def _up(args: argparse.Namespace) -> int:
+    services = [s.strip() for s in args.only.split(",") if s.strip()]
+    unknown = sorted(set(services) - set(SERVICES))
+    if unknown:
+        raise CliError(f"unknown service {unknown[0]!r} (choose from {', '.join(SERVICES)})")
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    with Stack(args.broker, services, log_dir=args.log_dir) as stack:
+        print(f"pegtwin: {len(stack.procs)} service processes on {stack.broker_url}; Ctrl-C stops them",
+              flush=True)
+        stop.wait()
+    return 0
+
+
+def jsonable(value: Any, full_bytes: bool = False) -> Any:
+    """A decoded payload as JSON: bytes become base64 (or their size), maps and lists recurse."""
+    if isinstance(value, bytes):
+        return base64.b64encode(value).decode() if full_bytes else {"bytes": len(value)}
+    if isinstance(value, dict):
+        return {str(k): jsonable(v, full_bytes) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [jsonable(v, full_bytes) for v in value]
+    return value
+
+
+def _watch(args: argparse.Namespace) -> int:
+    bus = bus_from_args("gateway", args, announce=False)
+    seen = 0
+    done = threading.Event()
+    lock = threading.Lock()
+
+    def show(topic: str, payload: bytes) -> None:
+        nonlocal seen
+        try:
+            body: Any = jsonable(unpack(payload), args.full_bytes) if payload else None
+        except DecodeError as exc:
+            body = {"undecodable": str(exc), "bytes": len(payload)}
+        with lock:
+            print(json.dumps({"topic": topic, "message": body}), flush=True)
+            seen += 1
+            if args.count and seen >= args.count:
+                done.set()
+
+    bus.subscribe_raw(args.topic, show)
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: done.set())
+    try:
+        bus.start()
+    except Exception as exc:
+        raise CliError(str(exc), code=1) from None
+    done.wait()
+    bus.close()
+    sys.stdout.flush()
+    return 0

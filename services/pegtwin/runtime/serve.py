@@ -1,0 +1,71 @@
+"""The shell every service runs in: parse bus options, attach the core, wait for a signal, close."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import signal
+import threading
+from collections.abc import Callable
+from typing import Protocol
+
+from ..bus import Bus, BusError, parse_broker_url
+from ..cli import CliError
+
+DEFAULT_BROKER = "mqtt://127.0.0.1:1883"
+
+
+class Closeable(Protocol):
+    def close(self) -> None: ...
+
+
+def add_bus_args(p: argparse.ArgumentParser, *, instance: bool = True) -> None:
+    """Options every bus client shares; credentials come from the environment, never the command line."""
+    p.add_argument("--broker", default=os.environ.get("PEGTWIN_BROKER", DEFAULT_BROKER),
+                   help="mqtt://host:port or mqtts://host:port (env PEGTWIN_BROKER; username/password from "
+                        "PEGTWIN_MQTT_USERNAME / PEGTWIN_MQTT_PASSWORD)")
+    p.add_argument("--ca", help="CA certificate file for mqtts:// (env PEGTWIN_MQTT_CA)")
+    p.add_argument("--cert", help="client certificate file for mqtts:// (env PEGTWIN_MQTT_CERT)")
+    p.add_argument("--key", help="client key file for mqtts:// (env PEGTWIN_MQTT_KEY)")
+    p.add_argument("--protocol", choices=("auto", "5", "3.1.1"), default=None,
+                   help="MQTT protocol (default auto: 5, falling back to 3.1.1)")
+    if instance:
+        p.add_argument("--instance", default=os.environ.get("PEGTWIN_INSTANCE"),
+                       help="instance name (default host-pid); a stable name keeps the MQTT session across restarts")
+    p.add_argument("--log-level", default=os.environ.get("PEGTWIN_LOG_LEVEL", "INFO"),
+                   choices=("DEBUG", "INFO", "WARNING", "ERROR"))
+
+
+def bus_from_args(service: str, args: argparse.Namespace, **kwargs: object) -> Bus:
+    try:
+        url = parse_broker_url(args.broker, ca_file=args.ca, cert_file=args.cert, key_file=args.key)
+    except ValueError as exc:
+        raise CliError(str(exc)) from None
+    instance = getattr(args, "instance", None)
+    return Bus(url, service, instance, persistent=instance is not None, protocol=args.protocol,
+               **kwargs)  # type: ignore[arg-type]
+
+
+def serve(service: str, args: argparse.Namespace, attach: Callable[[Bus], Closeable],
+          stop: threading.Event | None = None) -> int:
+    """Run one service until SIGINT/SIGTERM (or ``stop``); exit 0 on a clean stop, 1 if the broker is unreachable."""
+    logging.basicConfig(level=getattr(args, "log_level", "INFO"),
+                        format=f"%(asctime)s {service} %(levelname)s %(name)s: %(message)s")
+    bus = bus_from_args(service, args)
+    core = attach(bus)
+    stop = stop or threading.Event()
+    if threading.current_thread() is threading.main_thread():
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, lambda *_: stop.set())
+    try:
+        bus.start(timeout=float(os.environ.get("PEGTWIN_CONNECT_TIMEOUT", "10")))
+    except BusError as exc:
+        core.close()
+        raise CliError(str(exc), code=1) from None
+    logging.getLogger(f"pegtwin.{service}").info("%s %s serving on %s (MQTT %s)", service, bus.instance,
+                                                 bus.url, bus.protocol)
+    stop.wait()
+    core.close()
+    bus.close()
+    return 0

@@ -1,0 +1,317 @@
+"""A board as one 64-bit word: cell (row, col) is bit ``8 * row + col``.
+
+The 8-bit row stride turns the grid's symmetries into a handful of word operations
+(a vertical flip is a byte swap, a horizontal flip three delta swaps, a transpose
+three more), and a jump in one direction for every peg at once into two shifts.
+Which of the eight grid symmetries a layout has, and which jumps it allows, is
+derived from :class:`pegtwin.boards.Board` data, never assumed.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from dataclasses import dataclass
+from functools import cache
+
+import numba as nb
+import numpy as np
+import numpy.typing as npt
+
+from ..boards import Board, load_board
+
+U64 = np.uint64
+U64s = npt.NDArray[np.uint64]
+I64s = npt.NDArray[np.int64]
+STRIDE = 8
+MAX_MOVES = 4 * 64  # an upper bound on the jumps from one position (4 directions x 64 bits)
+
+_M1 = U64(0x5555555555555555)
+_M2 = U64(0x3333333333333333)
+_M4 = U64(0x0F0F0F0F0F0F0F0F)
+_B8 = U64(0x00FF00FF00FF00FF)
+_B16 = U64(0x0000FFFF0000FFFF)
+_T1 = U64(0x00AA00AA00AA00AA)
+_T2 = U64(0x0000CCCC0000CCCC)
+_T4 = U64(0x00000000F0F0F0F0)
+
+
+@nb.njit(cache=True, inline="always")
+def _shr(x: np.uint64, s: np.int64) -> np.uint64:
+    """Shift toward lower bits by ``s`` (toward higher bits when negative)."""
+    if s >= 0:
+        return x >> U64(s)
+    return x << U64(-s)
+
+
+@nb.njit(cache=True, inline="always")
+def _shl(x: np.uint64, s: np.int64) -> np.uint64:
+    if s >= 0:
+        return x << U64(s)
+    return x >> U64(-s)
+
+
+@nb.njit(cache=True, inline="always")
+def hflip(x: np.uint64, width: np.int64) -> np.uint64:
+    """Mirror every row (column c -> width-1-c): reverse each byte, then shift the row back into place."""
+    x = ((x >> U64(1)) & _M1) | ((x & _M1) << U64(1))
+    x = ((x >> U64(2)) & _M2) | ((x & _M2) << U64(2))
+    x = ((x >> U64(4)) & _M4) | ((x & _M4) << U64(4))
+    keep = U64((1 << width) - 1) * U64(0x0101010101010101)
+    return (x >> U64(STRIDE - width)) & keep
+
+
+@nb.njit(cache=True, inline="always")
+def vflip(x: np.uint64, height: np.int64) -> np.uint64:
+    """Mirror the rows (row r -> height-1-r): a byte swap, shifted back down."""
+    x = ((x >> U64(8)) & _B8) | ((x & _B8) << U64(8))
+    x = ((x >> U64(16)) & _B16) | ((x & _B16) << U64(16))
+    x = (x >> U64(32)) | (x << U64(32))
+    return x >> U64(STRIDE * (STRIDE - height))
+
+
+@nb.njit(cache=True, inline="always")
+def transpose(x: np.uint64) -> np.uint64:
+    """Swap rows and columns of the 8x8 bit matrix (Hacker's Delight, three delta swaps)."""
+    t = (x ^ (x >> U64(7))) & _T1
+    x = x ^ t ^ (t << U64(7))
+    t = (x ^ (x >> U64(14))) & _T2
+    x = x ^ t ^ (t << U64(14))
+    t = (x ^ (x >> U64(28))) & _T4
+    x = x ^ t ^ (t << U64(28))
+    return x
+
+
+@nb.njit(cache=True, inline="always")
+def image(x: np.uint64, k: np.int64, width: np.int64, height: np.int64) -> np.uint64:
+    """Symmetry ``k`` (0..7) of the grid: transpose if bit 2, then mirror rows if bit 0, columns if bit 1."""
+    if k & 4:
+        x = transpose(x)
+    if k & 1:
+        x = hflip(x, width)
+    if k & 2:
+        x = vflip(x, height)
+    return x
+
+
+@nb.njit(cache=True, inline="always")
+def canonical(x: np.uint64, group: np.int64, width: np.int64, height: np.int64) -> np.uint64:
+    """The least image of ``x`` under the symmetries whose bit is set in ``group`` (bit k: symmetry k)."""
+    best = x
+    h = hflip(x, width)
+    v = vflip(x, height)
+    hv = vflip(h, height)
+    if group & 2 and h < best:
+        best = h
+    if group & 4 and v < best:
+        best = v
+    if group & 8 and hv < best:
+        best = hv
+    if group & 0xF0:
+        t = transpose(x)
+        th = hflip(t, width)
+        tv = vflip(t, height)
+        thv = vflip(th, height)
+        if group & 16 and t < best:
+            best = t
+        if group & 32 and th < best:
+            best = th
+        if group & 64 and tv < best:
+            best = tv
+        if group & 128 and thv < best:
+            best = thv
+    return best
+
+
+@nb.njit(cache=True, inline="always")
+def orbit_size(x: np.uint64, group: np.int64, width: np.int64, height: np.int64) -> np.int64:
+    """How many distinct positions the symmetries map ``x`` to."""
+    imgs = np.empty(8, np.uint64)
+    n = 0
+    for k in range(8):
+        if group & (1 << k):
+            y = image(x, k, width, height)
+            seen = False
+            for j in range(n):
+                if imgs[j] == y:
+                    seen = True
+                    break
+            if not seen:
+                imgs[n] = y
+                n += 1
+    return n
+
+
+@nb.njit(cache=True, inline="always")
+def popcount(x: np.uint64) -> np.int64:
+    x = x - ((x >> U64(1)) & _M1)
+    x = (x & _M2) + ((x >> U64(2)) & _M2)
+    x = (x + (x >> U64(4))) & _M4
+    return np.int64((x * U64(0x0101010101010101)) >> U64(56))
+
+
+@nb.njit(cache=True, inline="always")
+def children(x: np.uint64, holes: np.uint64, shifts: I64s, out: U64s) -> np.int64:
+    """Write every position one jump from ``x`` into ``out``; returns how many (0: a dead end).
+
+    For a direction of bit offset s, the pegs that can jump are those with a peg at +s and
+    an empty hole at +2s: ``x & (x >> s) & (empty >> 2s)``, all at once.  The padding column
+    (and rows beyond the board) hold no peg, so no jump wraps around an edge.
+    """
+    empty = holes & ~x
+    n = 0
+    for d in range(shifts.shape[0]):
+        s = shifts[d]
+        movers = x & _shr(x, s) & _shr(empty, 2 * s)
+        while movers:
+            b = movers & (~movers + U64(1))
+            movers ^= b
+            out[n] = x ^ b ^ _shl(b, s) ^ _shl(b, 2 * s)
+            n += 1
+    return n
+
+
+@nb.njit(cache=True, inline="always")
+def has_move(x: np.uint64, holes: np.uint64, shifts: I64s) -> bool:
+    empty = holes & ~x
+    for d in range(shifts.shape[0]):
+        s = shifts[d]
+        if x & _shr(x, s) & _shr(empty, 2 * s):
+            return True
+    return False
+
+
+@nb.njit(cache=True)
+def canonical_many(xs: U64s, group: np.int64, width: np.int64, height: np.int64) -> U64s:
+    out = np.empty_like(xs)
+    for i in range(xs.shape[0]):
+        out[i] = canonical(xs[i], group, width, height)
+    return out
+
+
+@nb.njit(cache=True)
+def image_many(xs: U64s, k: np.int64, width: np.int64, height: np.int64) -> U64s:
+    out = np.empty_like(xs)
+    for i in range(xs.shape[0]):
+        out[i] = image(xs[i], k, width, height)
+    return out
+
+
+@nb.njit(cache=True)
+def children_of(x: np.uint64, holes: np.uint64, shifts: I64s) -> U64s:
+    out = np.empty(MAX_MOVES, np.uint64)
+    n = children(x, holes, shifts, out)
+    return out[:n].copy()
+
+
+def _grid_map(k: int, rows: int, cols: int) -> tuple[int, int] | None:
+    """The grid shape symmetry ``k`` lands in, or None when it does not map the grid onto itself."""
+    if k & 4 and rows != cols:
+        return None
+    return rows, cols
+
+
+def _apply_rc(k: int, r: int, c: int, rows: int, cols: int) -> tuple[int, int]:
+    """Symmetry ``k`` on grid coordinates, in the same order as :func:`image`."""
+    if k & 4:
+        r, c = c, r
+    if k & 1:
+        c = cols - 1 - c
+    if k & 2:
+        r = rows - 1 - r
+    return r, c
+
+
+@dataclass(frozen=True)
+class Geometry:
+    """What the word-level kernels need to know about a board, derived from its data."""
+
+    board: Board
+    holes: int  # bit mask of the playable cells
+    start: int  # bit mask of the standard start
+    shifts: tuple[int, ...]  # bit offset of each jump direction
+    group: int  # bit k set: symmetry k maps the board (holes and jumps) onto itself
+    cell_bit: tuple[int, ...]  # cell index -> bit index, for every grid cell
+
+    @property
+    def width(self) -> int:
+        return self.board.cols
+
+    @property
+    def height(self) -> int:
+        return self.board.rows
+
+    @property
+    def shifts_array(self) -> I64s:
+        return np.array(self.shifts, dtype=np.int64)
+
+    @property
+    def symmetries(self) -> tuple[int, ...]:
+        return tuple(k for k in range(8) if self.group >> k & 1)
+
+    def permutation(self, k: int) -> dict[int, int]:
+        """Symmetry ``k`` as a map of cells, computed on coordinates (a second route, for checks)."""
+        b = self.board
+        out = {}
+        for cell in b.cells:
+            r, c = _apply_rc(k, *b.rc(cell), b.rows, b.cols)
+            out[cell] = r * b.cols + c
+        return out
+
+    # --------------------------------------------------------- conversions
+    def mask(self, cells: Iterable[int]) -> int:
+        m = 0
+        for cell in cells:
+            m |= 1 << self.cell_bit[cell]
+        return m
+
+    def cells(self, mask: int) -> list[int]:
+        """Occupied cells of a mask, ascending."""
+        return [cell for cell in self.board.cells if mask >> self.cell_bit[cell] & 1]
+
+    def bit(self, cell: int) -> int:
+        return 1 << self.cell_bit[cell]
+
+    def canonical(self, mask: int) -> int:
+        return int(canonical(U64(mask), self.group, self.width, self.height))
+
+    def children(self, mask: int) -> list[int]:
+        return [int(c) for c in children_of(U64(mask), U64(self.holes), self.shifts_array)]
+
+    def move_of(self, parent: int, child: int) -> tuple[int, int, int]:
+        """The jump (from, over, to) that turns ``parent`` into ``child``."""
+        gone, came = parent & ~child, child & ~parent
+        for f, o, t in self.board.jumps():
+            if gone == self.bit(f) | self.bit(o) and came == self.bit(t):
+                return f, o, t
+        raise ValueError("the two positions are not one jump apart")
+
+
+def geometry_of(board: Board) -> Geometry:
+    """Bit layout, jump offsets and symmetry group of a board; refuses layouts the word cannot hold."""
+    if board.rows > STRIDE or board.cols > STRIDE - 1:
+        raise ValueError(f"board {board.name!r} is {board.rows}x{board.cols}; the bitboard holds at most 8x7")
+    cell_bit = tuple((c // board.cols) * STRIDE + c % board.cols for c in range(board.rows * board.cols))
+    holes = sum(1 << cell_bit[c] for c in board.cells)
+    start = sum(1 << cell_bit[c] for c in board.start)
+    shifts = tuple(dr * STRIDE + dc for dr, dc in board.directions)
+    cells = board.cell_set
+    jumps = set(board.jumps())
+    group = 0
+    for k in range(8):
+        if _grid_map(k, board.rows, board.cols) is None:
+            continue
+        perm = {}
+        for cell in board.cells:
+            r, c = _apply_rc(k, *board.rc(cell), board.rows, board.cols)
+            perm[cell] = r * board.cols + c
+        if set(perm.values()) != cells:
+            continue
+        if {(perm[f], perm[o], perm[t]) for f, o, t in jumps} != jumps:
+            continue
+        group |= 1 << k
+    return Geometry(board, holes, start, shifts, group, cell_bit)
+
+
+@cache
+def load_geometry(name: str = "english") -> Geometry:
+    return geometry_of(load_board(name))

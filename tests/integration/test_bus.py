@@ -1,0 +1,227 @@
+"""The bus against real brokers: every message type round-trips, bad input is dead-lettered, instances split work."""
+
+from __future__ import annotations
+
+import socket
+import threading
+import time
+import uuid
+from typing import Any
+
+import paho.mqtt.client as mqtt
+import pytest
+from paho.mqtt.enums import CallbackAPIVersion, MQTTProtocolVersion
+
+from pegtwin.bus import Bus, Ownership, rendezvous
+from pegtwin.contracts import DeadLetter, GameRequest, Move, ServiceStatus, encode
+from pegtwin.contracts import topics as t
+from pegtwin.contracts.examples import examples
+from pegtwin.runtime.broker import MosquittoBroker
+
+from .busutil import Collector
+
+pytestmark = pytest.mark.integration
+
+
+def topic_for(type_name: str, gid: str) -> str:
+    channel = next(c for c in t.CHANNELS if c.message == type_name)
+    return channel.address.format(game_id=gid, service="solver", instance=f"i-{gid}")
+
+
+@pytest.mark.parametrize("which", ["mosquitto", "amqtt"])
+def test_every_type_round_trips(which: str, broker_url: str, amqtt_url: str) -> None:
+    url = broker_url if which == "mosquitto" else amqtt_url
+    gid = f"rt-{uuid.uuid4().hex[:8]}"
+    samples = examples()
+    sink = Collector(url, f"{t.ROOT}/#")
+    pub = Bus(url, "solver", f"pub-{gid}", announce=False)
+    pub.start()
+    assert pub.protocol == ("5" if which == "mosquitto" else "3.1.1")
+    for name, msg in samples.items():
+        pub.publish(topic_for(name, gid), msg, qos=1, retain=False)
+    want = {topic_for(n, gid) for n in samples}
+    assert sink.wait_for(lambda items: want <= {tp for tp, _ in items}, 10)
+    got = {tp: m for tp, m in sink.items if tp in want}
+    for name, msg in samples.items():
+        assert got[topic_for(name, gid)] == msg
+    pub.close()
+    sink.close()
+
+
+def test_malformed_input_is_dead_lettered_and_service_keeps_serving(broker_url: str, game_id: str) -> None:
+    letters = Collector(broker_url, t.dead_letter("planner"))
+    got: list[Move] = []
+    svc = Bus(broker_url, "planner", f"p-{game_id}")
+    svc.subscribe(t.game(game_id, "moves"), lambda tp, m: got.append(m), Move)
+
+    def boom(tp: str, m: GameRequest) -> None:
+        raise RuntimeError("core refused it")
+
+    svc.subscribe(t.REQUESTS_GAME + f"/{game_id}", boom, GameRequest)  # a private topic for the handler error
+    svc.start()
+    pub = Bus(broker_url, "solver", f"s-{game_id}", announce=False)
+    pub.start()
+    bad = [b"\xc1garbage", encode(GameRequest(score=1)), b"\x81\xa4type\xacpegtwin.move"]
+    for i in range(1, 4):
+        pub.publish_raw(t.game(game_id, "moves"), bad[i - 1], qos=1)
+        pub.publish(t.game(game_id, "moves"),
+                    Move(game_id=game_id, seq=i, from_cell=26, to_cell=24, over_cell=25, pegs_left=32 - i))
+    pub.publish(t.REQUESTS_GAME + f"/{game_id}", GameRequest(score=1))
+    assert letters.wait_for(lambda items: len(items) >= 4, 10)
+    reasons = [m.reason for m in letters.of(DeadLetter)]
+    assert any("not msgpack" in r for r in reasons)
+    assert any("not accepted here" in r for r in reasons)
+    assert any("unsupported version" in r for r in reasons)
+    assert any("handler error: RuntimeError: core refused it" in r for r in reasons)
+    assert all(m.service == "planner" for m in letters.of(DeadLetter))
+    assert {m.payload for m in letters.of(DeadLetter)} >= set(bad)
+    deadline = time.monotonic() + 5
+    while len(got) < 3 and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert [m.seq for m in got] == [1, 2, 3]
+    for b in (svc, pub, letters):
+        b.close()
+
+
+def test_v5_content_type_and_user_property(broker_url: str, game_id: str) -> None:
+    seen: list[mqtt.MQTTMessage] = []
+    host, port = broker_url.removeprefix("mqtt://").split(":")
+    raw = mqtt.Client(callback_api_version=CallbackAPIVersion.VERSION2, protocol=MQTTProtocolVersion.MQTTv5)
+    raw.on_message = lambda c, u, m: seen.append(m)
+    raw.connect(host, int(port))
+    raw.subscribe(t.game(game_id, "moves"), qos=1)
+    raw.loop_start()
+    time.sleep(0.3)
+    pub = Bus(broker_url, "solver", f"s-{game_id}", announce=False)
+    pub.start()
+    pub.publish(t.game(game_id, "moves"), Move(game_id=game_id, seq=1, from_cell=26, to_cell=24, over_cell=25,
+                                               pegs_left=31))
+    deadline = time.monotonic() + 5
+    while not seen and time.monotonic() < deadline:
+        time.sleep(0.05)
+    raw.loop_stop()
+    raw.disconnect()
+    pub.close()
+    props = seen[0].properties
+    assert props.ContentType == "application/vnd.pegtwin.move.v1+msgpack"  # type: ignore[union-attr]
+    assert ("type", "pegtwin.move") in props.UserProperty  # type: ignore[union-attr]
+
+
+def test_birth_and_last_will(broker_url: str) -> None:
+    inst = f"w-{uuid.uuid4().hex[:8]}"
+    watcher = Collector(broker_url, t.service_status("animator", inst))
+    victim = Bus(broker_url, "animator", inst)
+    victim.start()
+    assert watcher.wait_for(lambda items: any(m.state == "online" for _, m in items), 5)
+    # Kill the socket without DISCONNECT: the broker must publish the will.
+    victim._client._sock.shutdown(socket.SHUT_RDWR)  # type: ignore[union-attr]
+    victim._client.loop_stop()  # type: ignore[union-attr]
+    assert watcher.wait_for(lambda items: isinstance(items[-1][1], ServiceStatus)
+                            and items[-1][1].state == "offline", 10)
+    watcher.close()
+
+
+def test_tcp_nodelay_is_set(broker_url: str) -> None:
+    bus = Bus(broker_url, "gateway", announce=False)
+    bus.start()
+    sock = bus._client.socket()  # type: ignore[union-attr]
+    assert sock.getsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY) == 1
+    bus.close()
+
+
+def test_shared_subscription_splits_requests(broker_url: str) -> None:
+    topic = f"{t.REQUESTS_GAME}"
+    counts: dict[str, list[str]] = {"a": [], "b": []}
+    lock = threading.Lock()
+    group = uuid.uuid4().hex[:6]
+    buses = []
+    for name in counts:
+        # A per-test group name keeps other tests' solvers out of this split.
+        bus = Bus(broker_url, "solver", f"{group}-{name}", share_group=f"solver{group}")
+
+        def h(tp: str, m: GameRequest, n: str = name) -> None:
+            with lock:
+                counts[n].append(m.game_id or "")
+
+        bus.subscribe(topic, h, GameRequest, shared=True)
+        bus.start()
+        buses.append(bus)
+    pub = Bus(broker_url, "gateway", announce=False)
+    pub.start()
+    ids = [f"{group}-{i}" for i in range(40)]
+    for gid in ids:
+        pub.publish(topic, GameRequest(game_id=gid, score=1))
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline:
+        with lock:
+            if sum(1 for v in counts.values() for g in v if g.startswith(group)) >= len(ids):
+                break
+        time.sleep(0.05)
+    mine = {n: [g for g in v if g.startswith(group)] for n, v in counts.items()}
+    assert sorted(mine["a"] + mine["b"]) == sorted(ids)  # complete and disjoint
+    assert mine["a"] and mine["b"]  # both instances got work
+    for b in [*buses, pub]:
+        b.close()
+
+
+def test_ownership_splits_games_and_fails_over(broker_url: str) -> None:
+    svc = "renderer"
+    group = uuid.uuid4().hex[:6]
+    buses: dict[str, Bus] = {}
+    owners: dict[str, Ownership] = {}
+    for name in ("x", "y", "z"):
+        inst = f"{group}-{name}"
+        bus = Bus(broker_url, svc, inst)
+        owners[inst] = Ownership(bus)
+        bus.start()
+        buses[inst] = bus
+    deadline = time.monotonic() + 5
+    while time.monotonic() < deadline and not all(set(buses) <= o.live for o in owners.values()):
+        time.sleep(0.05)
+    games = [f"{group}-g{i}" for i in range(30)]
+    claimed: dict[str, list[str]] = {g: [i for i, o in owners.items() if o.owns(g)] for g in games}
+    assert all(len(v) == 1 for v in claimed.values())
+    assert len({v[0] for v in claimed.values()}) == 3
+    for g, (owner,) in claimed.items():
+        assert owner == rendezvous(g, frozenset(buses))
+    # A newcomer leaves claimed games where they are.
+    late = Bus(broker_url, svc, f"{group}-w")
+    late_own = Ownership(late)
+    late.start()
+    time.sleep(0.5)
+    assert not any(late_own.owns(g) for g in games)
+    # The owner of the first game dies: a survivor takes it over.
+    victim = claimed[games[0]][0]
+    buses[victim].close()
+    time.sleep(0.5)
+    survivors = {i: o for i, o in owners.items() if i != victim} | {f"{group}-w": late_own}
+    takers = [i for i, o in survivors.items() if o.owns(games[0])]
+    assert len(takers) == 1
+    for i, b in buses.items():
+        if i != victim:
+            b.close()
+    late.close()
+
+
+def test_reconnects_and_resubscribes_after_broker_restart(fresh_mosquitto: MosquittoBroker, game_id: str) -> None:
+    got: list[Any] = []
+    sub = Bus(fresh_mosquitto.url, "planner", f"r-{game_id}")
+    sub.subscribe(t.game(game_id, "moves"), lambda tp, m: got.append(m.seq), Move)
+    sub.start()
+    pub = Bus(fresh_mosquitto.url, "solver", f"rp-{game_id}", announce=False)
+    pub.start()
+    fresh_mosquitto.restart()
+    assert sub.wait_connected(15) or (time.sleep(0.5) or sub.wait_connected(10))
+    deadline = time.monotonic() + 15
+    while not (sub.connected and pub.connected) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    time.sleep(0.3)
+    pub.publish(t.game(game_id, "moves"), Move(game_id=game_id, seq=7, from_cell=26, to_cell=24, over_cell=25,
+                                               pegs_left=25))
+    deadline = time.monotonic() + 10
+    while not got and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert got == [7]
+    assert sub.stats.connects >= 2
+    sub.close()
+    pub.close()

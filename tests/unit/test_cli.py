@@ -1,0 +1,41 @@
+"""The command line: subcommands listed, bad arguments answered in one line with a non-zero exit."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+
+from pegtwin.cli import main
+
+
+def run(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "pegtwin", *args], capture_output=True, text=True, timeout=60)
+
+
+def test_help_lists_the_core_subcommands() -> None:
+    out = run("--help").stdout
+    for name in ("up", "watch", "schemas"):
+        assert name in out
+
+
+@pytest.mark.parametrize("args", [["bogus"], ["watch", "--broker", "http://nowhere"], ["up", "--only", "nope"]])
+def test_bad_arguments_print_one_line_and_fail(args: list[str]) -> None:
+    res = run(*args)
+    assert res.returncode != 0
+    lines = [ln for ln in res.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1, res.stderr
+    assert "error" in lines[0] or "must" in lines[0] or "unknown" in lines[0]
+
+
+def test_watch_on_unreachable_broker_exits_1(capsys: pytest.CaptureFixture[str]) -> None:
+    import os
+
+    os.environ["PEGTWIN_CONNECT_TIMEOUT"] = "2"
+    try:
+        code = main(["watch", "--broker", "mqtt://127.0.0.1:1", "--protocol", "5"])
+    finally:
+        os.environ.pop("PEGTWIN_CONNECT_TIMEOUT")
+    assert code == 1
+    assert "cannot" in capsys.readouterr().err
