@@ -33,7 +33,8 @@ def quat_rotate(q: F64, v: F64) -> F64:
     qv = q[..., :3]
     w = q[..., 3:4]
     t = 2.0 * np.cross(qv, v)
-    return v + w * t + np.cross(qv, t)
+    out: F64 = v + w * t + np.cross(qv, t)
+    return out
 
 
 def quat_from_axis_angle(axis: npt.ArrayLike, angle: npt.ArrayLike) -> F64:
@@ -56,7 +57,8 @@ def quat_slerp(a: F64, b: F64, t: float) -> F64:
     wa = np.where(close, 1.0 - t, np.sin((1.0 - t) * theta) / safe)
     wb = np.where(close, t, np.sin(t * theta) / safe)
     out = wa * a + wb * b
-    return out / np.linalg.norm(out, axis=-1, keepdims=True)
+    unit: F64 = out / np.linalg.norm(out, axis=-1, keepdims=True)
+    return unit
 
 
 def quat_to_matrix(q: F64) -> F64:

@@ -68,7 +68,7 @@ class RecordingWriter:
 
     def close(self) -> None:
         if not self._fh.closed:
-            self._writer.finish()
+            self._writer.finish()  # type: ignore[no-untyped-call]
             self._fh.close()
 
     def __enter__(self) -> RecordingWriter:

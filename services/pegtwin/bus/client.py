@@ -10,6 +10,7 @@ decode, and every one a handler rejects, to the service's dead-letter topic.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
 import queue
@@ -20,7 +21,7 @@ import time
 import uuid
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, cast
 
 import paho.mqtt.client as mqtt
 from paho.mqtt.enums import CallbackAPIVersion, MQTTProtocolVersion
@@ -243,7 +244,7 @@ class Bus:
 
     def _connect(self, client: mqtt.Client, proto: MQTTProtocolVersion) -> None:
         if proto == MQTTProtocolVersion.MQTTv5:
-            props = Properties(PacketTypes.CONNECT)
+            props = Properties(PacketTypes.CONNECT)  # type: ignore[no-untyped-call]
             props.SessionExpiryInterval = SESSION_EXPIRY_S if self.persistent else 0
             client.connect(self.url.host, self.url.port, keepalive=self.keepalive,
                            clean_start=not self.persistent, properties=props)
@@ -258,10 +259,8 @@ class Bus:
             if self._announce and self._connected.is_set():
                 info = self._publish_bytes(self._status_topic, _encode(self._status("offline")), 1, True,
                                            self._status("offline"))
-                try:
+                with contextlib.suppress(RuntimeError, ValueError):
                     info.wait_for_publish(timeout)
-                except (RuntimeError, ValueError):
-                    pass
             client.disconnect()
             client.loop_stop()
         self._queue.put(None)
@@ -333,7 +332,7 @@ class Bus:
             return None
         cached = self._props_cache.get(message.TYPE)
         if cached is None:
-            cached = Properties(PacketTypes.PUBLISH)
+            cached = Properties(PacketTypes.PUBLISH)  # type: ignore[no-untyped-call]
             cached.ContentType = message.content_type()
             cached.UserProperty = [("type", message.TYPE)]
             self._props_cache[message.TYPE] = cached
@@ -391,7 +390,7 @@ class Bus:
     def _deliver(self, sub: _Subscription, topic: str, payload: bytes) -> None:
         if sub.raw:
             try:
-                sub.handler(topic, payload)
+                cast(RawHandler, sub.handler)(topic, payload)
             except Exception as exc:
                 log.exception("raw handler for %s failed", topic)
                 self.reject(topic, payload, f"handler error: {type(exc).__name__}: {exc}")
@@ -404,14 +403,12 @@ class Bus:
             self.reject(topic, payload, str(exc))
             return
         try:
-            sub.handler(topic, message)
+            cast(Handler, sub.handler)(topic, message)
         except Exception as exc:
             log.exception("handler for %s failed", topic)
             self.reject(topic, payload, f"handler error: {type(exc).__name__}: {exc}")
 
 
 def _set_nodelay(client: mqtt.Client, userdata: Any, sock: Any) -> None:
-    try:
+    with contextlib.suppress(OSError, AttributeError):  # TLS-wrapped or non-TCP sockets: nothing to tune
         sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-    except (OSError, AttributeError):
-        pass  # TLS-wrapped or non-TCP sockets: nothing to tune

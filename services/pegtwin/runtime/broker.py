@@ -180,6 +180,7 @@ class AmqttBroker:
 
 def embedded_broker(prefer: str = "auto") -> MosquittoBroker | AmqttBroker:
     """The broker ``pegtwin up``/``demo`` start when no ``--broker`` is given."""
-    if prefer == "mosquitto" or (prefer == "auto" and (shutil.which("mosquitto") or Path("/usr/sbin/mosquitto").exists())):
+    installed = shutil.which("mosquitto") or Path("/usr/sbin/mosquitto").exists()
+    if prefer == "mosquitto" or (prefer == "auto" and installed):
         return MosquittoBroker()
     return AmqttBroker()
