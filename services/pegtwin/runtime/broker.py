@@ -10,6 +10,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import os
 import shutil
 import socket
 import subprocess
@@ -58,11 +59,12 @@ class MosquittoBroker:
     protocol = "auto"
 
     def __init__(self, port: int | None = None, host: str = "127.0.0.1", *, persistence: bool = True,
-                 extra_conf: str = "", workdir: str | None = None) -> None:
+                 extra_conf: str = "", workdir: str | None = None, config: str | None = None) -> None:
         self.host = host
         self.port = port or free_port(host)
         self.persistence = persistence
         self.extra_conf = extra_conf
+        self.config = config  # a whole config of the caller's (listeners included) instead of the template
         self._tmp = tempfile.TemporaryDirectory(prefix="pegtwin-mosquitto-") if workdir is None else None
         self.dir = Path(workdir or self._tmp.name)  # type: ignore[union-attr]
         self.conf = self.dir / "mosquitto.conf"
@@ -73,9 +75,14 @@ class MosquittoBroker:
         return f"mqtt://{self.host}:{self.port}"
 
     def write_config(self) -> None:
+        # As root, mosquitto drops to the 'mosquitto' user, which cannot read a private temp dir.
+        as_root = "user root\n" if os.geteuid() == 0 else ""
+        if self.config is not None:
+            self.conf.write_text(self.config + ("\n" + as_root if "\nuser " not in self.config else ""))
+            return
         text = MOSQUITTO_CONF.format(port=self.port, host=self.host, dir=self.dir,
                                      persistence="true" if self.persistence else "false")
-        self.conf.write_text(text + self.extra_conf)
+        self.conf.write_text(text + as_root + self.extra_conf)
 
     def start(self, timeout: float = 10.0) -> str:
         exe = shutil.which("mosquitto") or "/usr/sbin/mosquitto"

@@ -1,0 +1,164 @@
+"""deploy/mosquitto/secure.conf and its ACL, run for real: who may publish what, and TLS with a test CA."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import time
+import uuid
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from pegtwin.bus import Bus, BusError, parse_broker_url
+from pegtwin.contracts import GameRequest, Move
+from pegtwin.contracts import topics as t
+from pegtwin.runtime.broker import MosquittoBroker, free_port
+
+from .busutil import Collector
+
+pytestmark = pytest.mark.integration
+DEPLOY = Path(__file__).resolve().parents[2] / "deploy" / "mosquitto"
+SERVICES = ("solver", "planner", "animator", "renderer", "gateway")
+
+
+class Secured:
+    def __init__(self, root: Path) -> None:
+        self.root = root
+        self.port = free_port()
+        self.tls_port = free_port()
+        self.passwords = {s: f"pw-{s}-{uuid.uuid4().hex[:6]}" for s in SERVICES}
+
+    def url(self, user: str | None = None, *, tls: bool = False) -> str:
+        return f"mqtts://127.0.0.1:{self.tls_port}" if tls else f"mqtt://127.0.0.1:{self.port}"
+
+    def bus(self, service: str, user: str | None, *, tls: bool = False, announce: bool = False) -> Bus:
+        url = parse_broker_url(self.url(tls=tls), username=user, password=self.passwords.get(user or "", None),
+                               ca_file=str(self.root / "certs" / "ca.crt") if tls else None)
+        return Bus(url, service, f"{service}-{uuid.uuid4().hex[:6]}", announce=announce, protocol="5")
+
+
+@pytest.fixture(scope="module")
+def secured(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Secured]:
+    root = tmp_path_factory.mktemp("secure-mosquitto")
+    sec = Secured(root)
+    subprocess.run(["bash", str(DEPLOY / "make-certs.sh"), str(root / "certs"), "localhost"], check=True,
+                   capture_output=True)
+    passwd = root / "passwd"
+    passwd.touch()
+    for user, pw in sec.passwords.items():
+        subprocess.run([shutil.which("mosquitto_passwd") or "mosquitto_passwd", "-b", str(passwd), user, pw],
+                       check=True, capture_output=True)
+    shutil.copy(DEPLOY / "acl", root / "acl")
+    (root / "data").mkdir()
+    conf = (DEPLOY / "secure.conf").read_text()
+    conf = conf.replace("/mosquitto/config/", f"{root}/").replace("/mosquitto/data/", f"{root}/data/")
+    conf = conf.replace("listener 1883", f"listener {sec.port} 127.0.0.1")
+    conf = conf.replace("listener 8883", f"listener {sec.tls_port} 127.0.0.1")
+    broker = MosquittoBroker(sec.port, workdir=str(root), config=conf)
+    broker.start()
+    yield sec
+    broker.stop()
+
+
+def arrives(sink: Collector, n: int = 1, timeout: float = 1.5) -> bool:
+    return sink.wait_for(lambda items: len(items) >= n, timeout)
+
+
+def test_anonymous_can_read_but_not_publish_requests(secured: Secured) -> None:
+    gid = uuid.uuid4().hex[:8]
+    solver = secured.bus("solver", "solver")
+    got: list[GameRequest] = []
+    solver.subscribe(t.REQUESTS_GAME, lambda tp, m: got.append(m), GameRequest)
+    solver.start()
+    anon = secured.bus("gateway", None)
+    anon.start()
+    anon.publish(t.REQUESTS_GAME, GameRequest(game_id=f"anon-{gid}", score=1))
+    gateway = secured.bus("gateway", "gateway")
+    gateway.start()
+    gateway.publish(t.REQUESTS_GAME, GameRequest(game_id=f"gw-{gid}", score=1))
+    deadline = time.monotonic() + 3
+    while not any(m.game_id == f"gw-{gid}" for m in got) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    time.sleep(0.3)
+    ids = {m.game_id for m in got}
+    assert f"gw-{gid}" in ids
+    assert f"anon-{gid}" not in ids
+    # ...and an anonymous dashboard still reads the public game channels.
+    reader = secured.bus("gateway", None)
+    seen: list[Move] = []
+    reader.subscribe(t.game(f"gw-{gid}", "moves"), lambda tp, m: seen.append(m), Move)
+    reader.start()
+    solver.publish(t.game(f"gw-{gid}", "moves"), Move(game_id=f"gw-{gid}", seq=1, from_cell=26, to_cell=24,
+                                                      over_cell=25, pegs_left=31))
+    deadline = time.monotonic() + 3
+    while not seen and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert [m.seq for m in seen] == [1]
+    for b in (solver, anon, gateway, reader):
+        b.close()
+
+
+def test_a_service_cannot_publish_another_services_channel(secured: Secured) -> None:
+    gid = f"acl-{uuid.uuid4().hex[:8]}"
+    watcher = secured.bus("gateway", "gateway")
+    seen: list[Move] = []
+    watcher.subscribe(t.game(gid, "moves"), lambda tp, m: seen.append(m), Move)
+    watcher.start()
+    planner = secured.bus("planner", "planner")
+    planner.start()
+    solver = secured.bus("solver", "solver")
+    solver.start()
+    move = Move(game_id=gid, seq=1, from_cell=26, to_cell=24, over_cell=25, pegs_left=31)
+    planner.publish(t.game(gid, "moves"), move)  # denied: moves belong to the solver
+    solver.publish(t.game(gid, "moves"), move.model_copy(update={"seq": 2}))
+    deadline = time.monotonic() + 3
+    while not seen and time.monotonic() < deadline:
+        time.sleep(0.05)
+    time.sleep(0.3)
+    assert [m.seq for m in seen] == [2]
+    for b in (watcher, planner, solver):
+        b.close()
+
+
+def test_services_announce_presence_under_their_own_user(secured: Secured) -> None:
+    inst = uuid.uuid4().hex[:6]
+    watch = Collector(secured.url(), t.service_status("renderer", "+"))
+    bus = Bus(parse_broker_url(secured.url(), username="renderer", password=secured.passwords["renderer"]),
+              "renderer", f"r-{inst}", protocol="5")
+    bus.start()
+    assert watch.wait_for(lambda items: any(m.instance == f"r-{inst}" and m.state == "online" for _, m in items), 3)
+    bus.close()
+    watch.close()
+
+
+def test_wrong_password_is_refused(secured: Secured) -> None:
+    url = parse_broker_url(secured.url(), username="solver", password="wrong")
+    bus = Bus(url, "solver", "bad", protocol="5")
+    with pytest.raises(BusError, match="(?i)not authori[sz]ed|bad user"):
+        bus.start(timeout=3)
+
+
+def test_tls_with_test_ca(secured: Secured) -> None:
+    gid = f"tls-{uuid.uuid4().hex[:8]}"
+    sub = secured.bus("gateway", "gateway", tls=True)
+    got: list[Move] = []
+    sub.subscribe(t.game(gid, "moves"), lambda tp, m: got.append(m), Move)
+    sub.start()
+    pub = secured.bus("solver", "solver", tls=True)
+    pub.start()
+    pub.publish(t.game(gid, "moves"), Move(game_id=gid, seq=3, from_cell=26, to_cell=24, over_cell=25, pegs_left=29))
+    deadline = time.monotonic() + 3
+    while not got and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert [m.seq for m in got] == [3]
+    sub.close()
+    pub.close()
+
+
+def test_tls_without_the_ca_is_refused(secured: Secured) -> None:
+    url = parse_broker_url(secured.url(tls=True))
+    bus = Bus(url, "gateway", "no-ca", announce=False, protocol="5")
+    with pytest.raises(BusError, match="(?i)certificate|ssl"):
+        bus.start(timeout=3)

@@ -1,0 +1,67 @@
+"""deploy/mosquitto/acl against the channel table: every publisher may write its channels, nobody else may."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+from pegtwin.contracts import topics as t
+
+ACL = Path(__file__).resolve().parents[2] / "deploy" / "mosquitto" / "acl"
+SERVICES = ("solver", "planner", "animator", "renderer", "gateway")
+
+
+def parse_acl() -> dict[str | None, list[tuple[str, str]]]:
+    rules: dict[str | None, list[tuple[str, str]]] = {None: []}
+    user: str | None = None
+    for line in ACL.read_text().splitlines():
+        line = line.strip()
+        if not line or line.startswith("#"):
+            continue
+        words = line.split()
+        if words[0] == "user":
+            user = words[1]
+            rules.setdefault(user, [])
+        elif words[0] == "topic":
+            access, topic = (words[1], words[2]) if len(words) == 3 else ("readwrite", words[1])
+            rules.setdefault(user, []).append((access, topic))
+        elif words[0] == "pattern":
+            for svc in SERVICES:
+                rules.setdefault(svc, []).append((words[1], words[2].replace("%u", svc)))
+    return rules
+
+
+def matches(pattern: str, topic: str) -> bool:
+    rx = "^" + re.escape(pattern).replace(r"\+", "[^/]+").replace("/\\#", "(/.*)?").replace("\\#", ".*") + "$"
+    return re.match(rx, topic) is not None
+
+
+def can(rules: dict[str | None, list[tuple[str, str]]], user: str | None, access: str, topic: str) -> bool:
+    return any(a in (access, "readwrite") and matches(p, topic) for a, p in rules.get(user, []))
+
+
+def concrete(address: str, service: str) -> str:
+    return address.format(game_id="g1", service=service, instance="i1")
+
+
+def test_each_publisher_may_write_its_channels_and_only_those() -> None:
+    rules = parse_acl()
+    for ch in t.CHANNELS:
+        publishers = SERVICES if ch.publisher == "any" else ("gateway",) if ch.publisher == "client" else (
+            ch.publisher,)
+        for svc in SERVICES:
+            topic = concrete(ch.address, svc)
+            allowed = can(rules, svc, "write", topic)
+            assert allowed == (svc in publishers), f"{svc} write {topic}: {allowed}"
+
+
+def test_anonymous_is_read_only_on_public_channels() -> None:
+    rules = parse_acl()
+    assert all(access == "read" for access, _ in rules[None])
+    for ch in t.CHANNELS:
+        topic = concrete(ch.address, "solver")
+        assert not can(rules, None, "write", topic)
+    for name in ("moves", "solution", "status", "pose", "frame", "scene"):
+        ch = next(c for c in t.CHANNELS if c.name == name)
+        assert can(rules, None, "read", concrete(ch.address, "solver"))
+    assert not can(rules, None, "read", t.REQUESTS_GAME)
