@@ -136,7 +136,7 @@ def test_services_announce_presence_under_their_own_user(secured: Secured) -> No
 def test_wrong_password_is_refused(secured: Secured) -> None:
     url = parse_broker_url(secured.url(), username="solver", password="wrong")
     bus = Bus(url, "solver", "bad", protocol="5")
-    with pytest.raises(BusError, match="(?i)not authori[sz]ed|bad user"):
+    with pytest.raises(BusError, match=r"(?i)not authori[sz]ed|bad user"):
         bus.start(timeout=3)
 
 
@@ -160,5 +160,5 @@ def test_tls_with_test_ca(secured: Secured) -> None:
 def test_tls_without_the_ca_is_refused(secured: Secured) -> None:
     url = parse_broker_url(secured.url(tls=True))
     bus = Bus(url, "gateway", "no-ca", announce=False, protocol="5")
-    with pytest.raises(BusError, match="(?i)certificate|ssl"):
+    with pytest.raises(BusError, match=r"(?i)certificate|ssl"):
         bus.start(timeout=3)
