@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import re
 from dataclasses import dataclass
+from functools import lru_cache
 
 ROOT = "pegtwin/v1"
 REQUESTS_GAME = f"{ROOT}/requests/game"
@@ -88,10 +89,15 @@ CHANNELS: tuple[Channel, ...] = (
 )
 
 
+_PATTERNS = tuple(
+    (re.compile("^" + re.sub(r"\\\{[a-z_]+\\\}", "[^/]+", re.escape(ch.address)) + "$"), ch) for ch in CHANNELS
+)
+
+
+@lru_cache(maxsize=8192)
 def channel_for(topic: str) -> Channel | None:
-    """The channel a concrete topic belongs to."""
-    for ch in CHANNELS:
-        pattern = "^" + re.sub(r"\\\{[a-z_]+\\\}", "[^/]+", re.escape(ch.address)) + "$"
-        if re.match(pattern, topic):
+    """The channel a concrete topic belongs to (cached: it runs on every publish and delivery)."""
+    for pattern, ch in _PATTERNS:
+        if pattern.match(topic):
             return ch
     return None
