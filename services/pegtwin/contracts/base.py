@@ -11,11 +11,20 @@ from __future__ import annotations
 import time
 from typing import Annotated, ClassVar, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, StringConstraints
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, StringConstraints
 
 GAME_ID_PATTERN = r"^[A-Za-z0-9_-]{1,64}$"
 GameId = Annotated[str, StringConstraints(pattern=GAME_ID_PATTERN)]
 Cell = Annotated[int, Field(ge=0, le=48, description="cell index, row-major on the 7x7 grid")]
+
+
+def _listed_tuple(value: object) -> object:
+    # msgpack has one array type; the decoder validates strictly, so turn arrays into tuples here.
+    return tuple(value) if isinstance(value, list) else value
+
+
+Vec3 = Annotated[tuple[float, float, float], BeforeValidator(_listed_tuple)]
+Quat = Annotated[tuple[float, float, float, float], BeforeValidator(_listed_tuple)]
 
 
 def _now() -> float:

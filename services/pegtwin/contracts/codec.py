@@ -59,7 +59,8 @@ def decode(payload: bytes, *accept: type[M]) -> M:
     if version != SUPPORTED_VERSION:
         raise DecodeError(f"unsupported version {version!r} of {type_name} (this build speaks {SUPPORTED_VERSION})")
     try:
-        msg = model.model_validate(data)
+        # Strict: a wire payload must carry the right types (no "26" for 26, no bytes for text).
+        msg = model.model_validate(data, strict=True)
     except ValidationError as exc:
         errs = "; ".join(
             f"{'.'.join(str(p) for p in e['loc']) or '<root>'}: {e['msg']}" for e in exc.errors()[:5]

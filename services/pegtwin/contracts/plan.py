@@ -6,7 +6,7 @@ from typing import Literal
 
 from pydantic import Field
 
-from .base import GameId, Message, Part
+from .base import GameId, Message, Part, Vec3
 
 Primitive = Literal["idle", "run", "pick", "carry", "place", "dance"]
 AnimState = Literal["Idle", "RunForward", "MiningLoop", "Dance"]
@@ -22,7 +22,11 @@ class ParamKey(Part):
 
 
 class PathPoint(Part):
-    """Root position on the board at time ``t`` (segment-relative), heading about +Y in radians."""
+    """Root position on the board at time ``t`` (segment-relative), heading about +Y in radians.
+
+    Heading 0 faces +Z and pi/2 faces +X; headings are continuous (unwrapped) through a game's plan, so
+    interpolating two neighbouring points linearly turns the shortest way.
+    """
 
     t: float = Field(ge=0)
     x: float
@@ -53,5 +57,12 @@ class PlanSegment(Message):
     params: list[ParamKey] = Field(min_length=1, max_length=4096)
     path: list[PathPoint] = Field(default_factory=list, max_length=4096)
     events: list[PlanEvent] = Field(default_factory=list, max_length=16)
-    target: tuple[float, float, float] | None = Field(default=None, description="hand target, world metres")
+    target: Vec3 | None = Field(
+        default=None, description="hand target, world metres: the peg top, over its hole when picking or placing"
+    )
+    peg: int | None = Field(default=None, ge=0, description="the peg acted on or run to (named by its start cell)")
+    cell: int | None = Field(default=None, ge=0, description="the cell run to, picked from or placed into")
+    held: int | None = Field(default=None, ge=0, description="the peg in hand when the segment starts")
     last: bool = Field(default=False, description="the game's final segment")
+    realtime: bool = Field(default=True, description="the request's pacing, copied so the animator need not see it")
+    fps: int = Field(default=60, ge=1, le=240, description="the request's frame rate, copied likewise")

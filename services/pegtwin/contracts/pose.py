@@ -6,11 +6,9 @@ from typing import Literal
 
 from pydantic import Field
 
-from .base import GameId, Message, Part
+from .base import GameId, Message, Part, Quat, Vec3
 from .plan import AnimState
 
-Vec3 = tuple[float, float, float]
-Quat = tuple[float, float, float, float]
 
 
 class BoardEvent(Part):

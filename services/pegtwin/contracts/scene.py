@@ -6,9 +6,8 @@ from typing import Literal
 
 from pydantic import Field
 
-from .base import Message, Part
+from .base import Message, Part, Vec3
 
-Vec3 = tuple[float, float, float]
 
 
 class Joint(Part):
