@@ -185,8 +185,14 @@ class AmqttBroker:
     stop = close
 
 
-def embedded_broker(prefer: str = "auto") -> MosquittoBroker | AmqttBroker:
-    """The broker ``pegtwin up``/``demo`` start when no ``--broker`` is given."""
+def embedded_broker(prefer: str | None = None) -> MosquittoBroker | AmqttBroker:
+    """The broker ``pegtwin up``/``demo`` start when no ``--broker`` is given.
+
+    ``prefer`` (or ``PEGTWIN_EMBEDDED_BROKER``): auto, mosquitto or amqtt.
+    """
+    prefer = prefer or os.environ.get("PEGTWIN_EMBEDDED_BROKER", "auto")
+    if prefer not in ("auto", "mosquitto", "amqtt"):
+        raise ValueError(f"PEGTWIN_EMBEDDED_BROKER must be auto, mosquitto or amqtt, not {prefer!r}")
     installed = shutil.which("mosquitto") or Path("/usr/sbin/mosquitto").exists()
     if prefer == "mosquitto" or (prefer == "auto" and installed):
         return MosquittoBroker()

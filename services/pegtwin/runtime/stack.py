@@ -48,7 +48,7 @@ class Stack:
         instances: dict[str, int] | None = None,
         restart: bool = True,
         log_dir: str | Path | None = None,
-        prefer_broker: str = "auto",
+        prefer_broker: str | None = None,
         quiet: bool = False,
     ) -> None:
         self._given_url = broker_url

@@ -1,0 +1,44 @@
+"""`pegtwin up` on the embedded broker: five services, each its own process, all announce themselves."""
+
+from __future__ import annotations
+
+import os
+import re
+import signal
+import subprocess
+import sys
+
+import pytest
+
+from pegtwin.contracts import ServiceStatus
+from pegtwin.contracts import topics as t
+
+from .busutil import Collector
+
+pytestmark = [pytest.mark.integration, pytest.mark.slow]
+SERVICES = {"solver", "planner", "animator", "renderer", "gateway"}
+
+
+@pytest.mark.parametrize("prefer", ["mosquitto", "amqtt"])
+def test_up_starts_every_service_and_stops_cleanly(prefer: str) -> None:
+    env = dict(os.environ, PEGTWIN_EMBEDDED_BROKER=prefer, PEGTWIN_GATEWAY_PORT="0")
+    proc = subprocess.Popen([sys.executable, "-m", "pegtwin", "up"], stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True, env=env, start_new_session=True)
+    assert proc.stdout is not None
+    first = proc.stdout.readline()
+    m = re.search(r"embedded (\w+) broker on (mqtt://\S+)", first)
+    assert m, first
+    assert m.group(1) == prefer
+    sink = Collector(m.group(2), t.service_status("+", "+"))
+    try:
+        def online(items: list[tuple[str, object]]) -> bool:
+            return {s.service for _, s in items if isinstance(s, ServiceStatus) and s.state == "online"} >= SERVICES
+
+        assert sink.wait_for(online, 60), sorted({s.service for _, s in sink.items})  # type: ignore[attr-defined]
+        pids = {s.pid for _, s in sink.items if isinstance(s, ServiceStatus)}
+        assert len(pids) == len(SERVICES)  # one process each
+    finally:
+        os.killpg(proc.pid, signal.SIGINT)
+        out, _ = proc.communicate(timeout=30)
+        sink.close()
+    assert proc.returncode == 0, out[-2000:]
