@@ -17,7 +17,7 @@ class Collector:
     def __init__(self, broker_url: str, *filters: str, raw: bool = False, service: str = "gateway") -> None:
         self.items: list[tuple[str, Any]] = []
         self._cv = threading.Condition()
-        self.bus = Bus(broker_url, service, announce=False)
+        self.bus = Bus(broker_url, service, announce=False, queue_size=1_000_000)
         for f in filters:
             if raw:
                 self.bus.subscribe_raw(f, self._add)
