@@ -119,6 +119,8 @@ class Bus:
         self._queue: queue.Queue[tuple[str, bytes, int] | None] = queue.Queue(maxsize=queue_size)
         self._client: mqtt.Client | None = None
         self._connected = threading.Event()
+        self._subscribed = threading.Event()
+        self._pending_subs: set[int] = set()
         self._closing = False
         self._lock = threading.Lock()
         self._dispatcher: threading.Thread | None = None
@@ -201,7 +203,11 @@ class Bus:
                 self._client = client
                 client.on_connect = self._on_connect
                 client.on_disconnect = self._on_disconnect
+                client.on_subscribe = self._on_subscribe
                 self._on_connect(client, None, None, rc, None)
+                # Return only once the broker has confirmed every subscription: a message published
+                # right after start() must not miss a service that has just started.
+                self._subscribed.wait(max(0.1, deadline - time.monotonic()))
                 return
             client.loop_stop()
             client.disconnect()
@@ -346,7 +352,13 @@ class Bus:
         with self._lock:
             subs = list(self._subs)
         if subs:
-            client.subscribe([(s.wire_filter(self.share_group, self.shared_ok), s.qos) for s in subs])
+            self._subscribed.clear()
+            _rc, mid = client.subscribe([(s.wire_filter(self.share_group, self.shared_ok), s.qos) for s in subs])
+            if mid is not None:
+                with self._lock:
+                    self._pending_subs.add(mid)
+        else:
+            self._subscribed.set()
         if self._announce:
             status = self._status("online")
             self._publish_bytes(self._status_topic, _encode(status), 1, True, status)
@@ -357,6 +369,16 @@ class Bus:
                 hook()
             except Exception:
                 log.exception("on-connect hook failed")
+
+    def _on_subscribe(self, client: mqtt.Client, userdata: Any, mid: int, codes: Any, props: Any) -> None:
+        with self._lock:
+            self._pending_subs.discard(mid)
+            done = not self._pending_subs
+        for code in codes or ():
+            if getattr(code, "is_failure", False):
+                log.warning("%s/%s: broker refused a subscription: %s", self.service, self.instance, code)
+        if done:
+            self._subscribed.set()
 
     def _on_disconnect(self, client: mqtt.Client, userdata: Any, flags: Any, rc: ReasonCode, props: Any) -> None:
         self._connected.clear()
