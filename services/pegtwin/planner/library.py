@@ -7,16 +7,14 @@ parameter's scale, so a different character or animation set is a data change.
 
 from __future__ import annotations
 
-import json
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from functools import cache
-from importlib import resources
-from pathlib import Path
 from typing import Any, Literal, get_args
 
 from ..contracts.plan import AnimState, Primitive
+from .datafile import read_json_object
 
 PRIMITIVES: tuple[str, ...] = get_args(Primitive)
 Mode = Literal["loop", "oneshot"]
@@ -71,10 +69,13 @@ class Library:
     opening_idle: float
     idle_between_moves: float
     score_idle: float
-    primitives: Mapping[str, PrimitiveSpec]
+    primitives: tuple[PrimitiveSpec, ...]  # in the contract's order: idle, run, pick, carry, place, dance
 
     def __getitem__(self, name: str) -> PrimitiveSpec:
-        return self.primitives[name]
+        for p in self.primitives:
+            if p.name == name:
+                return p
+        raise KeyError(name)
 
     def speed_param(self, ground_speed: float) -> float:
         """The animator's Speed for a root ground speed in m/s."""
@@ -83,7 +84,7 @@ class Library:
     @property
     def max_root_speed(self) -> float:
         """The fastest the root may move under any primitive (m/s)."""
-        return max(p.locomotion.max_speed for p in self.primitives.values() if p.locomotion is not None)
+        return max(p.locomotion.max_speed for p in self.primitives if p.locomotion is not None)
 
 
 def _num(raw: Mapping[str, Any], key: str, where: str, *, lo: float = 0.0, positive: bool = True) -> float:
@@ -112,7 +113,7 @@ def _locomotion(raw: Mapping[str, Any], where: str, reference: float) -> Locomot
 
 def _primitive(name: str, raw: Mapping[str, Any], reference: float) -> PrimitiveSpec:
     where = f"primitive {name}"
-    state = raw.get("state")
+    state: AnimState = raw.get("state")  # type: ignore[assignment]
     if state not in get_args(AnimState):
         raise LibraryError(f"{where}: state {state!r} is not one of {list(get_args(AnimState))}")
     mode = raw.get("mode")
@@ -181,12 +182,12 @@ def parse_library(data: Mapping[str, Any]) -> Library:
         return Library(
             name=str(data.get("name", "primitives")), speed_reference=reference,
             body_radius=_num(body, "radius", "body"), reach=(float(reach[0]), float(reach[1])),
-            lattice=lattice, margin=_num(walk, "margin", "walk", positive=False),
+            lattice=lattice, margin=_num(walk, "margin", "walk", lo=-1.0, positive=False),
             start=(float(start[0]), float(start[1])), start_heading=float(walk.get("start_heading", 0.0)),
             free_side_cost=_num(walk, "free_side_cost", "walk", positive=False), path_dt=_num(walk, "path_dt", "walk"),
             opening_idle=_num(cycle, "opening_idle", "cycle"), idle_between_moves=_num(cycle, "idle_between_moves",
                                                                                       "cycle"),
-            score_idle=_num(cycle, "score_idle", "cycle"), primitives=prims,
+            score_idle=_num(cycle, "score_idle", "cycle"), primitives=tuple(prims.values()),
         )
     except KeyError as exc:
         raise LibraryError(f"primitive library lacks {exc.args[0]!r}") from None
@@ -197,17 +198,4 @@ def parse_library(data: Mapping[str, Any]) -> Library:
 @cache
 def load_library(path: str | None = None) -> Library:
     """The shipped library, or one from a JSON file."""
-    if path is None:
-        text = (resources.files("pegtwin") / "data" / "primitives.json").read_text()
-    else:
-        try:
-            text = Path(path).read_text()
-        except OSError as exc:
-            raise LibraryError(f"cannot read primitive library {path}: {exc.strerror}") from None
-    try:
-        data = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise LibraryError(f"primitive library {path or 'primitives.json'} is not JSON: {exc}") from None
-    if not isinstance(data, dict):
-        raise LibraryError("primitive library must hold a JSON object")
-    return parse_library(data)
+    return parse_library(read_json_object("primitives.json", path, "primitive library", LibraryError))

@@ -6,16 +6,14 @@ both read the one file, ``data/animator_states.json``; a user may swap it.
 
 from __future__ import annotations
 
-import json
 import operator
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from functools import cache
-from importlib import resources
-from pathlib import Path
 from typing import Any
 
 from ..contracts.plan import ParamKey
+from .datafile import read_json_object
 
 Value = float | bool | int
 _OPS: dict[str, Callable[[Any, Any], bool]] = {
@@ -171,17 +169,4 @@ def parse_states(data: Mapping[str, Any]) -> StateMachine:
 @cache
 def load_states(path: str | None = None) -> StateMachine:
     """The shipped Table I machine, or one from a JSON file a user supplies."""
-    if path is None:
-        text = (resources.files("pegtwin") / "data" / "animator_states.json").read_text()
-    else:
-        try:
-            text = Path(path).read_text()
-        except OSError as exc:
-            raise StatesError(f"cannot read state machine {path}: {exc.strerror}") from None
-    try:
-        data = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise StatesError(f"state machine {path or 'animator_states.json'} is not JSON: {exc}") from None
-    if not isinstance(data, dict):
-        raise StatesError("state machine file must hold a JSON object")
-    return parse_states(data)
+    return parse_states(read_json_object("animator_states.json", path, "state machine", StatesError))

@@ -1,0 +1,229 @@
+"""An independent check of a plan against the game it should play.
+
+It trusts nothing the planner computed: it replays the board from the start
+position through the plan's own events, drives the Table I state machine with
+the plan's own parameters, and measures the plan's own path points against the
+pegs that stand while they are walked. Used by the tests on real games and by
+``pegtwin plan --check``.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from collections.abc import Iterable, Sequence
+
+from ..boards import Board, load_board
+from ..contracts.plan import PlanEvent, PlanSegment
+from .library import Library, load_library
+from .paths import Point, segment_distance, walk_graph
+from .states import StateMachine, load_states
+
+TIME_TOL = 1e-6
+SPACE_TOL = 1e-6
+SPEED_TOL = 1.02  # the fastest chord may exceed the fastest primitive by 2% (discretisation)
+
+Jump = tuple[int, int, int]  # (from_cell, over_cell, to_cell)
+
+
+def check_plan(segments: Sequence[PlanSegment], moves: Sequence[Jump], *, start: Iterable[int] | None = None,
+               board: Board | None = None, library: Library | None = None, machine: StateMachine | None = None,
+               complete: bool = True) -> list[str]:
+    """Every way the plan fails the game, as one line each; empty when it is right.
+
+    ``complete``: the plan should end (score, dance, last) after the final move; False checks a prefix.
+    """
+    board = board or load_board()
+    library = library or load_library()
+    machine = machine or load_states()
+    problems: list[str] = []
+    if not segments:
+        return ["the plan is empty"]
+    problems += _structure(segments, library, complete)
+    problems += _states(segments, machine, complete)
+    problems += _board(segments, moves, board, library, start, complete)
+    return problems
+
+
+def _structure(segments: Sequence[PlanSegment], library: Library, complete: bool) -> list[str]:
+    out = []
+    game = segments[0].game_id
+    end = 0.0
+    last_seq = 0
+    for i, seg in enumerate(segments):
+        where = f"segment {i}"
+        if seg.index != i:
+            out.append(f"{where}: index {seg.index}, expected {i}")
+        if seg.game_id != game:
+            out.append(f"{where}: game {seg.game_id!r} in a plan of {game!r}")
+        if abs(seg.t0 - end) > TIME_TOL:
+            out.append(f"{where}: starts at {seg.t0:.6f}s, the previous one ends at {end:.6f}s")
+        end = seg.t0 + seg.duration
+        if seg.seq < last_seq:
+            out.append(f"{where}: move {seg.seq} after move {last_seq}")
+        last_seq = seg.seq
+        if seg.state != library[seg.primitive].state:
+            out.append(f"{where}: {seg.primitive} plays in {library[seg.primitive].state}, not {seg.state}")
+        for label, times in (("params", [k.t for k in seg.params]), ("path", [p.t for p in seg.path]),
+                             ("events", [e.t for e in seg.events])):
+            if times and (any(b < a for a, b in itertools.pairwise(times))
+                          or times[-1] > seg.duration + TIME_TOL):
+                out.append(f"{where}: {label} times are not ordered within the segment's {seg.duration:.3f}s")
+            if label != "events" and (not times or times[0] > TIME_TOL):
+                out.append(f"{where}: {label} do not start at the segment's start")
+        if seg.last and i != len(segments) - 1:
+            out.append(f"{where}: marked last but {len(segments) - 1 - i} segments follow")
+    if complete and not segments[-1].last:
+        out.append(f"segment {len(segments) - 1}: the final segment is not marked last")
+    return out
+
+
+def _states(segments: Sequence[PlanSegment], machine: StateMachine, complete: bool) -> list[str]:
+    """Segment states change only along Table I; the parameters themselves drive the machine there."""
+    out = []
+    declared = machine.initial
+    driven = machine.initial
+    for i, seg in enumerate(segments):
+        if seg.state != declared:
+            if declared == machine.final:
+                out.append(f"segment {i}: {seg.state} after the final {machine.final}")
+            elif not machine.is_edge(declared, seg.state):
+                out.append(f"segment {i}: {declared} -> {seg.state} is not a Table I transition")
+            declared = seg.state
+        visited: set[str] = set()
+        for key in seg.params:
+            states = machine.settle(driven, machine.values(key))
+            visited.update(states)
+            driven = states[-1]
+        if seg.state not in visited:
+            out.append(f"segment {i}: its parameters never bring the animator into {seg.state} "
+                       f"(it goes through {', '.join(sorted(visited))})")
+    if complete and (declared != machine.final or driven != machine.final):
+        out.append(f"the plan ends in {declared} (parameters: {driven}), not {machine.final}")
+    return out
+
+
+def _board(segments: Sequence[PlanSegment], moves: Sequence[Jump], board: Board, library: Library,
+           start: Iterable[int] | None, complete: bool) -> list[str]:
+    """Replay the events on the board; check grabs, releases, removals, reach, path, speed and clearance."""
+    out: list[str] = []
+    graph = walk_graph(board, library)
+    clearance = board.geometry.peg_radius + library.body_radius
+    top = board.geometry.peg_height
+    pegs: dict[int, int] = {c: c for c in (board.start if start is None else start)}
+    held: int | None = None
+    done: dict[int, list[str]] = {}  # move -> kinds of its events, in order
+    release_at: dict[int, float] = {}
+    prev_end: tuple[float, float, float] | None = None
+    fastest = library.max_root_speed * SPEED_TOL
+    for i, seg in enumerate(segments):
+        where = f"segment {i}"
+        if seg.held != held:
+            out.append(f"{where}: says peg {seg.held} is in hand, the events say {held}")
+        standing_before = set(pegs)
+        if not seg.path:
+            out.append(f"{where}: has no path")
+            continue
+        first = seg.path[0]
+        if prev_end is not None and (math.hypot(first.x - prev_end[0], first.z - prev_end[1]) > SPACE_TOL
+                                     or abs(first.heading - prev_end[2]) > 1e-6):
+            out.append(f"{where}: the root jumps from the previous segment's end")
+        prev_end = (seg.path[-1].x, seg.path[-1].z, seg.path[-1].heading)
+        moving = library[seg.primitive].locomotion is not None
+        for a, b in zip(seg.path, seg.path[1:], strict=False):
+            dist = math.hypot(b.x - a.x, b.z - a.z)
+            if not moving and dist > SPACE_TOL:
+                out.append(f"{where}: the root moves during {seg.primitive} at t={a.t:.3f}s")
+                break
+            if dist > SPACE_TOL and (b.t - a.t <= 0 or dist / (b.t - a.t) > fastest):
+                out.append(f"{where}: the root moves at {dist / max(b.t - a.t, 1e-12):.2f} m/s at t={a.t:.3f}s, "
+                           f"faster than {library.max_root_speed} m/s")
+                break
+        for p in seg.path:
+            if not graph.inside(p.x, p.z):
+                out.append(f"{where}: the root leaves the walk area at ({p.x:.3f}, {p.z:.3f})")
+                break
+        for ev in sorted(seg.events, key=lambda e: e.t):
+            problem, held = _event(ev, seg, moves, pegs, held, release_at, board, library)
+            if problem:
+                out.append(f"{where}: {problem}")
+            done.setdefault(seg.seq, []).append(ev.kind)
+            if ev.kind in ("grab", "release"):
+                cx, _, cz = board.world(ev.cell)
+                expect = (cx, board.geometry.top_y + top, cz)
+                if seg.target is None or max(abs(u - v) for u, v in zip(seg.target, expect, strict=True)) > 1e-6:
+                    out.append(f"{where}: {ev.kind} at cell {ev.cell} but the hand target is {seg.target}")
+                x, z = _root_at(seg, ev.t)
+                reach = math.hypot(x - cx, z - cz)
+                lo, hi = library.reach
+                if not lo - 1e-6 <= reach <= hi + 1e-6:
+                    out.append(f"{where}: {ev.kind} at cell {ev.cell} from {reach:.3f} m away, outside reach {lo}-{hi}")
+        obstacles = [graph.cell_pos[c] for c in standing_before | set(pegs)]
+        hit = _collision(seg, obstacles, clearance)
+        if hit:
+            out.append(f"{where}: {hit}")
+    planned = max(s.seq for s in segments)
+    expected = len(moves) if complete else planned
+    if planned > len(moves):
+        out.append(f"the plan has move {planned}, the game only {len(moves)}")
+    for k in range(1, expected + 1):
+        if done.get(k) != ["grab", "release", "remove"]:
+            out.append(f"move {k}: events {done.get(k, [])}, expected grab, release, remove")
+    return out
+
+
+def _event(ev: PlanEvent, seg: PlanSegment, moves: Sequence[Jump], pegs: dict[int, int], held: int | None,
+           release_at: dict[int, float], board: Board, library: Library) -> tuple[str | None, int | None]:
+    """Apply one event to the board; the problem (or None) and the peg in hand afterwards."""
+    if not 1 <= seg.seq <= len(moves):
+        return f"{ev.kind} in move {seg.seq}, which the game does not have", held
+    f, o, t = moves[seg.seq - 1]
+    at = seg.t0 + ev.t
+    if ev.kind == "grab":
+        if held is not None:
+            return f"grabs peg {ev.peg} while holding peg {held}", held
+        if ev.cell != f:
+            return f"grabs at cell {ev.cell}, the move starts at {f}", held
+        if pegs.get(ev.cell) != ev.peg:
+            return f"grabs peg {ev.peg} at cell {ev.cell}, where peg {pegs.get(ev.cell)} stands", held
+        del pegs[ev.cell]
+        return None, ev.peg
+    if ev.kind == "release":
+        if held != ev.peg:
+            return f"releases peg {ev.peg} while holding {held}", held
+        if ev.cell != t:
+            return f"releases peg {ev.peg} at cell {ev.cell}, the move ends at {t}", held
+        if ev.cell in pegs:
+            return f"releases peg {ev.peg} onto cell {ev.cell}, where peg {pegs[ev.cell]} stands", held
+        pegs[ev.cell] = ev.peg
+        release_at[seg.seq] = at
+        return None, None
+    if ev.cell != o:
+        return f"removes the peg at cell {ev.cell}, the move jumps {o}", held
+    if pegs.get(ev.cell) != ev.peg:
+        return f"removes peg {ev.peg} at cell {ev.cell}, where peg {pegs.get(ev.cell)} stands", held
+    if seg.seq not in release_at or abs(release_at[seg.seq] - at) > TIME_TOL:
+        return f"removes peg {ev.peg} at {at:.3f}s, not when the moving peg is placed", held
+    del pegs[ev.cell]
+    return None, held
+
+
+def _root_at(seg: PlanSegment, t: float) -> Point:
+    pts = seg.path
+    for a, b in itertools.pairwise(pts):
+        if a.t <= t <= b.t:
+            u = 0.0 if b.t == a.t else (t - a.t) / (b.t - a.t)
+            return (a.x + u * (b.x - a.x), a.z + u * (b.z - a.z))
+    return (pts[-1].x, pts[-1].z)
+
+
+def _collision(seg: PlanSegment, obstacles: Sequence[Point], clearance: float) -> str | None:
+    pts = seg.path
+    pairs = list(itertools.pairwise(pts)) or [(pts[0], pts[0])]
+    for a, b in pairs:
+        for px, pz in obstacles:
+            d = segment_distance(px, pz, a.x, a.z, b.x, b.z)
+            if d < clearance - SPACE_TOL:
+                return (f"the root passes {d:.3f} m from the peg at ({px:.2f}, {pz:.2f}) between t={a.t:.3f}s "
+                        f"and {b.t:.3f}s, closer than {clearance:.3f} m")
+    return None

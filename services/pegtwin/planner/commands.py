@@ -1,0 +1,114 @@
+"""``pegtwin planner`` (the service) and ``pegtwin plan FILE.csv`` (a game's plan as JSON lines)."""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import os
+import re
+import sys
+
+from ..boards import Board, load_board
+from ..cli import CliError
+from ..contracts.base import GAME_ID_PATTERN
+from ..runtime.serve import add_bus_args, serve
+from .checker import check_plan
+from .games import PlanBook
+from .library import Library, load_library
+from .paths import walk_graph
+from .plan import GamePlanner, Jump, plan_game
+
+CSV_COLUMNS = ("game_id", "game_score", "move_index_1", "move_index_2", "move_index_3")
+
+
+def add_commands(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    p = sub.add_parser("planner", help="run the planner service: moves in, plan segments out")
+    add_bus_args(p)
+    p.add_argument("--board", default="english", help="board name or JSON file (default english)")
+    p.add_argument("--library", default=os.environ.get("PEGTWIN_PRIMITIVES"),
+                   help="primitive library JSON (env PEGTWIN_PRIMITIVES; default: the shipped one)")
+    p.set_defaults(handler=_serve)
+
+    plan = sub.add_parser("plan", help="print the plan of a game in the paper's CSV format as JSON lines")
+    plan.add_argument("csv", metavar="FILE.csv", help="game_id,game_score,move_index_1,move_index_2,move_index_3")
+    plan.add_argument("--start", default=None, help="comma-separated occupied cells before the first move "
+                                                    "(default: the board's standard start)")
+    plan.add_argument("--board", default="english", help="board name or JSON file (default english)")
+    plan.add_argument("--library", default=None, help="primitive library JSON (default: the shipped one)")
+    plan.add_argument("--check", action="store_true", help="check the plan; exit 1 naming the first problem")
+    plan.set_defaults(handler=_plan)
+
+
+def _serve(args: argparse.Namespace) -> int:
+    from .service import PlannerService  # the bus (paho) only when the service runs
+
+    board, library = _board_and_library(args)
+    try:
+        walk_graph(board, library)  # refuse a library that cannot plan on this board now, not at the first move
+        GamePlanner("check", board=board, library=library)
+    except ValueError as exc:
+        raise CliError(str(exc), 2) from None
+    return serve("planner", args, lambda bus: PlannerService(bus, PlanBook(board=board, library=library)))
+
+
+def _board_and_library(args: argparse.Namespace) -> tuple[Board, Library]:
+    try:
+        return load_board(args.board), load_library(args.library)
+    except (ValueError, OSError) as exc:
+        raise CliError(str(exc), 2) from None
+
+
+def read_csv(path: str) -> tuple[str, list[Jump]]:
+    """The game id and the (from, over, to) moves of a file in the paper's Table VI format."""
+    try:
+        with open(path, newline="") as fh:
+            rows = list(csv.reader(fh))
+    except OSError as exc:
+        raise CliError(f"cannot read {path}: {exc.strerror}", 1) from None
+    except (UnicodeDecodeError, csv.Error) as exc:
+        raise CliError(f"{path} is not a CSV text file: {exc}", 1) from None
+    rows = [r for r in rows if any(cell.strip() for cell in r)]
+    if rows and [c.strip() for c in rows[0]] == list(CSV_COLUMNS):
+        rows = rows[1:]
+    moves: list[Jump] = []
+    game_id = "csv"
+    for n, row in enumerate(rows, start=1):
+        where = f"{path}: move row {n}"
+        if len(row) != len(CSV_COLUMNS):
+            raise CliError(f"{where}: {len(row)} columns, expected {len(CSV_COLUMNS)} ({','.join(CSV_COLUMNS)})", 1)
+        try:
+            f, t, o = (int(v) for v in row[2:])
+        except ValueError:
+            raise CliError(f"{where}: move indexes must be integers, got {','.join(row[2:])}", 1) from None
+        moves.append((f, o, t))
+        if n == 1 and re.match(GAME_ID_PATTERN, row[0].strip()):
+            game_id = row[0].strip()
+    return game_id, moves
+
+
+def _plan(args: argparse.Namespace) -> int:
+    board, library = _board_and_library(args)
+    start = None
+    if args.start is not None:
+        try:
+            start = [int(c) for c in args.start.split(",") if c.strip()]
+        except ValueError:
+            raise CliError(f"--start must be comma-separated cell numbers, not {args.start!r}", 2) from None
+    game_id, moves = read_csv(args.csv)
+    try:
+        segments = plan_game(game_id, moves, board=board, library=library, start=start)
+    except ValueError as exc:  # an illegal move, or a library or board the planner cannot use
+        raise CliError(f"{args.csv}: {exc}", 1) from None
+    try:
+        for seg in segments:
+            sys.stdout.write(seg.model_dump_json(exclude={"ts"}) + "\n")
+        sys.stdout.flush()
+    except BrokenPipeError:  # the reader stopped early (| head): not an error of ours
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
+    if args.check:
+        problems = check_plan(segments, moves, start=start, board=board, library=library)
+        if problems:
+            raise CliError(f"plan check failed ({len(problems)} problems): {problems[0]}", 1)
+        print(f"plan check: {len(segments)} segments of {len(moves)} moves are right", file=sys.stderr)
+    return 0

@@ -1,0 +1,215 @@
+"""The planner's bookkeeping over many games, without I/O: order, duplicates, start boards, game ends.
+
+Moves reach the planner at least once (QoS 1) and not always in order; this
+core plans each move exactly once, in ``seq`` order, buffering a gap until it
+fills, dropping a repeat, rejecting a move that contradicts the board. It
+learns a game's start board from the game request or the retained solution
+(the standard start otherwise) and the game's end from the move's ``total``,
+the solution, the status (streaming or done), or a dead end on the board, and then appends the
+score and dance segments.
+"""
+
+from __future__ import annotations
+
+from collections import OrderedDict
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+
+from ..boards import Board, load_board
+from ..contracts.game import GameRequest, GameStatus, Move, Solution
+from ..contracts.plan import PlanSegment
+from .library import Library, load_library
+from .plan import GamePlanner, IllegalMove, Jump, illegal
+
+HINTS_KEPT = 4096  # start boards and totals of games not (yet) seen, e.g. retained solutions at start-up
+FINISHED_KEPT = 4096  # ids of finished games, so late repeats of their moves are dropped
+IDLE_EXPIRY_S = 3600.0  # a game with no input for this long is forgotten
+
+
+@dataclass
+class Outcome:
+    """What the shell should do after one input: publish these segments, dead-letter these inputs."""
+
+    segments: list[PlanSegment] = field(default_factory=list)
+    rejects: list[tuple[Move | Solution, str]] = field(default_factory=list)
+    finished: list[str] = field(default_factory=list)  # games whose plan is now complete
+    dropped: list[str] = field(default_factory=list)  # games given up (failed status, expiry)
+
+    def extend(self, other: Outcome) -> None:
+        self.segments += other.segments
+        self.rejects += other.rejects
+        self.finished += other.finished
+        self.dropped += other.dropped
+
+
+@dataclass
+class _Hint:
+    start: frozenset[int] | None = None
+    total: int | None = None
+    realtime: bool = True
+    fps: int = 60
+
+
+class _Game:
+    def __init__(self, game_id: str, hint: _Hint, now: float) -> None:
+        self.game_id = game_id
+        self.start = hint.start  # None: assumed to be the board's standard start
+        self.total = hint.total
+        self.pacing = (hint.realtime, hint.fps)
+        self.planner: GamePlanner | None = None
+        self.pending: dict[int, Move] = {}
+        self.played: list[Jump] = []
+        self.touched = now
+
+
+class PlanBook:
+    """Every game this planner instance handles."""
+
+    def __init__(self, *, board: Board | None = None, library: Library | None = None) -> None:
+        self.board = board or load_board()
+        self.library = library or load_library()
+        self.games: dict[str, _Game] = {}
+        self.hints: OrderedDict[str, _Hint] = OrderedDict()
+        self.finished: OrderedDict[str, None] = OrderedDict()
+
+    # --- inputs --------------------------------------------------------------------------------------------------
+
+    def is_finished(self, game_id: str) -> bool:
+        return game_id in self.finished
+
+    def on_request(self, request: GameRequest) -> None:
+        """A request that names its game tells its pacing, and a board request where it starts, before any move."""
+        if request.game_id is None or request.game_id in self.games:
+            return
+        hint = self._hint(request.game_id)
+        hint.realtime, hint.fps = request.realtime, request.fps
+        if request.board is not None:
+            hint.start = frozenset(request.board)
+
+    def on_move(self, move: Move, now: float = 0.0) -> Outcome:
+        out = Outcome()
+        if move.game_id in self.finished:
+            return out  # a repeat after the end
+        game = self._game(move.game_id, now)
+        if move.total is not None and game.total is None:
+            game.total = move.total
+        if move.seq <= len(game.played):
+            if game.played[move.seq - 1] != _jump(move):
+                out.rejects.append((move, f"move {move.seq} conflicts with the move {move.seq} already planned"))
+            return out
+        held = game.pending.get(move.seq)
+        if held is not None:
+            if _jump(held) != _jump(move):
+                out.rejects.append((move, f"move {move.seq} conflicts with the move {move.seq} already received"))
+            return out
+        game.pending[move.seq] = move
+        out.extend(self._advance(game))
+        return out
+
+    def on_solution(self, solution: Solution, now: float = 0.0) -> Outcome:
+        start, total = frozenset(solution.start), len(solution.moves)
+        game = self.games.get(solution.game_id)
+        if game is None:
+            if solution.game_id not in self.finished:
+                hint = self._hint(solution.game_id)
+                hint.start, hint.total = start, total
+            return Outcome()
+        game.touched = now
+        out = Outcome()
+        if game.planner is not None and game.planner.start != start:
+            out.rejects.append((solution, f"the plan of {solution.game_id} started from another board "
+                                          f"({len(game.planner.start)} pegs, not the solution's {len(start)})"))
+        elif game.planner is None:
+            game.start = start
+        game.total = total
+        out.extend(self._advance(game))
+        return out
+
+    def on_status(self, status: GameStatus, now: float = 0.0) -> Outcome:
+        game = self.games.get(status.game_id)
+        if status.phase in ("streaming", "done") and status.moves_total is not None:
+            if game is None:
+                if status.game_id not in self.finished:
+                    self._hint(status.game_id).total = status.moves_total
+                return Outcome()
+            game.total = status.moves_total
+            game.touched = now
+            return self._advance(game, final=status.phase == "done")
+        if status.phase == "failed" and game is not None:
+            del self.games[status.game_id]
+            return Outcome(dropped=[status.game_id])
+        return Outcome()
+
+    def expire(self, now: float) -> Outcome:
+        """Forget games that have been silent too long (their solver is gone)."""
+        stale = [g for g, game in self.games.items() if now - game.touched > IDLE_EXPIRY_S]
+        for g in stale:
+            del self.games[g]
+        return Outcome(dropped=stale)
+
+    # --- internals -----------------------------------------------------------------------------------------------
+
+    def _hint(self, game_id: str) -> _Hint:
+        hint = self.hints.pop(game_id, _Hint())
+        self.hints[game_id] = hint
+        while len(self.hints) > HINTS_KEPT:
+            self.hints.popitem(last=False)
+        return hint
+
+    def _game(self, game_id: str, now: float) -> _Game:
+        game = self.games.get(game_id)
+        if game is None:
+            game = _Game(game_id, self.hints.pop(game_id, _Hint()), now)
+            self.games[game_id] = game
+        game.touched = now
+        return game
+
+    def _advance(self, game: _Game, final: bool = False) -> Outcome:
+        """Plan every move that is next in line, then finish when the game is known to be over."""
+        out = Outcome()
+        while len(game.played) + 1 in game.pending:
+            seq = len(game.played) + 1
+            move = game.pending[seq]
+            if game.planner is None and seq == 1 and game.start is None and not final \
+                    and not self._fits_standard_start(move):
+                break  # perhaps a mid-game board: wait for the solution to say where the game starts
+            try:
+                if game.planner is None:
+                    game.planner = GamePlanner(game.game_id, board=self.board, library=self.library,
+                                               start=game.start, pacing=game.pacing)
+                left = len(game.planner.pegs) - 1
+                if move.pegs_left != left and game.planner.legal(_jump(move)) is None:
+                    raise IllegalMove(f"it leaves {move.pegs_left} pegs, the board would have {left}")
+                out.segments += game.planner.plan_move(move.from_cell, move.over_cell, move.to_cell, seq)
+            except IllegalMove as exc:
+                del game.pending[seq]
+                if not game.played:
+                    game.planner = None  # nothing planned yet: a solution may still say where the game starts
+                assumed = " from the standard start (no request or solution named another)" \
+                    if game.start is None else ""
+                out.rejects.append((move, f"move {seq} of {game.game_id}: {exc}{assumed}"))
+                break
+            del game.pending[seq]
+            game.played.append(_jump(move))
+        planner = game.planner
+        ended = planner is not None and (planner.dead_end or len(game.played) == game.total)
+        if ended and planner is not None:
+            out.segments += planner.finish()
+            out.finished.append(game.game_id)
+            del self.games[game.game_id]
+            self.finished[game.game_id] = None
+            while len(self.finished) > FINISHED_KEPT:
+                self.finished.popitem(last=False)
+        return out
+
+    def _fits_standard_start(self, move: Move) -> bool:
+        """A first move that is legal from the standard start and leaves the right number of pegs."""
+        start = self.board.start
+        return illegal(self.board, start, _jump(move)) is None and move.pegs_left == len(start) - 1
+
+    def active(self) -> Iterable[str]:
+        return tuple(self.games)
+
+
+def _jump(move: Move) -> Jump:
+    return (move.from_cell, move.over_cell, move.to_cell)
