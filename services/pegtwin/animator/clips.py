@@ -10,10 +10,8 @@ exactly as fast as the root moves forward: no sliding.
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -21,7 +19,7 @@ import numpy as np
 
 from ..kinematics import F64
 from .quats import euler_quat, slerp_rows
-from .skeleton import SkeletonData
+from .skeleton import SkeletonData, read_data
 
 TAU = 2.0 * math.pi
 CLIP_NAMES = ("idle", "run", "reach", "dance")
@@ -78,7 +76,8 @@ class Reach:
 
 @dataclass
 class ClipInput:
-    t: F64  # (F,) plan time
+    t: F64  # (F,) pose time: the clock of sways and dances, which runs on while the plan holds
+    tau: F64  # (F,) plan time: the clock of the reach envelope
     phase: F64  # (F,) run cycle phase in cycles
     speed: F64  # (F,) ground speed of the root, m/s
     carry: F64  # (F,) 1 while a peg is held: the carrying arm pose
@@ -118,7 +117,8 @@ class ClipLibrary:
 
     def stride(self, speed: F64) -> F64:
         r = self.p["run"]
-        return np.clip(r["stride_min"] + r["stride_per_speed"] * speed, r["stride_min"], r["stride_max"])
+        out: F64 = np.clip(r["stride_min"] + r["stride_per_speed"] * speed, r["stride_min"], r["stride_max"])
+        return out
 
     def _angles(self, f: int) -> F64:
         return np.zeros((f, self.n, 3))
@@ -199,7 +199,9 @@ class ClipLibrary:
         ang[:, self.j["chest"], 0] = _rad(p["chest_pitch_deg"]) * level
         ang[:, self.j["neck"], 0] = _rad(p["neck_pitch_deg"]) * level
         self._arm(ang, "r", -_rad(20.0) * level, _rad(8.0), _rad(p["elbow_deg"]))
-        self._arm(ang, "l", -_rad(10.0) * level, _rad(p["other_arm_out_deg"]), _rad(p["elbow_deg"]))
+        # the free arm hangs toward the board, not along the bent back: cancel the torso's pitch
+        torso = _rad(p["pelvis_pitch_deg"]) + _rad(p["spine_pitch_deg"]) + _rad(p["chest_pitch_deg"])
+        self._arm(ang, "l", -(torso + _rad(10.0)) * level, _rad(p["other_arm_out_deg"]), _rad(p["elbow_deg"]))
         self._carry(ang, x.carry)
         return ang, self.rest - p["pelvis_drop"] * level
 
@@ -209,7 +211,7 @@ class ClipLibrary:
             env = np.zeros(f)
             level, yaw = env, env
         else:
-            env = x.reach.envelope(x.t, p["ramp"], p["hold"])
+            env = x.reach.envelope(x.tau, p["ramp"], p["hold"])
             level, yaw = env * x.reach.level, env * x.reach.yaw
         ang, pelvis_y = self.reach_angles(x, level, yaw)
         return self._pose(ang, pelvis_y, self._planted(f, p["stance_width"], p["stance_stagger"]), env)
@@ -235,11 +237,10 @@ class ClipLibrary:
 
 def load_clips(skel: SkeletonData, path: str | Path | None = None) -> ClipLibrary:
     """The shipped clips (``data/clips.json``), or a file a user swaps in."""
-    if path is None:
-        text = (resources.files("pegtwin") / "data" / "clips.json").read_text()
-    else:
-        text = Path(path).read_text()
+    data = read_data("clips.json", path)
+    if not isinstance(data, dict):
+        raise ValueError("a clips file holds a JSON object")
     try:
-        return ClipLibrary(skel, json.loads(text))
+        return ClipLibrary(skel, data)
     except (KeyError, TypeError) as exc:
         raise ValueError(f"clips file lacks or mistypes {exc}") from None

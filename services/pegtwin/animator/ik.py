@@ -1,69 +1,96 @@
-"""Two-bone analytic IK over a batch of frames: shoulder-elbow-hand or hip-knee-ankle to a target.
+"""Two-bone analytic IK over a batch of frames: shoulder-elbow-hand or hip-knee-ankle to a target (numba).
 
-The bend plane holds the limb root, the target and a pole direction (elbows
-out and back, knees forward), so a limb that starts straight still bends the
-right way; the law of cosines gives the angles, and the two world-space deltas
-are folded back into the joints' local rotations.
+The bend plane holds the limb root, the target and a pole direction (knees
+forward; for the arm, the elbow's current side, so the IK blends in without a
+jump), so a limb that starts straight still bends the right way; the law of
+cosines gives the angles, and the two world-space turns are folded back into
+the joints' local rotations.
 """
 
 from __future__ import annotations
 
+import numba as nb
 import numpy as np
 
-from ..kinematics import F64, quat_mul, quat_rotate
-from .quats import quat_conj
-
-EPS = 1e-9
+from ..kinematics import F64
+from .kernels import _qmul, _qrot
 
 
-def _unit(v: F64) -> F64:
-    n = np.linalg.norm(v, axis=-1, keepdims=True)
-    return v / np.maximum(n, EPS)
+@nb.njit(cache=True, inline="always")
+def _between(ux: float, uy: float, uz: float, vx: float, vy: float, vz: float) -> tuple[float, float, float, float]:
+    """Shortest rotation from unit u to unit v."""
+    d = ux * vx + uy * vy + uz * vz
+    if d < -1.0 + 1e-9:
+        # opposite: half a turn about any axis perpendicular to u
+        ax, ay, az = uy * 0.0 - uz * 0.0, uz * 1.0 - ux * 0.0, ux * 0.0 - uy * 1.0
+        n = np.sqrt(ax * ax + ay * ay + az * az)
+        if n < 1e-6:
+            ax, ay, az = uy, -ux, 0.0
+            n = np.sqrt(ax * ax + ay * ay)
+        return ax / n, ay / n, az / n, 0.0
+    x, y, z, w = uy * vz - uz * vy, uz * vx - ux * vz, ux * vy - uy * vx, 1.0 + d
+    n = np.sqrt(x * x + y * y + z * z + w * w)
+    return x / n, y / n, z / n, w / n
 
 
-def rotation_between(u: F64, v: F64) -> F64:
-    """Shortest rotation taking unit vectors u to v (F, 3) -> (F, 4)."""
-    d = np.sum(u * v, axis=-1, keepdims=True)
-    c = np.cross(u, v)
-    q = np.concatenate((c, 1.0 + d), axis=-1)
-    # u opposite v: any axis perpendicular to u will do.
-    flip = d[:, 0] < -1.0 + 1e-9
-    if np.any(flip):
-        alt = np.cross(u[flip], np.array([1.0, 0.0, 0.0]))
-        bad = np.linalg.norm(alt, axis=-1) < 1e-6
-        alt[bad] = np.cross(u[flip][bad], np.array([0.0, 0.0, 1.0]))
-        q[flip] = np.concatenate((_unit(alt), np.zeros((alt.shape[0], 1))), axis=-1)
-    return q / np.linalg.norm(q, axis=-1, keepdims=True)
+@nb.njit(cache=True, inline="always")
+def _unit3(x: float, y: float, z: float) -> tuple[float, float, float]:
+    n = max(np.sqrt(x * x + y * y + z * z), 1e-12)
+    return x / n, y / n, z / n
 
 
-def two_bone(
-    a: F64, b: F64, c: F64, target: F64, pole: F64,
-    ga: F64, gb: F64, la: F64, lb: F64,
-) -> tuple[F64, F64, F64]:
-    """New local rotations of the root and middle joint, and where the end lands.
+@nb.njit(cache=True, nogil=True)
+def two_bone(a: F64, b: F64, c: F64, target: F64, pole: F64,
+             ga: F64, gb: F64, la: F64, lb: F64) -> tuple[F64, F64, F64]:
+    """New local rotations of a limb's root and middle joints, and where its end lands, per row.
 
-    a, b, c: world positions of root, middle, end (F, 3); ga, gb: their world
-    rotations, la, lb: their local rotations (F, 4).  The end reaches the target
-    exactly when it is within reach, else stops on the line toward it.
+    a, b, c: world positions of root, middle, end (F, 3); ga, gb: world and
+    la, lb: local rotations of root and middle (F, 4).  The bend plane holds the
+    root, the target and the pole direction; the law of cosines gives the
+    angles; a world-space turn R of a joint becomes L' = L * inv(G) * R * G.
+    The end reaches the target when it is within reach, else stops on the line to it.
     """
-    lab = np.linalg.norm(b - a, axis=-1)
-    lbc = np.linalg.norm(c - b, axis=-1)
-    to_t = target - a
-    dist = np.linalg.norm(to_t, axis=-1)
-    lat = np.clip(dist, np.abs(lab - lbc) + 1e-6, lab + lbc - 1e-6)
-    u = _unit(to_t)
-    side = pole - np.sum(pole * u, axis=-1, keepdims=True) * u
-    v = _unit(side)
-    cos_a = np.clip((lab * lab + lat * lat - lbc * lbc) / (2.0 * lab * lat), -1.0, 1.0)
-    sin_a = np.sqrt(1.0 - cos_a * cos_a)
-    b_new = a + lab[:, None] * (cos_a[:, None] * u + sin_a[:, None] * v)
-    c_new = a + lat[:, None] * u
-    ra = rotation_between(_unit(b - a), _unit(b_new - a))
-    lower = quat_rotate(ra, c - b)
-    rb = rotation_between(_unit(lower), _unit(c_new - b_new))
-    # L' = L * inv(G) * R * G keeps the parent's frame and turns the joint by R in world space.
-    la_new = quat_mul(la, quat_mul(quat_conj(ga), quat_mul(ra, ga)))
-    gb_turned = quat_mul(ra, gb)
-    lb_new = quat_mul(lb, quat_mul(quat_conj(gb_turned), quat_mul(rb, gb_turned)))
-    end = b_new + quat_rotate(rb, lower)
-    return la_new, lb_new, end
+    f = a.shape[0]
+    la_out = np.empty((f, 4))
+    lb_out = np.empty((f, 4))
+    end = np.empty((f, 3))
+    for k in range(f):
+        abx, aby, abz = b[k, 0] - a[k, 0], b[k, 1] - a[k, 1], b[k, 2] - a[k, 2]
+        bcx, bcy, bcz = c[k, 0] - b[k, 0], c[k, 1] - b[k, 1], c[k, 2] - b[k, 2]
+        lab = np.sqrt(abx * abx + aby * aby + abz * abz)
+        lbc = np.sqrt(bcx * bcx + bcy * bcy + bcz * bcz)
+        tx, ty, tz = target[k, 0] - a[k, 0], target[k, 1] - a[k, 1], target[k, 2] - a[k, 2]
+        dist = np.sqrt(tx * tx + ty * ty + tz * tz)
+        lat = min(max(dist, abs(lab - lbc) + 1e-6), lab + lbc - 1e-6)
+        ux, uy, uz = _unit3(tx, ty, tz)
+        px, py, pz = pole[k, 0], pole[k, 1], pole[k, 2]
+        d = px * ux + py * uy + pz * uz
+        vx, vy, vz = _unit3(px - d * ux, py - d * uy, pz - d * uz)
+        cos_a = min(1.0, max(-1.0, (lab * lab + lat * lat - lbc * lbc) / (2.0 * lab * lat)))
+        sin_a = np.sqrt(1.0 - cos_a * cos_a)
+        bnx = a[k, 0] + lab * (cos_a * ux + sin_a * vx)
+        bny = a[k, 1] + lab * (cos_a * uy + sin_a * vy)
+        bnz = a[k, 2] + lab * (cos_a * uz + sin_a * vz)
+        cnx, cny, cnz = a[k, 0] + lat * ux, a[k, 1] + lat * uy, a[k, 2] + lat * uz
+        e1 = _unit3(abx, aby, abz)
+        e2 = _unit3(bnx - a[k, 0], bny - a[k, 1], bnz - a[k, 2])
+        rax, ray, raz, raw = _between(e1[0], e1[1], e1[2], e2[0], e2[1], e2[2])
+        lox, loy, loz = _qrot(rax, ray, raz, raw, bcx, bcy, bcz)
+        e3 = _unit3(lox, loy, loz)
+        e4 = _unit3(cnx - bnx, cny - bny, cnz - bnz)
+        rbx, rby, rbz, rbw = _between(e3[0], e3[1], e3[2], e4[0], e4[1], e4[2])
+        # root: L * inv(Ga) * Ra * Ga
+        g = ga[k]
+        m = _qmul(rax, ray, raz, raw, g[0], g[1], g[2], g[3])
+        m = _qmul(-g[0], -g[1], -g[2], g[3], m[0], m[1], m[2], m[3])
+        la_out[k, 0], la_out[k, 1], la_out[k, 2], la_out[k, 3] = _qmul(
+            la[k, 0], la[k, 1], la[k, 2], la[k, 3], m[0], m[1], m[2], m[3])
+        # middle: its world rotation after the root turned is Ra * Gb
+        gt = _qmul(rax, ray, raz, raw, gb[k, 0], gb[k, 1], gb[k, 2], gb[k, 3])
+        m = _qmul(rbx, rby, rbz, rbw, gt[0], gt[1], gt[2], gt[3])
+        m = _qmul(-gt[0], -gt[1], -gt[2], gt[3], m[0], m[1], m[2], m[3])
+        lb_out[k, 0], lb_out[k, 1], lb_out[k, 2], lb_out[k, 3] = _qmul(
+            lb[k, 0], lb[k, 1], lb[k, 2], lb[k, 3], m[0], m[1], m[2], m[3])
+        ex, ey, ez = _qrot(rbx, rby, rbz, rbw, lox, loy, loz)
+        end[k, 0], end[k, 1], end[k, 2] = bnx + ex, bny + ey, bnz + ez
+    return la_out, lb_out, end

@@ -1,23 +1,18 @@
-"""Quaternion helpers over batches of frames, built on :mod:`pegtwin.kinematics`.
-
-The evaluator works on a whole batch of frames at once (numpy over the frame
-axis), which is what makes 20,000 poses a second possible in Python; the
-checker uses ``kinematics.Rig.forward`` frame by frame, and a test holds the
-two to the same answer.
-"""
+"""Quaternion helpers over batches of frames (numpy over the frame axis), built on :mod:`pegtwin.kinematics`."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from ..kinematics import F64, quat_mul, quat_rotate, quat_slerp
+from ..kinematics import F64, quat_slerp
 
 CONJ = np.array([-1.0, -1.0, -1.0, 1.0])
 
 
 def quat_conj(q: F64) -> F64:
     """Inverse of unit quaternions."""
-    return q * CONJ
+    out: F64 = q * CONJ
+    return out
 
 
 def yaw_quat(heading: F64) -> F64:
@@ -49,17 +44,3 @@ def slerp_rows(a: F64, b: F64, w: F64) -> F64:
     """Slerp with a weight per frame: a, b (F, J, 4), w (F,)."""
     # kinematics.quat_slerp broadcasts its weight; it is typed for a scalar.
     return quat_slerp(a, b, w[:, None, None])  # type: ignore[arg-type]
-
-
-def forward_batch(parents: np.ndarray, offsets: F64, root_pos: F64, root_rot: F64, local: F64) -> tuple[F64, F64]:
-    """Rig.forward over a batch: root_pos (F, 3), root_rot (F, 4), local (F, J, 4) -> (F, J, 3), (F, J, 4)."""
-    f, n = local.shape[0], local.shape[1]
-    pos = np.empty((f, n, 3))
-    rot = np.empty((f, n, 4))
-    rot[:, 0] = quat_mul(root_rot, local[:, 0])
-    pos[:, 0] = root_pos
-    for i in range(1, n):
-        p = int(parents[i])
-        rot[:, i] = quat_mul(rot[:, p], local[:, i])
-        pos[:, i] = pos[:, p] + quat_rotate(rot[:, p], np.broadcast_to(offsets[i], (f, 3)))
-    return pos, rot

@@ -83,10 +83,21 @@ def parse_skeleton(data: dict[str, Any]) -> SkeletonData:
     return SkeletonData(skeleton, rig, chains)
 
 
+def read_data(name: str, path: str | Path | None) -> Any:
+    """JSON of a shipped data file (``pegtwin/data/<name>``) or of a user's file; ValueError says why not."""
+    where = name if path is None else str(path)
+    try:
+        text = (resources.files("pegtwin") / "data" / name).read_text() if path is None else Path(path).read_text()
+        return json.loads(text)
+    except OSError as exc:
+        raise ValueError(f"cannot read {where}: {exc.strerror}") from None
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{where} is not JSON: {exc}") from None
+
+
 def load_skeleton(path: str | Path | None = None) -> SkeletonData:
     """The shipped skeleton, or one from ``path``."""
-    if path is None:
-        text = (resources.files("pegtwin") / "data" / "skeleton.json").read_text()
-    else:
-        text = Path(path).read_text()
-    return parse_skeleton(json.loads(text))
+    data = read_data("skeleton.json", path)
+    if not isinstance(data, dict):
+        raise ValueError("a skeleton file holds a JSON object")
+    return parse_skeleton(data)

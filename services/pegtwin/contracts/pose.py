@@ -10,7 +10,6 @@ from .base import GameId, Message, Part, Quat, Vec3
 from .plan import AnimState
 
 
-
 class BoardEvent(Part):
     """Something that happened to the board at this frame."""
 

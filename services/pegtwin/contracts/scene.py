@@ -9,7 +9,6 @@ from pydantic import Field
 from .base import Message, Part, Vec3
 
 
-
 class Joint(Part):
     """One joint: its parent (-1 for the root) and its rest offset from the parent, metres."""
 

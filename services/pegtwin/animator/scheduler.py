@@ -1,0 +1,226 @@
+"""One thread paces every game: a monotonic deadline heap, with evaluation done in the gaps.
+
+Realtime games at the same frame rate share one tick grid, so every tick is a
+short burst of ready-made poses published in a stable order (each game's frame
+spacing stays even), and batches are evaluated ahead in the time left before
+the next deadline.  Games that asked for no pacing are played as fast as the
+gaps allow.  The scheduler knows nothing of MQTT: it hands poses to a callback.
+"""
+
+from __future__ import annotations
+
+import heapq
+import itertools
+import logging
+import math
+import threading
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+from ..contracts.plan import PlanSegment
+from .evaluator import Evaluator, Frames
+from .wire import Outgoing, pack_frames
+
+log = logging.getLogger("pegtwin.animator")
+
+Publish = Callable[[str, bytes], None]  # (game id, pose payload)
+LEAD_S = 0.05  # first frame of a realtime game this long after its first segment
+REFILL_BELOW = 40  # frames left in a realtime game's buffer that trigger evaluating the next batch
+FAST_CHUNK = 16  # frames a fast game publishes per turn, so it never holds a realtime deadline up for long
+EVAL_BUDGET_S = 0.004  # slack needed before a deadline to evaluate a batch there
+HOLD_LIMIT_S = 120.0  # a realtime game whose plan stops coming for this long is given up
+
+
+@dataclass
+class GameRun:
+    game_id: str
+    ev: Evaluator
+    realtime: bool
+    fps: int
+    inbox: deque[PlanSegment] = field(default_factory=deque)
+    buffer: deque[Outgoing] = field(default_factory=deque)
+    start: float | None = None  # monotonic time of frame 0 (realtime)
+    published: int = 0
+    holds: int = 0
+    holding: int = 0  # hold frames in a row
+    finished: bool = False
+
+    def drain(self) -> None:
+        while self.inbox:
+            self.ev.add(self.inbox.popleft())
+
+    def refill(self, allow_hold: bool) -> bool:
+        """Evaluate the next batch into the buffer; a hold frame when the plan is behind and ``allow_hold``."""
+        self.drain()
+        batch: Frames | None = self.ev.next_batch()
+        if batch is None:
+            if not allow_hold or self.ev.done:
+                return False
+            batch = self.ev.hold(1)
+            self.holds += 1
+            self.holding += 1
+        else:
+            self.holding = 0
+        self.buffer.extend(pack_frames(batch, self.game_id))
+        return True
+
+
+class Scheduler:
+    """Owns the games and the pacing thread; ``add`` may be called from any thread."""
+
+    def __init__(self, make: Callable[[str, int], Evaluator], publish: Publish,
+                 on_done: Callable[[str], None] | None = None, clock: Callable[[], float] = time.monotonic) -> None:
+        self._make = make
+        self._publish = publish
+        self._on_done = on_done
+        self._clock = clock
+        self._cond = threading.Condition()
+        self._games: dict[str, GameRun] = {}
+        self._finished: deque[str] = deque(maxlen=4096)
+        self._heap: list[tuple[float, int, str]] = []
+        self._fast: deque[str] = deque()
+        self._order = itertools.count()
+        self._stop = False
+        self._thread = threading.Thread(target=self._run, name="animator-scheduler", daemon=True)
+        self.errors = 0
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def close(self, timeout: float = 2.0) -> None:
+        with self._cond:
+            self._stop = True
+            self._cond.notify_all()
+        if self._thread.is_alive():
+            self._thread.join(timeout)
+
+    @property
+    def active(self) -> int:
+        with self._cond:
+            return len(self._games)
+
+    def add(self, seg: PlanSegment, realtime: bool, fps: int) -> bool:
+        """Queue a segment of a game (creating the game on its first segment); False when the game is over."""
+        with self._cond:
+            gid = seg.game_id
+            if gid in self._finished:
+                return False
+            run = self._games.get(gid)
+            if run is None:
+                run = GameRun(gid, self._make(gid, fps), realtime, fps)
+                self._games[gid] = run
+                if realtime:
+                    now = self._clock()
+                    run.start = math.ceil((now + LEAD_S) * fps) / fps  # on the fps tick grid
+                    heapq.heappush(self._heap, (run.start, next(self._order), gid))
+                else:
+                    self._fast.append(gid)
+            elif not realtime and gid not in self._fast and not run.realtime:
+                self._fast.append(gid)
+            run.inbox.append(seg)
+            self._cond.notify()
+            return True
+
+    # --- the thread ----------------------------------------------------------------------------
+
+    def _run(self) -> None:
+        while True:
+            with self._cond:
+                if self._stop:
+                    return
+                now = self._clock()
+                due = self._heap[0][0] if self._heap else math.inf
+                if due <= now:
+                    _, _, gid = heapq.heappop(self._heap)
+                    run = self._games.get(gid)
+                else:
+                    run = None
+                    gid = ""
+            try:
+                if run is not None:
+                    self._tick(run, due)
+                    continue
+                if not self._background(due - now):
+                    with self._cond:
+                        # too close to a deadline for more work, or nothing to do: sleep until due or woken
+                        if not self._stop and (due - now < EVAL_BUDGET_S or not self._fast_ready()):
+                            wait = due - self._clock()
+                            self._cond.wait(timeout=None if wait == math.inf else max(0.0, wait))
+            except Exception:
+                self.errors += 1
+                log.exception("animator scheduler: game %s failed", gid or "?")
+                if run is not None:
+                    self._finish(run)
+
+    def _fast_ready(self) -> bool:
+        return any(self._games[g].inbox or self._games[g].ev.ready() for g in self._fast if g in self._games)
+
+    def _tick(self, run: GameRun, due: float) -> None:
+        """Publish a realtime game's frame that is due now, and schedule the next."""
+        if not run.buffer:
+            run.refill(allow_hold=True)
+            if run.holding > HOLD_LIMIT_S * run.fps:
+                log.warning("game %s: no plan for %.0f s, giving it up at frame %d", run.game_id, HOLD_LIMIT_S,
+                            run.published)
+                self._finish(run)
+                return
+        if run.buffer:
+            pose = run.buffer.popleft()
+            self._send(run, pose)
+            if pose.last:
+                self._finish(run)
+                return
+        assert run.start is not None
+        with self._cond:
+            heapq.heappush(self._heap, (run.start + run.published / run.fps, next(self._order), run.game_id))
+
+    def _background(self, slack: float) -> bool:
+        """One unit of work that fits before the next deadline; False when there is none."""
+        if slack < EVAL_BUDGET_S:
+            return False
+        with self._cond:
+            low = [r for r in self._games.values() if r.realtime and len(r.buffer) < REFILL_BELOW
+                   and (r.inbox or r.ev.ready())]
+            fast = self._fast[0] if self._fast else None
+            if fast is not None:
+                self._fast.rotate(-1)
+        if low:
+            low.sort(key=lambda r: len(r.buffer))
+            low[0].refill(allow_hold=False)
+            return True
+        if fast is None:
+            return False
+        run = self._games.get(fast)
+        if run is None:
+            with self._cond:
+                if fast in self._fast:
+                    self._fast.remove(fast)
+            return True
+        if not run.buffer and not run.refill(allow_hold=False):
+            with self._cond:
+                if fast in self._fast and not (run.inbox or run.ev.ready()):
+                    self._fast.remove(fast)  # nothing to play until the next segment arrives
+            return bool(run.inbox)
+        for _ in range(min(FAST_CHUNK, len(run.buffer))):
+            pose = run.buffer.popleft()
+            self._send(run, pose)
+            if pose.last:
+                self._finish(run)
+                break
+        return True
+
+    def _send(self, run: GameRun, pose: Outgoing) -> None:
+        run.published += 1
+        self._publish(run.game_id, pose.stamped(time.time()))
+
+    def _finish(self, run: GameRun) -> None:
+        with self._cond:
+            run.finished = True
+            self._games.pop(run.game_id, None)
+            self._finished.append(run.game_id)
+            if run.game_id in self._fast:
+                self._fast.remove(run.game_id)
+        if self._on_done is not None:
+            self._on_done(run.game_id)

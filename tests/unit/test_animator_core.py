@@ -1,0 +1,415 @@
+"""The animator's core: skeleton, kernels, state machine, evaluator and checker, on real planner output."""
+
+from __future__ import annotations
+
+import json
+from functools import cache
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pegtwin.animator.checker import Limits, check_messages
+from pegtwin.animator.clips import load_clips
+from pegtwin.animator.evaluator import Evaluator, Frames, evaluate_plan
+from pegtwin.animator.ik import two_bone
+from pegtwin.animator.kernels import forward_batch
+from pegtwin.animator.quats import euler_quat
+from pegtwin.animator.scene import build_scene
+from pegtwin.animator.skeleton import SkeletonData, load_skeleton, parse_skeleton
+from pegtwin.animator.statemachine import Playback
+from pegtwin.boards import Board, load_board
+from pegtwin.contracts import MoveStep, Pose, Solution, encode
+from pegtwin.contracts import topics as tp
+from pegtwin.contracts.plan import PlanSegment
+from pegtwin.kinematics import Rig, quat_from_axis_angle, quat_mul, unpack_rotations
+from pegtwin.planner.plan import plan_game, random_game
+from pegtwin.planner.states import load_states
+
+Jump = tuple[int, int, int]
+
+
+def greedy_game(board: Board, moves: int, seed: int = 1) -> list[Jump]:
+    """The first moves of a random legal game: the solver is not needed to test the animator."""
+    return random_game(seed, board=board)[:moves]
+
+
+def solution_of(game_id: str, board: Board, moves: list[Jump]) -> Solution:
+    return Solution(
+        game_id=game_id, start=sorted(board.start), score=len(board.start) - len(moves), source="search",
+        moves=[MoveStep(from_cell=f, over_cell=o, to_cell=t) for f, o, t in moves],
+    )
+
+
+@cache
+def skel() -> SkeletonData:
+    return load_skeleton()
+
+
+def evaluator(game_id: str = "g1", fps: int = 60) -> Evaluator:
+    s = skel()
+    return Evaluator(game_id, fps, s, load_clips(s), load_states(), load_board())
+
+
+@cache
+def game(moves: int = 3, seed: int = 1) -> tuple[tuple[Jump, ...], tuple[PlanSegment, ...]]:
+    board = load_board()
+    jumps = greedy_game(board, moves, seed)
+    return tuple(jumps), tuple(plan_game("g1", jumps, board=board))
+
+
+def poses_of(batches: list[Frames], game_id: str = "g1") -> list[Pose]:
+    return [p for b in batches for p in b.poses(game_id, ts=0.0)]
+
+
+@cache
+def played(moves: int = 3, seed: int = 1) -> tuple[Pose, ...]:
+    _, plan = game(moves, seed)
+    return tuple(poses_of(evaluate_plan(evaluator(), list(plan))))
+
+
+def messages(poses: list[Pose] | tuple[Pose, ...], moves: tuple[Jump, ...], game_id: str = "g1") -> list:
+    board = load_board()
+    return [
+        (tp.SCENE, build_scene(board, skel().skeleton)),
+        (tp.game(game_id, "solution"), solution_of(game_id, board, list(moves))),
+        *((tp.game(game_id, "pose"), p) for p in poses),
+    ]
+
+
+def verdict(poses: list[Pose] | tuple[Pose, ...], moves: tuple[Jump, ...]) -> str | None:
+    (report,) = check_messages(messages(poses, moves))
+    return None if report.ok else report.violation.rule  # type: ignore[union-attr]
+
+
+# --- skeleton and math ---------------------------------------------------------------------------
+
+
+def test_skeleton_is_a_standing_human_of_about_1_7_m() -> None:
+    s = skel()
+    rig = s.rig
+    assert 15 <= len(rig) <= 25
+    assert all(p < i for i, p in enumerate(rig.parents))
+    ident = np.tile([0.0, 0.0, 0.0, 1.0], (len(rig), 1))
+    pos, _ = rig.forward((0.0, s.rest_pelvis_height, 0.0), (0.0, 0.0, 0.0, 1.0), ident)
+    head = pos[rig.index["head"], 1]
+    assert 1.5 < head < 1.7
+    for f in s.skeleton.feet:
+        assert pos[rig.index[f], 1] - s.skeleton.foot_clearance == pytest.approx(0.0, abs=1e-9)
+    assert pos[rig.index["hand_r"], 0] < 0 < pos[rig.index["hand_l"], 0]  # facing +Z, the right hand is on -X
+
+
+def test_bad_skeleton_files_name_the_problem(tmp_path: Path) -> None:
+    data = json.loads((Path(load_skeleton.__code__.co_filename).parent.parent / "data" / "skeleton.json").read_text())
+    broken = json.loads(json.dumps(data))
+    broken["joints"][3]["parent"] = "tail"
+    with pytest.raises(ValueError, match="unknown parent 'tail'"):
+        parse_skeleton(broken)
+    broken = json.loads(json.dumps(data))
+    broken["chains"]["arm_r"] = ["upper_arm_r", "hand_r", "lower_arm_r"]
+    with pytest.raises(ValueError, match="chain 'arm_r'"):
+        parse_skeleton(broken)
+    (tmp_path / "s.json").write_text("{nope")
+    with pytest.raises(ValueError, match="not JSON"):
+        load_skeleton(tmp_path / "s.json")
+
+
+def test_compiled_forward_kinematics_equals_rig_forward() -> None:
+    rig = skel().rig
+    rng = np.random.default_rng(3)
+    f, n = 7, len(rig)
+    local = rng.normal(size=(f, n, 4))
+    local /= np.linalg.norm(local, axis=-1, keepdims=True)
+    root_pos = rng.normal(size=(f, 3))
+    root_rot = rng.normal(size=(f, 4))
+    root_rot /= np.linalg.norm(root_rot, axis=-1, keepdims=True)
+    pos, rot = forward_batch(rig.parents, rig.offsets, root_pos, root_rot, local)
+    for k in range(f):
+        p, r = rig.forward(root_pos[k], root_rot[k], local[k])
+        np.testing.assert_allclose(pos[k], p, atol=1e-12)
+        np.testing.assert_allclose(rot[k], r, atol=1e-12)
+
+
+def test_euler_quat_is_yaw_then_pitch_then_roll() -> None:
+    ang = np.array([[0.3, -1.1, 0.7], [2.0, 0.4, -0.2]])
+    q = euler_quat(ang)
+    for a, got in zip(ang, q, strict=True):
+        qx = quat_from_axis_angle([1, 0, 0], a[0])
+        qy = quat_from_axis_angle([0, 1, 0], a[1])
+        qz = quat_from_axis_angle([0, 0, 1], a[2])
+        np.testing.assert_allclose(got, quat_mul(qy, quat_mul(qx, qz)), atol=1e-12)
+
+
+def test_two_bone_ik_lands_the_hand_on_reachable_targets_and_stops_short_of_others() -> None:
+    s = skel()
+    rig, arm = s.rig, s.chains["arm_r"]
+    rng = np.random.default_rng(5)
+    f = 50
+    local = np.tile([0.0, 0.0, 0.0, 1.0], (f, len(rig), 1))
+    root_pos = np.tile([0.0, 0.95, 0.0], (f, 1))
+    root_rot = np.tile([0.0, 0.0, 0.0, 1.0], (f, 1))
+    pos, rot = forward_batch(rig.parents, rig.offsets, root_pos, root_rot, local)
+    a = pos[:, arm.root]
+    reach = 0.59
+    direction = rng.normal(size=(f, 3))
+    direction /= np.linalg.norm(direction, axis=-1, keepdims=True)
+    dist = np.where(np.arange(f) < 40, rng.uniform(0.1, 0.57, f), rng.uniform(0.7, 1.0, f))
+    target = a + direction * dist[:, None]
+    pole = np.tile([0.0, 0.0, -1.0], (f, 1))
+    la, lb, end = two_bone(a, pos[:, arm.mid], pos[:, arm.end], target, pole,
+                           rot[:, arm.root], rot[:, arm.mid], local[:, arm.root], local[:, arm.mid])
+    local[:, arm.root], local[:, arm.mid] = la, lb
+    after, _ = forward_batch(rig.parents, rig.offsets, root_pos, root_rot, local)
+    np.testing.assert_allclose(after[:, arm.end], end, atol=1e-9)  # the reported end is where FK puts the hand
+    np.testing.assert_allclose(end[:40], target[:40], atol=1e-6)
+    np.testing.assert_allclose(np.linalg.norm(end[40:] - a[40:], axis=-1), reach, atol=1e-5)
+    toward = (end[40:] - a[40:]) / np.linalg.norm(end[40:] - a[40:], axis=-1, keepdims=True)
+    np.testing.assert_allclose(toward, direction[40:], atol=1e-9)
+
+
+# --- state machine ---------------------------------------------------------------------------------
+
+
+def test_playback_takes_table_i_edges_and_cross_fades() -> None:
+    pb = Playback(load_states(), crossfade=0.2)
+    times = np.arange(12) / 10.0
+    run = {"Speed": 0.5, "Throw": False, "Dance": 0}
+    mid = {"Speed": 0.3, "Throw": False, "Dance": 0}
+    stop = {"Speed": 0.1, "Throw": False, "Dance": 0}
+    dance = {"Speed": 0.0, "Throw": False, "Dance": 1}
+    track = pb.advance(times, [mid, run, run, mid, mid, stop, stop, dance, dance, dance, dance, dance])
+    # Idle holds at 0.3 (below 0.4), RunForward holds at 0.3 (above 0.2): Table I's hysteresis
+    assert track.state == ["Idle", "RunForward", "RunForward", "RunForward", "RunForward", "Idle", "Idle",
+                           "Dance", "Dance", "Dance", "Dance", "Dance"]
+    assert [(i, a, b) for i, a, b in track.changes] == [(1, "Idle", "RunForward"), (5, "RunForward", "Idle"),
+                                                        (7, "Idle", "Dance")]
+    np.testing.assert_allclose(track.weight[1:4], [0.0, 0.5, 1.0])
+    assert track.prev[8] == "Idle"
+    instant = Playback(load_states(), crossfade=0.0).advance(times[:2], [mid, run])
+    np.testing.assert_allclose(instant.weight, [1.0, 1.0])
+
+
+def test_mining_loop_leaves_for_the_planned_kind_of_motion() -> None:
+    pb = Playback(load_states(), crossfade=0.2)
+    throw = {"Speed": 0.0, "Throw": True, "Dance": 0}
+    carry = {"Speed": 0.5, "Throw": False, "Dance": 0}
+    rest = {"Speed": 0.0, "Throw": False, "Dance": 0}
+    assert pb.advance(np.arange(2.0), [throw, carry]).state == ["MiningLoop", "RunForward"]
+    pb = Playback(load_states(), crossfade=0.2)
+    assert pb.advance(np.arange(2.0), [throw, rest]).state == ["MiningLoop", "Idle"]
+
+
+# --- evaluator -------------------------------------------------------------------------------------
+
+
+def test_a_planned_game_plays_true_to_the_game() -> None:
+    moves, plan = game()
+    poses = played()
+    assert verdict(poses, moves) is None
+    assert poses[-1].last and sum(p.last for p in poses) == 1
+    assert [p.frame for p in poses] == list(range(len(poses)))
+    end = plan[-1].t0 + plan[-1].duration
+    assert poses[-1].t < end <= poses[-1].t + 1 / 60 + 1e-9
+    states = {p.state for p in poses}
+    assert states == {"Idle", "RunForward", "MiningLoop", "Dance"}
+    kinds = [e.kind for p in poses for e in p.events]
+    assert kinds.count("grab") == kinds.count("release") == kinds.count("remove") == len(moves)
+
+
+def test_hand_meets_the_peg_top_exactly_at_grab_and_release() -> None:
+    rig = Rig(skel().skeleton)
+    board = load_board()
+    h = board.geometry.peg_height
+    seen = 0
+    for p in played():
+        for e in p.events:
+            if e.kind in ("grab", "release"):
+                pos, _ = rig.forward(p.root_pos, p.root_rot, unpack_rotations(p.rotations, len(rig)))
+                top = np.array(board.world(e.cell)) + np.array([0.0, h, 0.0])
+                assert np.linalg.norm(pos[rig.index["hand_r"]] - top) < 1e-4
+                seen += 1
+    assert seen == 6
+
+
+def test_poses_fit_700_bytes_and_the_same_plan_gives_the_same_bytes() -> None:
+    _, plan = game()
+    again = poses_of(evaluate_plan(evaluator(), list(plan)))
+    first = played()
+    assert [encode(p) for p in again] == [encode(p) for p in first]
+    assert max(len(encode(p)) for p in first) <= 700
+
+
+def test_segments_arriving_one_by_one_give_the_same_frames() -> None:
+    _, plan = game()
+    ev = evaluator()
+    out: list[Frames] = []
+    for seg in reversed(plan[1:]):  # out of order, and the first one last: nothing plays until it comes
+        ev.add(seg)
+        assert ev.next_batch() is None
+    ev.add(plan[0])
+    ev.add(plan[0])  # a duplicate is ignored
+    while (b := ev.next_batch()) is not None:
+        out.append(b)
+    assert [encode(p) for p in poses_of(out)] == [encode(p) for p in played()]
+
+
+def test_holding_for_a_late_plan_idles_in_place_and_stays_true() -> None:
+    moves, plan = game()
+    ev = evaluator()
+    ev.add(plan[0])
+    ev.add(plan[1])
+    out: list[Frames] = []
+    while (b := ev.next_batch()) is not None:
+        out.append(b)
+    assert not ev.ready()
+    held = ev.hold(30)
+    out.append(held)
+    hold_poses = held.poses("g1", ts=0.0)
+    assert all(p.speed == 0.0 and not p.throw for p in hold_poses)
+    assert len({p.root_pos[0] for p in hold_poses}) == 1
+    for seg in plan[2:]:
+        ev.add(seg)
+    while (b := ev.next_batch()) is not None:
+        out.append(b)
+    poses = poses_of(out)
+    assert len(poses) == len(played()) + 30
+    assert verdict(poses, moves) is None
+
+
+def test_feet_never_go_below_the_board_and_stance_feet_hold_still() -> None:
+    s = skel()
+    poses = played()
+    rig = s.rig
+    local = np.stack([unpack_rotations(p.rotations, len(rig)) for p in poses])
+    pos, _ = forward_batch(rig.parents, rig.offsets, np.array([p.root_pos for p in poses]),
+                           np.array([p.root_rot for p in poses]), local)
+    clearance = s.skeleton.foot_clearance
+    moved = []
+    for name in s.skeleton.feet:
+        y = pos[:, rig.index[name], 1] - clearance
+        assert y.min() > -1e-6
+        planted = np.abs(y) < 1e-6
+        # in a run, past the cross-fade, a foot on the board stays where it touched down
+        steady = [i for i in range(13, len(poses)) if all(poses[j].state == "RunForward" for j in range(i - 13, i + 1))
+                  and planted[i] and planted[i - 1]]
+        assert steady
+        moved += [float(np.hypot(*(pos[i, rig.index[name], [0, 2]] - pos[i - 1, rig.index[name], [0, 2]])))
+                  for i in steady]
+        # standing, turning on the spot, crouching, dancing: a foot on the board stays put (it steps to move)
+        still = [i for i in range(13, len(poses)) if all(poses[j].state != "RunForward" for j in range(i - 13, i + 1))
+                 and planted[i] and planted[i - 1]]
+        assert len(still) > len(poses) // 4
+        moved += [float(np.hypot(*(pos[i, rig.index[name], [0, 2]] - pos[i - 1, rig.index[name], [0, 2]])))
+                  for i in still]
+    assert max(moved) < 2e-3
+
+
+def test_a_fast_or_slow_frame_rate_plays_the_same_game() -> None:
+    moves, plan = game()
+    for fps in (24, 120):
+        poses = poses_of(evaluate_plan(evaluator(fps=fps), list(plan)))
+        assert verdict(poses, moves) is None
+        assert poses[1].t == pytest.approx(1 / fps)
+
+
+# --- checker ---------------------------------------------------------------------------------------
+
+
+def _tampered(change: str) -> list[Pose]:
+    poses = list(played())
+    grab = next(i for i, p in enumerate(poses) if any(e.kind == "grab" for e in p.events))
+    release = next(i for i, p in enumerate(poses) if any(e.kind == "release" for e in p.events))
+    run = next(i for i, p in enumerate(poses) if p.state == "RunForward" and poses[i - 1].state == "RunForward")
+    p = poses[grab]
+    if change == "grab":
+        poses[grab] = p.model_copy(update={"root_pos": (p.root_pos[0] + 0.05, p.root_pos[1], p.root_pos[2])})
+    elif change == "release":
+        q = poses[release]
+        hp = q.held_pos
+        assert hp is not None
+        poses[release] = q.model_copy(update={"held_pos": (hp[0] + 0.012, hp[1], hp[2])})
+    elif change == "held":
+        q = poses[grab + 5]
+        hp = q.held_pos
+        assert hp is not None
+        poses[grab + 5] = q.model_copy(update={"held_pos": (hp[0], hp[1] - 0.02, hp[2])})
+    elif change == "state":
+        poses[run] = poses[run].model_copy(update={"state": "Dance"})
+    elif change == "board":
+        q = poses[release]
+        poses[release] = q.model_copy(update={"events": [e for e in q.events if e.kind != "remove"]})
+    elif change == "speed":
+        q = poses[run]
+        poses[run] = q.model_copy(update={"root_pos": (q.root_pos[0] + 0.2, q.root_pos[1], q.root_pos[2])})
+    elif change == "foot":
+        q = poses[run]
+        poses[run] = q.model_copy(update={"root_pos": (q.root_pos[0], q.root_pos[1] - 0.05, q.root_pos[2])})
+    elif change == "frames":
+        del poses[run]
+    elif change == "end":
+        del poses[-1]
+    return poses
+
+
+@pytest.mark.parametrize("change", ["grab", "release", "held", "state", "board", "speed", "foot", "frames", "end"])
+def test_checker_names_the_first_violation(change: str) -> None:
+    moves, _ = game()
+    assert verdict(_tampered(change), moves) == change
+
+
+def test_checker_judges_against_the_solvers_board() -> None:
+    moves, _ = game()
+    other = greedy_game(load_board(), 3, seed=7)
+    assert other != list(moves)
+    assert verdict(played(), tuple(other)) == "board"
+
+
+def test_checker_limits_are_the_issue_s() -> None:
+    lim = Limits()
+    assert (lim.grab_m, lim.release_m) == (0.03, 0.01)
+
+
+def test_checker_needs_a_scene() -> None:
+    moves, _ = game()
+    (report,) = check_messages(messages(played(), moves)[1:])
+    assert report.violation is not None and report.violation.rule == "scene"
+
+
+def test_hot_path_payloads_are_the_codecs_bytes_with_the_send_time_written_in() -> None:
+    from pegtwin.animator.wire import pack_frames
+    from pegtwin.contracts import decode
+
+    _, plan = game()
+    batches = evaluate_plan(evaluator(), list(plan))
+    for b in batches:
+        assert [bytes(o.payload) for o in pack_frames(b, "g1")] == [encode(p) for p in b.poses("g1", ts=0.0)]
+    checked = batches[5].poses("g1", ts=0.0)
+    out = pack_frames(batches[5], "g1")[0]
+    sent = decode(out.stamped(1765500000.25), Pose)
+    assert sent == checked[0].model_copy(update={"ts": 1765500000.25})
+    assert decode(out.stamped(2.5), Pose).ts == 2.5
+
+
+def test_checker_reads_the_moves_when_no_solution_was_seen() -> None:
+    from pegtwin.contracts import Move
+
+    moves, _ = game()
+    msgs = messages(played(), moves)
+    board_msgs = [m for m in msgs if not isinstance(m[1], Solution)]
+    move_msgs = [
+        (tp.game("g1", "moves"), Move(game_id="g1", seq=i, from_cell=f, over_cell=o, to_cell=t, pegs_left=32 - i))
+        for i, (f, o, t) in enumerate(moves, start=1)
+    ]
+    (report,) = check_messages(move_msgs + board_msgs)
+    assert report.ok, report.summary()
+    (report,) = check_messages(move_msgs[:-1] + board_msgs)
+    assert report.violation is not None and report.violation.rule == "board"
+
+
+def test_checker_reports_a_scene_it_cannot_use() -> None:
+    moves, _ = game()
+    msgs = messages(played(), moves)
+    scene = msgs[0][1]
+    broken = scene.model_copy(update={"skeleton": scene.skeleton.model_copy(update={"hands": ["paw"]})})
+    (report,) = check_messages([(tp.SCENE, broken), *msgs[1:]])
+    assert report.violation is not None and report.violation.rule == "scene" and "paw" in report.violation.detail

@@ -1,0 +1,115 @@
+"""The pacing thread without a broker: poses go to a callback, as the service hands them to the bus."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import pytest
+
+from pegtwin.animator.evaluator import tiny_plan, validate_segment
+from pegtwin.animator.scheduler import Scheduler
+from pegtwin.boards import load_board
+from pegtwin.contracts import Pose, decode, encode
+from pegtwin.contracts.plan import PlanEvent
+from tests.unit.test_animator_core import evaluator, game, played
+
+
+class Sink:
+    def __init__(self) -> None:
+        self.got: dict[str, list[tuple[float, Pose]]] = {}
+        self.done: list[str] = []
+        self.cv = threading.Condition()
+
+    def publish(self, game_id: str, payload: bytes) -> None:
+        with self.cv:
+            self.got.setdefault(game_id, []).append((time.monotonic(), decode(payload, Pose)))
+            self.cv.notify_all()
+
+    def finished(self, game_id: str) -> None:
+        with self.cv:
+            self.done.append(game_id)
+            self.cv.notify_all()
+
+    def wait(self, pred, timeout: float = 30.0) -> bool:  # type: ignore[no-untyped-def]
+        with self.cv:
+            return self.cv.wait_for(pred, timeout)
+
+
+def scheduler(sink: Sink) -> Scheduler:
+    s = Scheduler(lambda gid, fps: evaluator(gid, fps), sink.publish, on_done=sink.finished)
+    s.start()
+    return s
+
+
+def test_fast_games_run_side_by_side_and_each_plays_its_plan() -> None:
+    sink = Sink()
+    sch = scheduler(sink)
+    try:
+        _, plan = game()
+        for seg in plan:
+            for gid in ("a", "b"):
+                assert sch.add(seg.model_copy(update={"game_id": gid}), realtime=False, fps=60)
+        assert sink.wait(lambda: sorted(sink.done) == ["a", "b"])
+    finally:
+        sch.close()
+    want = [encode(p) for p in played()]
+    for gid in ("a", "b"):
+        poses = [p.model_copy(update={"game_id": "g1", "ts": 0.0}) for _, p in sink.got[gid]]
+        assert [encode(p) for p in poses] == want
+        assert all(p.ts > 1e9 for _, p in sink.got[gid])  # the send time is written in
+    assert not sch.add(plan[0].model_copy(update={"game_id": "a"}), realtime=False, fps=60)  # over: ignored
+    assert sch.active == 0
+
+
+def test_a_realtime_game_holds_in_idle_when_its_plan_is_late_then_finishes() -> None:
+    sink = Sink()
+    sch = scheduler(sink)
+    plan = tiny_plan("late", load_board())
+    try:
+        sch.add(plan[0], realtime=True, fps=60)
+        sch.add(plan[1], realtime=True, fps=60)
+        assert sink.wait(lambda: len(sink.got.get("late", [])) >= 50)  # past the 36 planned frames: holding
+        sch.add(plan[2], realtime=True, fps=60)
+        assert sink.wait(lambda: sink.done == ["late"])
+    finally:
+        sch.close()
+    times, poses = zip(*sink.got["late"], strict=True)
+    assert [p.frame for p in poses] == list(range(len(poses)))
+    assert poses[-1].last and poses[-1].state == "Dance"
+    held = [p for p in poses[36:50]]
+    assert all(p.speed == 0.0 and not p.throw for p in held)
+    # paced: about one frame per 1/60 s, not all at once
+    assert times[-1] - times[0] >= (len(poses) - 1) / 60 * 0.8
+
+
+def test_segments_that_cannot_be_played_are_refused_with_a_reason() -> None:
+    board = load_board()
+    plan = tiny_plan("bad", board)
+    validate_segment(plan[1], board)
+    bad = plan[1].model_copy(update={"events": [PlanEvent(t=0.1, kind="grab", peg=0, cell=0)]})
+    with pytest.raises(ValueError, match="cell 0, which is not a hole"):
+        validate_segment(bad, board)
+    late = plan[1].model_copy(update={"events": [PlanEvent(t=9.0, kind="grab", peg=24, cell=24)]})
+    with pytest.raises(ValueError, match="after the segment's end"):
+        validate_segment(late, board)
+
+
+def test_a_fast_game_and_a_realtime_game_share_the_thread() -> None:
+    sink = Sink()
+    sch = scheduler(sink)
+    _, plan = game()
+    started = time.monotonic()
+    try:
+        for seg in tiny_plan("rt", load_board()):
+            sch.add(seg, realtime=True, fps=60)
+        for seg in plan:
+            sch.add(seg.model_copy(update={"game_id": "fast"}), realtime=False, fps=60)
+        assert sink.wait(lambda: sorted(sink.done) == ["fast", "rt"])
+    finally:
+        sch.close()
+    plan_s = plan[-1].t0 + plan[-1].duration
+    fast_done = sink.got["fast"][-1][0] - started
+    assert fast_done < plan_s / 4  # not paced
+    rt = [t for t, _ in sink.got["rt"]]
+    assert len(rt) == 42 and rt[-1] - rt[0] >= 41 / 60 * 0.8  # paced
