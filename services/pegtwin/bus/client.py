@@ -294,6 +294,26 @@ class Bus:
         """Publish bytes as they are (replay, benches)."""
         self._publish_bytes(topic, payload, qos, retain, None)
 
+    def publish_encoded(self, topic: str, payload: bytes, model: type[Message], *, qos: int | None = None,
+                        retain: bool | None = None) -> None:
+        """Publish a payload already encoded from ``model`` (hot paths that patch pre-encoded bytes).
+
+        Same QoS/retain defaults and MQTT v5 properties as :meth:`publish`, without re-encoding.
+        """
+        ch = t.channel_for(topic)
+        if qos is None:
+            qos = self._qos_overrides.get(ch.name, ch.qos) if ch else 1
+        if retain is None:
+            retain = ch.retain if ch else False
+        client = self._client
+        if client is None:
+            raise BusError("publish before start()")
+        props = self._props_for(model.TYPE, model.content_type()) if self.protocol == "5" else None
+        client.publish(topic, payload, qos=qos, retain=retain, properties=props)
+        self.stats.published += 1
+        name = ch.name if ch else "other"
+        self.stats.per_channel_out[name] = self.stats.per_channel_out.get(name, 0) + 1
+
     def clear_retained(self, topic: str) -> None:
         self._publish_bytes(topic, b"", 1, True, None)
 
@@ -336,12 +356,13 @@ class Bus:
     def _props(self, message: Message | None) -> Properties | None:
         if message is None:
             return None
-        cached = self._props_cache.get(message.TYPE)
+        return self._props_for(message.TYPE, message.content_type())
+
+    def _props_for(self, type_name: str, content_type: str) -> Properties:
+        cached = self._props_cache.get(type_name)
         if cached is None:
-            cached = Properties(PacketTypes.PUBLISH)  # type: ignore[no-untyped-call]
-            cached.ContentType = message.content_type()
-            cached.UserProperty = [("type", message.TYPE)]
-            self._props_cache[message.TYPE] = cached
+            cached = _PackedProperties(content_type, type_name)
+            self._props_cache[type_name] = cached
         return cached
 
     def _on_connect(self, client: mqtt.Client, userdata: Any, flags: Any, rc: ReasonCode, props: Any) -> None:
@@ -429,6 +450,21 @@ class Bus:
         except Exception as exc:
             log.exception("handler for %s failed", topic)
             self.reject(topic, payload, f"handler error: {type(exc).__name__}: {exc}")
+
+
+class _PackedProperties(Properties):  # type: ignore[misc]
+    """PUBLISH properties packed once: paho re-packs on every publish, ~100 us a message."""
+
+    def __init__(self, content_type: str, type_name: str) -> None:
+        super().__init__(PacketTypes.PUBLISH)  # type: ignore[no-untyped-call]
+        self.ContentType = content_type
+        self.UserProperty = [("type", type_name)]
+        # Properties refuses unknown attribute names through __setattr__; keep the bytes beside them.
+        self.__dict__["packed_once"] = super().pack()  # type: ignore[no-untyped-call]
+
+    def pack(self) -> bytes:
+        packed: bytes = self.__dict__["packed_once"]
+        return packed
 
 
 def _set_nodelay(client: mqtt.Client, userdata: Any, sock: Any) -> None:
