@@ -9,11 +9,13 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import json
 import re
 import time
 from collections.abc import Callable
 from importlib import resources
 from pathlib import Path
+
 from aiohttp import WSMsgType, web
 
 from ..boards import load_board
@@ -40,10 +42,14 @@ def _error(status: int, reason: str) -> web.Response:
     return web.json_response({"error": reason}, status=status)
 
 
+def _unprocessable(reason: str) -> web.HTTPUnprocessableEntity:
+    return web.HTTPUnprocessableEntity(text=json.dumps({"error": reason}), content_type="application/json")
+
+
 def _game_id(request: web.Request) -> str:
     game_id = request.match_info["game_id"]
     if not _GAME_ID.match(game_id):
-        raise web.HTTPUnprocessableEntity(text='{"error": "bad game id"}', content_type="application/json")
+        raise _unprocessable(f"bad game id {game_id[:80]!r}: letters, digits, '_' and '-', at most 64")
     return game_id
 
 
@@ -63,6 +69,9 @@ async def create_game(request: web.Request) -> web.Response:
     if not request.app[CONNECTED]():
         hub.metrics.count_request("unavailable")
         return _error(503, "the gateway is not connected to the broker; try again shortly")
+    if not hub.online("solver"):
+        hub.metrics.count_request("unavailable")
+        return _error(503, "no solver is online to play the game; start one (pegtwin solver) and try again")
     try:
         game_id = hub.request_game(game)
     except GameExists as exc:
@@ -128,8 +137,7 @@ def _channels(request: web.Request) -> frozenset[str]:
     names = frozenset(c.strip() for c in wanted.split(",") if c.strip())
     unknown = names - ALL_VIEWER_CHANNELS
     if unknown:
-        raise web.HTTPUnprocessableEntity(
-            text=f'{{"error": "unknown channel(s): {", ".join(sorted(unknown))}"}}', content_type="application/json")
+        raise _unprocessable(f"unknown channel(s): {', '.join(sorted(unknown))[:200]}")
     return names | {"scene"}
 
 

@@ -1,7 +1,10 @@
-"""The census table (how many games end with each score), computed once, on first request.
+"""The census table (how many games end with each score), read once, on first request.
 
-The solver owns the computation; the gateway only runs it off the event loop
-the first time someone asks and keeps the answer.
+The solver owns the computation and caches its table on disk; the gateway only
+opens that table off the event loop the first time someone asks and keeps the
+answer. It never builds the table itself: on a fresh machine the solver is doing
+that already, and two builds would fight over the same cores. Until the table
+exists the census is unavailable, with the reason, and asked again next time.
 """
 
 from __future__ import annotations
@@ -13,11 +16,20 @@ from typing import Any
 Provider = Callable[[], Any]
 
 
-def solver_census() -> Any:
-    """The solver's census table as JSON-ready data."""
-    from ..solver.census import census_table  # imported late: the solver pulls in numba
+class CensusNotReady(RuntimeError):
+    """The solver has not finished its table yet."""
 
-    return census_table()
+
+def solver_census() -> Any:
+    """The solver's census (layers, dead ends per score, build time) as JSON-ready data."""
+    from ..solver.bitboard import load_geometry  # late: the solver pulls in numba
+    from ..solver.table import cache_root, open_table
+
+    table = open_table(load_geometry())
+    if table is None:
+        raise CensusNotReady(f"the solver has not built its table under {cache_root()} yet; try again shortly")
+    return table.census.to_json()
+
 
 
 class Census:

@@ -198,6 +198,10 @@ class Hub:
             if not viewers:
                 del self.mjpeg[viewer.game_id]
 
+    def online(self, service: str) -> list[str]:
+        """Instances of ``service`` whose latest retained status says online."""
+        return sorted(s.instance for (name, _), s in self.services.items() if name == service and s.state == "online")
+
     def services_json(self) -> list[dict[str, object]]:
         return [
             {"service": s.service, "instance": s.instance, "state": s.state, "pid": s.pid, "host": s.host,

@@ -112,7 +112,8 @@ class Metrics:
                ((_labels(kind=k), n) for k, n in sorted(self.viewers.items())))
         family(p + "viewers_total", "counter", "Viewers that ever connected, per kind.",
                ((_labels(kind=k), n) for k, n in sorted(self.viewers_total.items())))
-        family(p + "slow_viewers_closed_total", "counter", "WebSockets closed because their backlog of state grew too big.",
+        family(p + "slow_viewers_closed_total", "counter",
+               "WebSockets closed because their backlog of state grew too big.",
                [("", self.slow_viewers_closed)])
         family(p + "games", "gauge", "Games the gateway holds, per phase.",
                ((_labels(phase=ph), n) for ph, n in sorted(games.items())))
@@ -129,6 +130,6 @@ class Metrics:
                 cumulative += n
                 out.append(f"{name}_bucket{_labels(channel=channel, le=repr(bound))} {cumulative}")
             out.append(f'{name}_bucket{_labels(channel=channel, le="+Inf")} {h.n}')
-            out.append(f"{name}_sum{_labels(channel=channel)} {repr(h.total)}")
+            out.append(f"{name}_sum{_labels(channel=channel)} {h.total!r}")
             out.append(f"{name}_count{_labels(channel=channel)} {h.n}")
         return "\n".join(out) + "\n"

@@ -12,6 +12,7 @@ from __future__ import annotations
 import asyncio
 import logging
 import threading
+from collections.abc import Callable
 
 from aiohttp import web
 
@@ -49,6 +50,7 @@ class GatewayService:
         self._runner: web.AppRunner | None = None
         self._thread: threading.Thread | None = None
         self.hub: Hub | None = None
+        self._closing = False
 
     @property
     def url(self) -> str:
@@ -98,6 +100,10 @@ class GatewayService:
     async def _shutdown(self) -> None:
         if self._runner is not None:
             await self._runner.cleanup()
+        pending = [task for task in asyncio.all_tasks() if task is not asyncio.current_task()]
+        for task in pending:
+            task.cancel()
+        await asyncio.gather(*pending, return_exceptions=True)
 
     def _publish_request(self, request: GameRequest) -> None:
         self.bus.publish(t.REQUESTS_GAME, request)
@@ -107,7 +113,7 @@ class GatewayService:
         if not payload:
             return  # a cleared retained message
         loop, hub = self._loop, self.hub
-        if loop is None or hub is None:
+        if loop is None or hub is None or self._closing:
             return
         channel = t.channel_for(topic)
         expected = model_for(channel.message) if channel else None
@@ -121,11 +127,19 @@ class GatewayService:
             if channel is not None and channel.name == "deadletter":
                 return  # never answer a bad dead letter with another
             self.bus.reject(topic, payload, str(exc))
-            loop.call_soon_threadsafe(hub.count_invalid)
+            self._hand_over(loop, hub.count_invalid)
             return
-        loop.call_soon_threadsafe(hub.deliver, topic, msg, payload)
+        self._hand_over(loop, hub.deliver, topic, msg, payload)
+
+    def _hand_over(self, loop: asyncio.AbstractEventLoop, fn: Callable[..., None], *args: object) -> None:
+        try:
+            loop.call_soon_threadsafe(fn, *args)
+        except RuntimeError:
+            if not self._closing:  # the loop is gone only while closing
+                raise
 
     def close(self) -> None:
+        self._closing = True
         loop = self._loop
         if loop is not None and loop.is_running():
             loop.call_soon_threadsafe(loop.stop)

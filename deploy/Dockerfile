@@ -1,0 +1,30 @@
+# One image for every pegtwin service: `docker run pegtwin <service> --broker mqtt://...`.
+# Build from the repository root: docker build -f deploy/Dockerfile -t pegtwin .
+FROM python:3.11-slim-bookworm
+
+ENV PYTHONDONTWRITEBYTECODE=1 \
+    PYTHONUNBUFFERED=1 \
+    PIP_NO_CACHE_DIR=1 \
+    PIP_DISABLE_PIP_VERSION_CHECK=1
+
+# Mesa for the renderer's offscreen pyrender (EGL, with OSMesa as the fallback); no X server, no GPU needed.
+RUN apt-get update \
+ && apt-get install -y --no-install-recommends libegl1 libegl-mesa0 libgl1-mesa-dri libgles2 libosmesa6 \
+ && rm -rf /var/lib/apt/lists/*
+
+WORKDIR /app
+COPY pyproject.toml README.md ./
+COPY services ./services
+# pyrender pins PyOpenGL 3.1.0, whose OSMesa binding is broken; 3.1.10 works (see deploy/setup.sh).
+RUN pip install . \
+ && pip install --no-deps "PyOpenGL==3.1.10"
+
+RUN useradd --system --uid 10001 --home-dir /data --create-home pegtwin
+USER pegtwin
+# The solver keeps its census table here; mount a volume to keep it across containers.
+ENV PEGTWIN_CACHE_DIR=/data/cache
+VOLUME ["/data"]
+
+EXPOSE 8080
+ENTRYPOINT ["pegtwin"]
+CMD ["--help"]

@@ -1,0 +1,197 @@
+"""Real headless Chromium drives the viewer: it asks for a game, and the avatar plays it in WebGL.
+
+The game comes from a stand-in solver/animator that answers the request on the bus
+with a synthetic game (same contracts, same topics): the gateway and the page are
+the real thing; the full stack is exercised by ``test_browser_full_stack``.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from pegtwin.bus import Bus
+from pegtwin.contracts import GameRequest
+from pegtwin.contracts import topics as t
+from pegtwin.gateway.service import GatewayService
+from pegtwin.kinematics import Rig, unpack_rotations
+
+from .gateway_feed import SyntheticGame, running_gateway, skeleton, wait_online
+
+pytestmark = [pytest.mark.integration, pytest.mark.browser, pytest.mark.slow]
+
+CHROMIUM = os.environ.get("PEGTWIN_CHROMIUM", "/usr/bin/chromium")
+CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+                 "--disable-background-networking", "--disable-component-update", "--disable-sync"]
+
+
+@pytest.fixture
+def gateway(broker_url: str) -> Iterator[GatewayService]:
+    with running_gateway(broker_url, {"scores": list(range(1, 27))}) as gw:
+        yield gw
+
+
+@pytest.fixture
+def page() -> Iterator[Any]:
+    playwright_api = pytest.importorskip("playwright.sync_api")
+    if not Path(CHROMIUM).exists():
+        pytest.fail(f"Chromium not found at {CHROMIUM}: apt-get install chromium (or set PEGTWIN_CHROMIUM)")
+    with playwright_api.sync_playwright() as p, tempfile.TemporaryDirectory(prefix="pegtwin-chromium-") as profile:
+        ctx = p.chromium.launch_persistent_context(profile, executable_path=CHROMIUM, args=CHROMIUM_ARGS,
+                                                   headless=True, viewport={"width": 1280, "height": 820})
+        pg = ctx.new_page()
+        errors: list[str] = []
+        pg.on("pageerror", lambda e: errors.append(str(e)))
+        pg.errors = errors
+        yield pg
+        ctx.close()
+
+
+class StandIn:
+    """Answers every game request with a synthetic game, like solver + planner + animator would."""
+
+    def __init__(self, broker_url: str, n_moves: int) -> None:
+        self.n_moves = n_moves
+        self.games: dict[str, SyntheticGame] = {}
+        self.bus = Bus(broker_url, service="solver", instance=f"standin-{time.monotonic_ns()}")
+        self.bus.subscribe(t.REQUESTS_GAME, self._on_request, GameRequest)
+        self.threads: list[threading.Thread] = []
+
+    def _on_request(self, topic: str, req: GameRequest) -> None:
+        assert req.game_id is not None
+        game = SyntheticGame(req.game_id, n_moves=self.n_moves, fps=30, seconds_per_leg=0.5)
+        self.games[req.game_id] = game
+        th = threading.Thread(target=game.publish, args=(self.bus,), kwargs={"realtime": req.realtime}, daemon=True)
+        th.start()
+        self.threads.append(th)
+
+    def __enter__(self) -> StandIn:
+        self.bus.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for th in self.threads:
+            th.join(30)
+        self.bus.close()
+
+
+def test_viewer_plays_a_requested_game(gateway: GatewayService, broker_url: str, page: Any,
+                                       artifacts: Path) -> None:
+    with StandIn(broker_url, n_moves=4) as standin:
+        wait_online(gateway, "solver")
+        page.goto(gateway.url + "/")
+        page.wait_for_function("window.pegtwin && window.pegtwin.state.webgl", timeout=15_000)
+        page.fill("#score-input", "4")
+        page.click("#play")
+        page.wait_for_function("location.search.startsWith('?game=')", timeout=10_000)
+        game_id = page.evaluate("window.pegtwin.state.gameId")
+        assert page.url.endswith(f"?game={game_id}")
+        # moves arrive
+        page.wait_for_function("document.querySelectorAll('#moves li').length === 4", timeout=15_000)
+        game = standin.games[game_id]
+        texts = page.locator("#moves li").all_inner_texts()
+        assert texts == [f"{f} → {to} (over {o})" for f, o, to in game.moves]
+        # the avatar moves while the game plays
+        page.wait_for_function("window.pegtwin.state.renderedFrame > 20", timeout=15_000)
+        mid = page.screenshot(path=str(artifacts / "browser_viewer_playing.png"))
+        assert mid
+        # the final board shows the expected pegs, in the DOM and in the 3D scene's peg state
+        page.wait_for_function("document.getElementById('progress').textContent.startsWith('4 /')", timeout=30_000)
+        page.wait_for_function("document.getElementById('phase').textContent === 'done'", timeout=10_000)
+        cells = sorted(int(c) for c in page.eval_on_selector_all("#board .cell.peg",
+                                                                 "els => els.map(e => e.dataset.cell)"))
+        assert cells == game.expected_final
+        assert page.evaluate("window.pegtwin.occupancy()") == game.expected_final
+        assert page.inner_text("#pegs-left") == str(len(game.expected_final))
+        state = page.evaluate("({trail: window.pegtwin.state.rootTrail, rendered: window.pegtwin.state.rendered,"
+                              " poses: window.pegtwin.state.received.pose, error: window.pegtwin.state.error})")
+        trail = np.array(state["trail"])
+        assert np.ptp(trail[:, 0]) + np.ptp(trail[:, 2]) > 0.5, "the avatar's root did not travel"
+        # the page opened its stream before asking for the game: it saw every pose
+        assert state["poses"] == sum(1 for _ in game.poses()) and state["error"] is None
+        assert state["rendered"] > 30
+        # the browser's forward kinematics put the joints where the Python rig does
+        world = page.evaluate("window.pegtwin.lastPoseWorld()")
+        last = list(game.poses())[-1]
+        rig = Rig(skeleton())
+        pos, _ = rig.forward(last.root_pos, last.root_rot, unpack_rotations(last.rotations, len(rig)))
+        assert world["frame"] == last.frame
+        np.testing.assert_allclose(np.array(world["positions"]).reshape(-1, 3), pos, atol=1e-6)
+        page.screenshot(path=str(artifacts / "browser_viewer_final.png"))
+    assert page.errors == []
+
+
+def test_viewer_shows_the_reason_for_a_bad_score(gateway: GatewayService, page: Any) -> None:
+    page.goto(gateway.url + "/")
+    page.wait_for_function("window.pegtwin !== undefined", timeout=15_000)
+    page.evaluate("document.getElementById('score-input').removeAttribute('max')")
+    page.fill("#score-input", "40")
+    page.click("#play")
+    page.wait_for_function("document.getElementById('message').textContent.includes('score')", timeout=10_000)
+    assert page.evaluate("window.pegtwin.state.gameId") is None
+
+
+SERVICES_ON_DISK = all((Path(__file__).resolve().parents[2] / "services" / "pegtwin" / s / "service.py").exists()
+                       for s in ("solver", "planner", "animator", "renderer"))
+
+
+@pytest.mark.skipif(not SERVICES_ON_DISK, reason="the full stack is not built yet")
+def test_browser_full_stack(broker_url: str, page: Any, artifacts: Path, tmp_path: Path) -> None:
+    """Every service as its own process (pegtwin.runtime.stack): the page asks for a score and watches it played."""
+    import json
+    import urllib.request
+
+    from pegtwin.runtime.broker import free_port
+    from pegtwin.runtime.stack import SERVICES, Stack
+
+    port = free_port()
+    base = f"http://127.0.0.1:{port}"
+    with Stack(broker_url, SERVICES, {"gateway": ["--port", str(port)]}, log_dir=tmp_path / "logs", quiet=True):
+        deadline = time.monotonic() + 90
+        online: set[str] = set()
+        while time.monotonic() < deadline and online != set(SERVICES):
+            try:
+                with urllib.request.urlopen(base + "/api/services", timeout=2) as r:
+                    online = {s["service"] for s in json.loads(r.read()) if s["state"] == "online"}
+            except OSError:
+                pass
+            time.sleep(0.3)
+        assert online == set(SERVICES), f"online: {online}; logs in {tmp_path / 'logs'}"
+        page.goto(base + "/")
+        page.wait_for_function("window.pegtwin && window.pegtwin.state.webgl", timeout=15_000)
+        page.fill("#score-input", "26")  # 6 moves from the standard start
+        page.click("#play")
+        page.wait_for_function("location.search.startsWith('?game=')", timeout=10_000)
+        game_id = page.evaluate("window.pegtwin.state.gameId")
+        page.wait_for_function("document.querySelectorAll('#moves li').length === 6", timeout=60_000)
+        page.wait_for_function("window.pegtwin.state.rootTrail.length > 30", timeout=60_000)
+        page.wait_for_function("document.getElementById('video').naturalWidth > 0", timeout=60_000)
+        page.screenshot(path=str(artifacts / "browser_full_stack_playing.png"))
+        page.wait_for_function("window.pegtwin.playback.last", timeout=180_000)
+        with urllib.request.urlopen(f"{base}/api/games/{game_id}", timeout=5) as r:
+            summary = json.loads(r.read())
+        solution = summary["solution"]
+        occupied = set(solution["start"])
+        for m in solution["moves"]:
+            occupied -= {m["from_cell"], m["over_cell"]}
+            occupied.add(m["to_cell"])
+        expected = sorted(occupied)
+        assert len(expected) == 26 == solution["score"]
+        page.wait_for_function(f"document.querySelectorAll('#board .cell.peg').length === {len(expected)}",
+                               timeout=10_000)
+        cells = sorted(int(c) for c in page.eval_on_selector_all("#board .cell.peg",
+                                                                 "els => els.map(e => e.dataset.cell)"))
+        assert cells == expected
+        assert page.evaluate("window.pegtwin.occupancy()") == expected
+        trail = np.array(page.evaluate("window.pegtwin.state.rootTrail"))
+        assert np.ptp(trail[:, 0]) + np.ptp(trail[:, 2]) > 0.5, "the avatar's root did not travel"
+        page.screenshot(path=str(artifacts / "browser_full_stack_final.png"))
+    assert page.errors == []

@@ -1,0 +1,161 @@
+"""docker-compose files against the CLI: docker cannot run here, so every command, port and variable is checked.
+
+Each service's command must parse with pegtwin's own argparse (the same parser the
+container's ``pegtwin`` entry point uses), name its service, reach a broker that the
+file defines on a port that broker listens on, and every variable must be one the
+package or the broker image actually reads.
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+from typing import Any
+
+import pytest
+import yaml
+
+from pegtwin.cli import build_parser
+from pegtwin.runtime.stack import SERVICES
+
+ROOT = Path(__file__).resolve().parents[2]
+COMPOSE = ROOT / "docker-compose.yml"
+CLUSTER = ROOT / "deploy" / "cluster" / "docker-compose.yml"
+DOCKERFILE = ROOT / "deploy" / "Dockerfile"
+MOSQUITTO_CONF = ROOT / "deploy" / "mosquitto" / "mosquitto.conf"
+
+
+def load(path: Path) -> dict[str, Any]:
+    data = yaml.safe_load(path.read_text())
+    assert isinstance(data, dict)
+    return data
+
+
+def variables_read_by_package() -> set[str]:
+    """Every PEGTWIN_* (and PYOPENGL_*) name that appears in the package's source."""
+    names: set[str] = set()
+    for py in (ROOT / "services" / "pegtwin").rglob("*.py"):
+        names |= set(re.findall(r"\b(PEGTWIN_[A-Z0-9_]+|PYOPENGL_[A-Z_]+)\b", py.read_text()))
+    return names
+
+
+def mosquitto_listeners() -> set[int]:
+    return {int(line.split()[1]) for line in MOSQUITTO_CONF.read_text().splitlines()
+            if line.startswith("listener ")}
+
+
+def pegtwin_services(compose: dict[str, Any]) -> dict[str, dict[str, Any]]:
+    return {name: svc for name, svc in compose["services"].items() if svc.get("image", "").startswith("pegtwin")}
+
+
+def parse(command: list[str]) -> Any:
+    try:
+        return build_parser().parse_args(command)
+    except SystemExit as exc:  # argparse refused it
+        raise AssertionError(f"pegtwin {' '.join(command)} does not parse (exit {exc.code})") from None
+
+
+@pytest.mark.parametrize("path", [COMPOSE, CLUSTER], ids=["compose", "cluster"])
+def test_every_service_command_parses_and_names_its_service(path: Path) -> None:
+    services = pegtwin_services(load(path))
+    assert set(services) == set(SERVICES), f"{path.name} must run each of {SERVICES}"
+    for name, svc in services.items():
+        command = svc["command"]
+        assert isinstance(command, list) and command[0] == name, f"{name}: command {command}"
+        args = parse(command)
+        assert args.command == name and callable(args.handler)
+
+
+@pytest.mark.parametrize("path", [COMPOSE, CLUSTER], ids=["compose", "cluster"])
+def test_every_broker_url_names_a_broker_of_the_file(path: Path) -> None:
+    compose = load(path)
+    brokers: dict[str, set[int]] = {}
+    for name, svc in compose["services"].items():
+        image = svc.get("image", "")
+        if image.startswith("eclipse-mosquitto"):
+            ports = mosquitto_listeners()
+        elif image.startswith("emqx/"):
+            ports = {1883}
+        else:
+            continue
+        hosts = {name, svc.get("hostname", name)}
+        for net in (svc.get("networks") or {}).values() if isinstance(svc.get("networks"), dict) else []:
+            hosts |= set((net or {}).get("aliases", []))
+        for host in hosts:
+            brokers[host] = ports
+    assert brokers, "no broker in the file"
+    for name, svc in pegtwin_services(compose).items():
+        args = parse(svc["command"])
+        m = re.fullmatch(r"mqtts?://([^:/]+):(\d+)", args.broker)
+        assert m, f"{name}: broker URL {args.broker}"
+        host, port = m.group(1), int(m.group(2))
+        assert host in brokers, f"{name}: {host} is no broker of {path.name}"
+        assert port in brokers[host], f"{name}: {host} does not listen on {port}"
+
+
+@pytest.mark.parametrize("path", [COMPOSE, CLUSTER], ids=["compose", "cluster"])
+def test_gateway_port_is_the_published_one(path: Path) -> None:
+    gateway = load(path)["services"]["gateway"]
+    args = parse(gateway["command"])
+    assert args.host == "0.0.0.0", "inside a container the gateway must listen on every interface"
+    published = {int(p.split(":")[-1]) for p in gateway["ports"]}
+    assert published == {args.port}
+    test = " ".join(gateway.get("healthcheck", {}).get("test", []))
+    if test:
+        assert f":{args.port}/healthz" in test
+
+
+def test_dockerfile_exposes_the_gateway_port_and_runs_the_cli() -> None:
+    text = DOCKERFILE.read_text()
+    assert re.search(r'^ENTRYPOINT \["pegtwin"\]$', text, re.M)
+    args = parse(load(COMPOSE)["services"]["gateway"]["command"])
+    assert re.search(rf"^EXPOSE {args.port}$", text, re.M)
+    for src in re.findall(r"^COPY (\S+)", text, re.M):
+        assert (ROOT / src).exists(), f"Dockerfile copies {src}, which the repository lacks"
+
+
+@pytest.mark.parametrize("path", [COMPOSE, CLUSTER], ids=["compose", "cluster"])
+def test_every_variable_is_read_by_someone(path: Path) -> None:
+    known = variables_read_by_package()
+    envs: list[tuple[str, str]] = []
+    for name, svc in load(path)["services"].items():
+        for var in (svc.get("environment") or {}):
+            envs.append((name, var))
+    envs += [("Dockerfile", v) for v in re.findall(r"\b(PEGTWIN_[A-Z0-9_]+)=", DOCKERFILE.read_text())]
+    for owner, var in envs:
+        if var.startswith("EMQX_"):
+            assert re.fullmatch(r"EMQX_[A-Z0-9]+(__[A-Z0-9_]+)+", var), f"{owner}: {var} is no EMQX config path"
+        else:
+            assert var in known, f"{owner}: {var} is read by nothing in pegtwin"
+
+
+def test_the_cluster_has_three_emqx_nodes_and_several_replicas() -> None:
+    compose = load(CLUSTER)
+    nodes = {svc["environment"]["EMQX_NODE__NAME"]: svc for svc in compose["services"].values()
+             if svc.get("image", "").startswith("emqx/")}
+    assert len(nodes) == 3
+    for svc in nodes.values():
+        seeds = set(re.findall(r"emqx@[\w.]+", svc["environment"]["EMQX_CLUSTER__STATIC__SEEDS"]))
+        assert seeds == set(nodes)
+        host = svc["environment"]["EMQX_NODE__NAME"].split("@")[1]
+        assert svc["hostname"] == host
+    for name, svc in pegtwin_services(compose).items():
+        assert svc["deploy"]["replicas"] >= 2, f"{name} must run several replicas"
+        assert "--instance" not in svc["command"], f"{name}: replicas must not share one instance name"
+    assert {parse(s["command"]).broker for s in pegtwin_services(compose).values()} >= {
+        f"mqtt://{n.split('@')[1]}:1883" for n in nodes}, "every EMQX node serves some service"
+
+
+def test_mosquitto_config_sets_what_the_stack_needs() -> None:
+    conf = {}
+    for line in MOSQUITTO_CONF.read_text().splitlines():
+        if line and not line.startswith("#") and not line.startswith("listener") and not line.startswith("protocol"):
+            key, _, value = line.partition(" ")
+            conf[key] = value
+    assert conf["set_tcp_nodelay"] == "true"
+    assert int(conf["max_queued_messages"]) >= 100_000
+    assert conf["persistence"] == "true" and conf["persistence_location"].startswith("/mosquitto/data")
+    assert 1883 in mosquitto_listeners()
+    compose = load(COMPOSE)["services"]["mosquitto"]
+    assert "./deploy/mosquitto:/mosquitto/config:ro" in compose["volumes"]
+    assert {int(p.split(":")[-1]) for p in compose["ports"]} <= mosquitto_listeners()
