@@ -36,6 +36,10 @@ from ..contracts import topics as t
 from .url import BrokerURL, parse_broker_url
 
 log = logging.getLogger("pegtwin.bus")
+paho_log = logging.getLogger("pegtwin.paho")
+# paho's loop thread logs this as an error when it wakes once more after a clean disconnect;
+# the bus reports real connection losses itself.
+paho_log.addFilter(lambda record: "Client is not connected" not in record.getMessage())
 
 Handler = Callable[[str, Any], None]
 RawHandler = Callable[[str, bytes], None]
@@ -229,7 +233,7 @@ class Bus:
             clean_session=None if v5 else not self.persistent,
             reconnect_on_failure=True,
         )
-        client.enable_logger(logging.getLogger("pegtwin.paho"))
+        client.enable_logger(paho_log)
         client.reconnect_delay_set(min_delay=1, max_delay=8)
         client.max_inflight_messages_set(200)
         client.max_queued_messages_set(0)

@@ -87,8 +87,10 @@ class MosquittoBroker:
     def start(self, timeout: float = 10.0) -> str:
         exe = shutil.which("mosquitto") or "/usr/sbin/mosquitto"
         self.write_config()
+        # Its own session: a terminal's Ctrl-C reaches pegtwin, which then stops the broker last.
         self.proc = subprocess.Popen([exe, "-c", str(self.conf)], stdout=subprocess.DEVNULL,
-                                     stderr=open(self.dir / "mosquitto.log", "ab"))  # noqa: SIM115
+                                     stderr=open(self.dir / "mosquitto.log", "ab"),  # noqa: SIM115
+                                     start_new_session=True)
         if not wait_port(self.host, self.port, timeout):
             self.stop()
             log = (self.dir / "mosquitto.log").read_text(errors="replace")[-500:]
