@@ -428,7 +428,12 @@ components:
             peg: 26
             cell: 26
           target: null
+          peg: null
+          cell: null
+          held: null
           last: false
+          realtime: true
+          fps: 60
     pose:
       name: pegtwin.pose
       title: Pose
