@@ -13,16 +13,19 @@ from collections.abc import Callable, Sequence
 
 from . import __version__
 
-# Modules that contribute subcommands through ``add_commands(subparsers)``.
-COMMAND_MODULES = (
-    "pegtwin.solver.commands",
-    "pegtwin.planner.commands",
-    "pegtwin.animator.commands",
-    "pegtwin.renderer.commands",
-    "pegtwin.gateway.commands",
-    "pegtwin.runtime.commands",
-    "pegtwin.contracts.commands",
-)
+# Modules that contribute subcommands through ``add_commands(subparsers)``, with the commands each adds.
+# Running one command imports only its module, so a service process does not carry the others' libraries
+# (numba, scipy, pyrender); ``--help`` imports them all. tests/unit/test_cli.py keeps this table true.
+COMMANDS: dict[str, tuple[str, ...]] = {
+    "pegtwin.solver.commands": ("census", "solve", "verify", "solver"),
+    "pegtwin.planner.commands": ("planner", "plan"),
+    "pegtwin.animator.commands": ("animator", "check"),
+    "pegtwin.renderer.commands": ("renderer", "render"),
+    "pegtwin.gateway.commands": ("gateway", "demo", "replay"),
+    "pegtwin.runtime.commands": ("up", "watch"),
+    "pegtwin.contracts.commands": ("schemas",),
+}
+COMMAND_MODULES = tuple(COMMANDS)
 
 Handler = Callable[[argparse.Namespace], int]
 
@@ -41,23 +44,21 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message}\n")
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The parser; with ``command``, only the module that provides it is imported."""
     parser = _Parser(prog="pegtwin", description="A live digital twin of English peg solitaire over MQTT.")
     parser.add_argument("--version", action="version", version=f"pegtwin {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
-    for name in COMMAND_MODULES:
-        try:
-            module = importlib.import_module(name)
-        except ModuleNotFoundError as exc:
-            if exc.name and (name == exc.name or name.startswith(exc.name + ".")):
-                continue
-            raise
-        module.add_commands(sub)
+    wanted = [m for m, names in COMMANDS.items() if command in names] or list(COMMANDS)
+    for name in wanted:
+        importlib.import_module(name).add_commands(sub)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
+    args_in = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser(args_in[0] if args_in else None)
+    argv = args_in
     args = parser.parse_args(argv)
     handler: Handler | None = getattr(args, "handler", None)
     if handler is None:

@@ -39,3 +39,23 @@ def test_watch_on_unreachable_broker_exits_1(capsys: pytest.CaptureFixture[str])
         os.environ.pop("PEGTWIN_CONNECT_TIMEOUT")
     assert code == 1
     assert "cannot" in capsys.readouterr().err
+
+
+def test_command_table_matches_what_modules_register() -> None:
+    import argparse
+    import importlib
+
+    from pegtwin.cli import COMMANDS
+
+    for module, names in COMMANDS.items():
+        parser = argparse.ArgumentParser()
+        sub = parser.add_subparsers()
+        importlib.import_module(module).add_commands(sub)
+        assert tuple(sub.choices) == names, module
+
+
+def test_a_service_command_imports_only_its_own_area() -> None:
+    code = ("import sys; from pegtwin.cli import build_parser; build_parser('planner'); "
+            "print(sorted(m for m in sys.modules if m.startswith(('numba', 'pyrender', 'aiohttp'))))")
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert res.stdout.strip() == "[]", res.stdout + res.stderr
