@@ -3,10 +3,13 @@
 Stock ``pyrender.OffscreenRenderer`` hard-codes 4x MSAA on EGL, reads and
 linearises the depth buffer every frame, renders 2048² shadow maps over the
 scene's whole bounding diagonal and re-creates GL buffers when geometry moves.
-In software (llvmpipe) each of those costs frame rate, so :class:`FrameRenderer`
-subclasses pyrender's ``Renderer`` and overrides exactly those steps, and
-:class:`DynamicPrimitive` lets the avatar's vertices and the pegs' instance
-matrices change every frame with one ``glBufferSubData`` each.
+In software (llvmpipe) each of those costs frame rate, and its PBR fragment
+shader costs about a microsecond a pixel.  So :class:`FrameRenderer`
+subclasses pyrender's ``Renderer`` and overrides exactly those steps (plus a
+cheaper shader in ``shaders/``, near-to-far draw order and only the lighting
+uniforms that shader reads), and :class:`DynamicPrimitive` lets the avatar's
+vertices and the pegs' instance matrices change every frame with one
+``glBufferSubData`` each.
 """
 
 from __future__ import annotations
@@ -14,6 +17,7 @@ from __future__ import annotations
 import ctypes
 import os
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -21,11 +25,20 @@ import numpy.typing as npt
 
 from . import gl
 
-pyrender = gl.load()
-from OpenGL import GL  # noqa: E402  (after gl.load() chose the platform)
+gl.init()  # the platform must be chosen before pyrender or OpenGL is imported
+import pyrender  # noqa: E402
+from OpenGL import GL  # noqa: E402
 
 F32 = npt.NDArray[np.float32]
-FLOAT_SZ = 4
+SHADER_DIR = Path(__file__).parent / "shaders"
+
+
+def shadow_texture(size: int) -> Any:
+    """A depth texture for a directional light, filtered linearly so our shader's depth compares blend."""
+    linear = pyrender.GLTF.LINEAR
+    clamp = pyrender.GLTF.CLAMP_TO_EDGE
+    sampler = pyrender.Sampler(magFilter=linear, minFilter=linear, wrapS=clamp, wrapT=clamp)
+    return pyrender.Texture(width=size, height=size, source_channels="D", data_format=GL.GL_FLOAT, sampler=sampler)
 
 
 class DynamicPrimitive(pyrender.Primitive):  # type: ignore[misc]
@@ -143,14 +156,74 @@ class ShadowBox:
 
 
 class FrameRenderer(pyrender.Renderer):  # type: ignore[misc]
-    """pyrender's Renderer with the offscreen costs that matter in software made configurable."""
+    """pyrender's Renderer with the offscreen costs that matter in software made configurable.
 
-    def __init__(self, width: int, height: int, samples: int = 0, shadow_box: ShadowBox | None = None) -> None:
+    With ``twin_shaders`` (the default) the forward pass uses ``shaders/mesh.frag``, a
+    Blinn-Phong shader several times cheaper per pixel in llvmpipe than pyrender's PBR one,
+    and shadow maps are sampled with hardware depth comparison.
+    """
+
+    _main_fb: Any
+    _main_fb_ms: Any
+    _main_fb_dims: Any
+    _main_cb: Any
+    _main_db: Any
+    _main_cb_ms: Any
+    _main_db_ms: Any
+
+    def __init__(self, width: int, height: int, samples: int = 0, shadow_box: ShadowBox | None = None,
+                 twin_shaders: bool = True) -> None:
         super().__init__(width, height)
         self.samples = samples
         self.shadow_box = shadow_box
         self.counts = DrawCounts()
         self._in_shadow_pass = False
+        self.twin_shaders = twin_shaders
+        if twin_shaders:
+            from pyrender.shader_program import ShaderProgramCache
+
+            self._program_cache = ShaderProgramCache(shader_dir=str(SHADER_DIR))
+
+    def _update_context(self, scene: Any, flags: int) -> None:
+        super()._update_context(scene, flags)
+        if not self.twin_shaders:
+            return
+        for tex in self._shadow_textures:
+            if tex._in_context() and not getattr(tex, "_pegtwin_compare", False):
+                tex._bind()
+                GL.glTexParameteri(tex.tex_type, GL.GL_TEXTURE_COMPARE_MODE, GL.GL_COMPARE_REF_TO_TEXTURE)
+                GL.glTexParameteri(tex.tex_type, GL.GL_TEXTURE_COMPARE_FUNC, GL.GL_LEQUAL)
+                tex._unbind()
+                tex._pegtwin_compare = True
+
+    def render(self, scene: Any, flags: int, seg_node_map: Any = None) -> Any:
+        self._light_matrices: dict[int, tuple[Any, Any]] = {}
+        return super().render(scene, flags, seg_node_map)
+
+    # -- lighting: our shader reads one key and one fill light ---------------
+    def _bind_lighting(self, scene: Any, program: Any, node: Any, flags: int) -> None:
+        """Set only the uniforms shaders/mesh.frag reads (pyrender sets ~40 per draw, each a GL call)."""
+        if not self.twin_shaders:
+            super()._bind_lighting(scene, program, node, flags)
+            return
+        program.set_uniform("ambient_light", scene.ambient_light)
+        key = min(scene.directional_light_nodes, key=id, default=None)
+        fill = min(scene.point_light_nodes, key=id, default=None)
+        program.set_uniform("n_directional_lights", int(key is not None))
+        program.set_uniform("n_point_lights", int(fill is not None))
+        if key is not None:
+            pose = scene.get_pose(key)
+            program.set_uniform("directional_lights[0].direction", -pose[:3, 2])
+            program.set_uniform("directional_lights[0].color", key.light.color)
+            program.set_uniform("directional_lights[0].intensity", key.light.intensity)
+            if flags & pyrender.RenderFlags.SHADOWS_DIRECTIONAL:
+                self._bind_texture(key.light.shadow_texture, "directional_lights[0].shadow_map", program)
+                v, p = self._get_light_cam_matrices(scene, key, flags)
+                program.set_uniform("directional_lights[0].light_matrix", p.dot(v))
+        if fill is not None:
+            program.set_uniform("point_lights[0].position", scene.get_pose(fill)[:3, 3])
+            program.set_uniform("point_lights[0].color", fill.light.color)
+            program.set_uniform("point_lights[0].intensity", fill.light.intensity)
 
     # -- draw accounting --------------------------------------------------
     def _bind_and_draw_primitive(self, primitive: Any, pose: Any, program: Any, flags: int) -> None:
@@ -173,8 +246,10 @@ class FrameRenderer(pyrender.Renderer):  # type: ignore[misc]
             self._in_shadow_pass = False
 
     def _sorted_mesh_nodes(self, scene: Any) -> list[Any]:
-        # Opaque scene: draw order does not matter, so skip pyrender's per-frame distance sort.
-        nodes = list(scene.mesh_nodes)
+        # Opaque scene: instead of pyrender's per-frame back-to-front sort, a fixed near-to-far
+        # order (``mesh.draw_order``, low first) so the depth test discards hidden floor and
+        # board fragments before they are shaded: in software each shaded pixel is the cost.
+        nodes = sorted(scene.mesh_nodes, key=lambda n: getattr(n.mesh, "draw_order", 0))
         if self._in_shadow_pass:
             nodes = [n for n in nodes if getattr(n.mesh, "casts_shadow", True)]
         return nodes
@@ -185,6 +260,13 @@ class FrameRenderer(pyrender.Renderer):  # type: ignore[misc]
         GL.glViewport(0, 0, size, size)
 
     def _get_light_cam_matrices(self, scene: Any, light_node: Any, flags: int) -> tuple[Any, Any]:
+        cache = getattr(self, "_light_matrices", {})
+        hit = cache.get(id(light_node))
+        if hit is None:
+            hit = cache[id(light_node)] = self._light_cam_matrices(scene, light_node, flags)
+        return hit
+
+    def _light_cam_matrices(self, scene: Any, light_node: Any, flags: int) -> tuple[Any, Any]:
         if self.shadow_box is None or not isinstance(light_node.light, pyrender.DirectionalLight):
             return super()._get_light_cam_matrices(scene, light_node, flags)  # type: ignore[no-any-return]
         r = self.shadow_box.radius
@@ -267,7 +349,8 @@ class Image:
 class Offscreen:
     """An offscreen GL context with a :class:`FrameRenderer`; use from one thread only."""
 
-    def __init__(self, width: int, height: int, samples: int = 0, shadow_box: ShadowBox | None = None) -> None:
+    def __init__(self, width: int, height: int, samples: int = 0, shadow_box: ShadowBox | None = None,
+                 twin_shaders: bool = True) -> None:
         self.backend = gl.backend()
         self.width, self.height = int(width), int(height)
         if self.width < 1 or self.height < 1:
@@ -284,11 +367,9 @@ class Offscreen:
             self._platform = OSMesaPlatform(16, 16)
         self._platform.init_context()
         self._platform.make_current()
-        self.renderer = FrameRenderer(self.width, self.height, samples=samples, shadow_box=shadow_box)
+        self.renderer = FrameRenderer(self.width, self.height, samples=samples, shadow_box=shadow_box,
+                                      twin_shaders=twin_shaders)
         self.renderer_name = _gl_string(GL.GL_RENDERER)
-
-    def resize(self, width: int, height: int) -> None:
-        self.width, self.height = int(width), int(height)
 
     def render(self, scene: Any, shadows: bool = False) -> Image:
         """Draw ``scene`` and read the colour buffer back."""
@@ -312,7 +393,17 @@ class Offscreen:
             return
         self._platform.make_current()
         self.renderer.delete()
-        self._platform.delete_context()
+        if self.backend == "egl":
+            # pyrender's delete_context also calls eglTerminate, which kills every other context on
+            # the same (per-device, shared) display: destroy only ours.
+            from OpenGL import EGL
+
+            p = self._platform
+            EGL.eglMakeCurrent(p._egl_display, EGL.EGL_NO_SURFACE, EGL.EGL_NO_SURFACE, EGL.EGL_NO_CONTEXT)
+            EGL.eglDestroyContext(p._egl_display, p._egl_context)
+            p._egl_context = p._egl_display = None  # so the platform's __del__ terminates nothing
+        else:
+            self._platform.delete_context()
         self._platform = None
 
     def __enter__(self) -> Offscreen:
@@ -328,4 +419,5 @@ def _gl_string(name: int) -> str:
         return value.decode(errors="replace")
     if value is None:
         return ""
-    return ctypes.cast(value, ctypes.c_char_p).value.decode(errors="replace") if value else ""
+    raw = ctypes.cast(value, ctypes.c_char_p).value
+    return raw.decode(errors="replace") if raw else ""

@@ -47,7 +47,6 @@ def egl_works() -> bool:
     egl.eglCreateContext.restype = vp
     egl.eglCreateContext.argtypes = [vp, vp, vp, ctypes.POINTER(i32)]
     egl.eglDestroyContext.argtypes = [vp, vp]
-    egl.eglTerminate.argtypes = [vp]
     egl.eglBindAPI.argtypes = [ctypes.c_uint32]
     query = egl.eglGetProcAddress(b"eglQueryDevicesEXT")
     get_display = egl.eglGetProcAddress(b"eglGetPlatformDisplayEXT")
@@ -67,23 +66,22 @@ def egl_works() -> bool:
     major, minor = i32(), i32()
     if not egl.eglInitialize(display, ctypes.byref(major), ctypes.byref(minor)):
         return False
-    try:
-        # EGL_SURFACE_TYPE PBUFFER, EGL_RENDERABLE_TYPE OPENGL, EGL_DEPTH_SIZE 24, EGL_NONE
-        cfg_attrs = (i32 * 7)(0x3033, 0x0001, 0x3040, 0x0008, 0x3025, 24, 0x3038)
-        config, count = vp(), i32()
-        if not egl.eglChooseConfig(display, cfg_attrs, ctypes.byref(config), 1, ctypes.byref(count)) or count.value < 1:
-            return False
-        if not egl.eglBindAPI(0x30A2):  # EGL_OPENGL_API
-            return False
-        # major 3, minor 3, core profile
-        ctx_attrs = (i32 * 7)(0x3098, 3, 0x30FB, 3, 0x30FD, 0x1, 0x3038)
-        context = egl.eglCreateContext(display, config, None, ctx_attrs)
-        if not context:
-            return False
-        egl.eglDestroyContext(display, context)
-        return True
-    finally:
-        egl.eglTerminate(display)
+    # No eglTerminate afterwards: the device display is shared by every context in the
+    # process, and terminating it would break contexts made before or after this probe.
+    # EGL_SURFACE_TYPE PBUFFER, EGL_RENDERABLE_TYPE OPENGL, EGL_DEPTH_SIZE 24, EGL_NONE
+    cfg_attrs = (i32 * 7)(0x3033, 0x0001, 0x3040, 0x0008, 0x3025, 24, 0x3038)
+    config, count = vp(), i32()
+    if not egl.eglChooseConfig(display, cfg_attrs, ctypes.byref(config), 1, ctypes.byref(count)) or count.value < 1:
+        return False
+    if not egl.eglBindAPI(0x30A2):  # EGL_OPENGL_API
+        return False
+    # major 3, minor 3, core profile
+    ctx_attrs = (i32 * 7)(0x3098, 3, 0x30FB, 3, 0x30FD, 0x1, 0x3038)
+    context = egl.eglCreateContext(display, config, None, ctx_attrs)
+    if not context:
+        return False
+    egl.eglDestroyContext(display, context)
+    return True
 
 
 @cache
@@ -148,9 +146,16 @@ def init(requested: str | None = None) -> str:
             return _backend
         backend = choose_backend(requested)
         os.environ["PYOPENGL_PLATFORM"] = backend
-        _apply_compat()
-        import pyrender  # noqa: F401  (imported here so the platform variable is set first)
+        import OpenGL
 
+        if backend == "egl":
+            import OpenGL.EGL  # PyOpenGL's EGL module cannot be imported without error checks
+        # PyOpenGL calls glGetError after every GL call unless told not to (~280 extra calls a
+        # frame here); the flag is read as OpenGL.GL is imported, just below.  PEGTWIN_GL_DEBUG=1
+        # keeps the checks (the tests run each backend with it).
+        OpenGL.ERROR_CHECKING = os.environ.get("PEGTWIN_GL_DEBUG", "") not in ("", "0")
+        _apply_compat()
+        _import_pyrender()
         _backend = backend
         return backend
 
@@ -165,7 +170,27 @@ def load() -> ModuleType:
     init(None)
     import pyrender
 
-    return pyrender
+    module: ModuleType = pyrender
+    return module
+
+
+def _import_pyrender() -> None:
+    """Import pyrender (after the platform is set) without pulling in scipy.
+
+    pyrender imports trimesh, and trimesh imports scipy (about 40 MB resident, a sixth
+    of the renderer's memory budget) only for optional features pyrender never uses
+    here; scipy is a soft dependency trimesh does without.  So scipy is hidden for the
+    duration of this one import (when nothing imported it before), then made importable
+    again for any other code in the process.
+    """
+    hide = "scipy" not in sys.modules
+    if hide:
+        sys.modules["scipy"] = None  # type: ignore[assignment]
+    try:
+        import pyrender  # noqa: F401
+    finally:
+        if hide and sys.modules.get("scipy", 0) is None:
+            del sys.modules["scipy"]
 
 
 def _apply_compat() -> None:

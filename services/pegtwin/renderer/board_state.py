@@ -1,0 +1,121 @@
+"""Which pegs stand where, from the pose stream's board events (grab, release, remove).
+
+Pegs are named by their starting cell (the plan's convention).  A held peg is
+drawn at ``Pose.held_pos``, which is the peg's reference point: its foot on
+the board surface, the same point a standing peg has at its cell.  Because
+live poses travel at QoS 0 and stale ones are skipped, the state also heals
+from what a pose says directly: a peg a pose holds is never left standing, and
+a held peg that vanishes without a ``release`` is put in the free hole nearest
+to where it was last held.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping
+
+import numpy as np
+import numpy.typing as npt
+
+from ..contracts.pose import Pose
+from ..contracts.scene import Scene
+
+F64 = npt.NDArray[np.float64]
+
+
+class BoardState:
+    """Peg positions for one game."""
+
+    def __init__(self, start: Iterable[int], cells: Mapping[int, F64]) -> None:
+        self.cells = {int(c): np.asarray(p, dtype=np.float64) for c, p in cells.items()}
+        self.start = frozenset(int(c) for c in start)
+        unknown = self.start - self.cells.keys()
+        if unknown:
+            raise ValueError(f"start names cells {sorted(unknown)} that are not holes")
+        self.reset()
+
+    @classmethod
+    def from_scene(cls, scene: Scene) -> BoardState:
+        """The standard start of the scene's board."""
+        b = scene.board
+        return cls(b.start, {c.cell: np.array([c.x, c.y, c.z]) for c in b.cells})
+
+    def reset(self) -> None:
+        self.standing: dict[int, int] = {p: p for p in sorted(self.start)}  # peg -> cell
+        self.held: int | None = None
+        self.held_pos: F64 | None = None
+        self.removed: set[int] = set()
+        self.healed = 0  # releases inferred because their event never arrived
+        self.last_frame = -1
+
+    def _check(self, pose: Pose) -> None:
+        for ev in pose.events:
+            if ev.peg not in self.start:
+                raise ValueError(f"event {ev.kind} names peg {ev.peg}, which no starting cell holds")
+            if ev.cell not in self.cells:
+                raise ValueError(f"event {ev.kind} names cell {ev.cell}, which is not a hole")
+        if pose.held_peg is not None and pose.held_peg not in self.start:
+            raise ValueError(f"pose holds peg {pose.held_peg}, which no starting cell holds")
+
+    def apply(self, pose: Pose) -> None:
+        """Advance to ``pose``: its events in order, then what it says it holds. ValueError leaves state as it was."""
+        self._check(pose)
+        if pose.frame == 0 or pose.frame < self.last_frame:
+            self.reset()  # a new run of the game starts from the standard start
+        self.last_frame = pose.frame
+        for ev in pose.events:
+            if ev.kind == "grab":
+                self.standing.pop(ev.peg, None)
+                self._drop_held_unless(ev.peg)
+                self.held = ev.peg
+                self.held_pos = self.cells[ev.cell].copy()
+            elif ev.kind == "release":
+                if self.held == ev.peg:
+                    self.held, self.held_pos = None, None
+                self._stand(ev.peg, ev.cell)
+            else:  # remove
+                self.standing.pop(ev.peg, None)
+                if self.held == ev.peg:
+                    self.held, self.held_pos = None, None
+                self.removed.add(ev.peg)
+        if pose.held_peg is not None:
+            self.standing.pop(pose.held_peg, None)
+            self._drop_held_unless(pose.held_peg)
+            self.held = pose.held_peg
+            if pose.held_pos is not None:
+                self.held_pos = np.asarray(pose.held_pos, dtype=np.float64)
+        elif self.held is not None:
+            self._drop_held_unless(None)
+
+    def _stand(self, peg: int, cell: int) -> None:
+        for other, c in list(self.standing.items()):
+            if c == cell and other != peg:
+                del self.standing[other]  # a release into an occupied hole replaces what the state thought
+        self.standing[peg] = cell
+        self.removed.discard(peg)
+
+    def _drop_held_unless(self, peg: int | None) -> None:
+        """The held peg changed without a release: put it in the nearest free hole."""
+        if self.held is None or self.held == peg:
+            return
+        held, where = self.held, self.held_pos
+        self.held, self.held_pos = None, None
+        taken = set(self.standing.values())
+        free = [c for c in self.cells if c not in taken]
+        if not free:
+            self.removed.add(held)
+            return
+        ref = where if where is not None else self.cells.get(held, next(iter(self.cells.values())))
+        cell = min(free, key=lambda c: float(np.sum((self.cells[c] - ref) ** 2)))
+        self._stand(held, cell)
+        self.healed += 1
+
+    def positions(self) -> dict[int, F64]:
+        """Each visible peg's reference position (standing at its cell, or where it is held)."""
+        out = {peg: self.cells[cell] for peg, cell in self.standing.items()}
+        if self.held is not None:
+            out[self.held] = self.held_pos if self.held_pos is not None else self.cells[self.held]
+        return out
+
+    @property
+    def occupied(self) -> frozenset[int]:
+        return frozenset(self.standing.values())

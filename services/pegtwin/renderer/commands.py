@@ -1,0 +1,97 @@
+"""``pegtwin renderer`` (the live service) and ``pegtwin render`` (a recording to MP4 without a broker)."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from ..cli import CliError
+
+if TYPE_CHECKING:  # the real import must wait until gl.init() chose the backend
+    from .scene import ViewOptions
+
+
+def _view_args(p: argparse.ArgumentParser, default_size: str) -> None:
+    p.add_argument("--gl", choices=("auto", "egl", "osmesa"), default=None,
+                   help="offscreen OpenGL backend (env PEGTWIN_GL; default: EGL when it works, else OSMesa)")
+    p.add_argument("--size", default=default_size, help=f"frame size WIDTHxHEIGHT (default {default_size})")
+    p.add_argument("--no-shadows", action="store_true", help="skip the shadow pass (faster)")
+    p.add_argument("--msaa", type=int, default=0, choices=(0, 2, 4, 8), help="multisample anti-aliasing samples")
+
+
+def _view(args: argparse.Namespace) -> ViewOptions:
+    from . import gl
+
+    try:
+        gl.init(args.gl)
+    except gl.GLError as exc:
+        raise CliError(str(exc), code=1) from None
+    from .scene import ViewOptions, parse_size
+
+    try:
+        w, h = parse_size(args.size)
+        return ViewOptions(width=w, height=h, shadows=not args.no_shadows, samples=args.msaa)
+    except ValueError as exc:
+        raise CliError(str(exc)) from None
+
+
+def _serve(args: argparse.Namespace) -> int:
+    from ..runtime.serve import serve
+
+    view = _view(args)
+    if not 1 <= args.jpeg_quality <= 95:
+        raise CliError(f"--jpeg-quality {args.jpeg_quality} is outside 1..95")
+    from .service import RendererService, ServiceOptions
+
+    options = ServiceOptions(view=view, jpeg_quality=args.jpeg_quality)
+    return serve("renderer", args, lambda bus: RendererService(bus, options))
+
+
+def _render(args: argparse.Namespace) -> int:
+    recording = Path(args.recording)
+    if not recording.is_file():
+        raise CliError(f"no recording at {recording}")
+    out = Path(args.out)
+    for target in [out] + ([Path(args.strip)] if args.strip else []):
+        if not target.parent.exists() or not os.access(target.parent, os.W_OK):
+            raise CliError(f"cannot write {target}: folder {target.parent} is missing or read-only")
+    if out.suffix.lower() != ".mp4":
+        raise CliError(f"--out {out} must end in .mp4")
+    if args.keyframes < 1 or args.keyframes > 26:
+        raise CliError("--keyframes must be 1..26")
+    view = _view(args)
+    from .offline import RecordingError, render_recording
+
+    try:
+        result = render_recording(recording, out, args.strip, game_id=args.game, options=view,
+                                  keyframes=args.keyframes)
+    except RecordingError as exc:
+        raise CliError(str(exc), code=1) from None
+    print(f"{result.video}: game {result.game_id}, {result.frames} frames at {result.fps:g} fps "
+          f"({result.seconds:.1f} s)" + (f"; key frames in {result.strip}" if result.strip else ""),
+          file=sys.stdout)
+    if result.skipped:
+        print(f"skipped {result.skipped} records that were not valid messages", file=sys.stderr)
+    return 0
+
+
+def add_commands(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    from ..runtime.serve import add_bus_args
+
+    p = sub.add_parser("renderer", help="live renderer: poses in, JPEG frames and render stats out")
+    add_bus_args(p)
+    _view_args(p, "554x703")
+    p.add_argument("--jpeg-quality", type=int, default=80, help="JPEG quality 1..95 (default 80)")
+    p.set_defaults(handler=_serve)
+
+    p = sub.add_parser("render", help="render a recorded game to MP4 (no broker needed)")
+    p.add_argument("recording", help="an MCAP recording holding the scene and the game's poses")
+    p.add_argument("--out", required=True, help="the MP4 to write (H.264, the stream's fps)")
+    p.add_argument("--strip", help="also write a PNG strip of key frames, like the paper's Fig. 12")
+    p.add_argument("--game", help="game id, when the recording holds several")
+    p.add_argument("--keyframes", type=int, default=6, help="frames in the strip (default 6)")
+    _view_args(p, "554x703")
+    p.set_defaults(handler=_render)

@@ -1,0 +1,237 @@
+"""The live core: keep only the newest pose per game, render it as fast as the machine allows.
+
+Poses arrive on the bus thread (:meth:`LiveRenderer.submit`); their board events
+are applied at once, so skipping a stale pose never loses a grab or removal.
+One render thread (:meth:`start`, or :meth:`step` called by hand) takes the
+newest pending pose of the game served least recently, draws it, encodes a
+JPEG and hands a ``Frame`` and a ``RenderStats`` to the callbacks.  A pose
+replaced before it was drawn counts as dropped.  No bus import here: the
+service wires the callbacks to topics.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
+
+from ..contracts.frame import Frame, RenderStats
+from ..contracts.pose import Pose
+from ..contracts.scene import Scene
+from . import encode
+from .board_state import BoardState
+from .scene import ViewOptions
+from .stats import FrameCost, RateMeter, render_stats
+
+if TYPE_CHECKING:
+    from .painter import Painter
+
+log = logging.getLogger("pegtwin.renderer")
+EARLY_LIMIT = 20_000  # poses kept per game while no scene has arrived yet
+IDLE_FORGET_S = 600.0  # a game whose poses stopped (no ``last`` ever came) is forgotten after this
+
+
+@dataclass
+class _Game:
+    board: BoardState | None = None
+    pending: Pose | None = None
+    early: list[Pose] = field(default_factory=list)
+    dropped: int = 0
+    rendered: int = 0
+    last_served: float = 0.0
+    last_seen: float = field(default_factory=time.monotonic)
+    meter: RateMeter = field(default_factory=RateMeter)
+
+
+@dataclass(frozen=True)
+class GameCounts:
+    rendered: int
+    dropped: int
+    pending: bool
+
+
+class LiveRenderer:
+    """Newest-pose-wins rendering for any number of games, on one render thread."""
+
+    def __init__(
+        self,
+        options: ViewOptions,
+        on_frame: Callable[[Frame], None],
+        on_stats: Callable[[RenderStats], None],
+        on_done: Callable[[str], None] | None = None,
+        jpeg_quality: int = 80,
+    ) -> None:
+        self.options = options
+        self.on_frame = on_frame
+        self.on_stats = on_stats
+        self.on_done = on_done
+        self.jpeg_quality = jpeg_quality
+        self._cv = threading.Condition()
+        self._scene: Scene | None = None
+        self._scene_serial = 0
+        self._games: dict[str, _Game] = {}
+        self._painter: Painter | None = None
+        self._painter_serial = -1
+        self._thread: threading.Thread | None = None
+        self._stop = False
+        self.errors = 0  # frames that failed to render (logged)
+
+    # ------------------------------------------------------------ bus side
+    def set_scene(self, scene: Scene) -> None:
+        """A new scene: boards restart from it, the drawing is rebuilt before the next frame.
+
+        The same scene published again (a restarted animator re-sends the retained one) changes nothing.
+        """
+        with self._cv:
+            if self._scene is not None and _same(self._scene, scene):
+                return
+            self._scene = scene
+            self._scene_serial += 1
+            for game in self._games.values():
+                early = game.early
+                game.board, game.early = self._new_board(scene), []
+                for pose in early:
+                    self._apply(game, pose)
+            self._cv.notify_all()
+
+    def submit(self, pose: Pose) -> None:
+        """Take a pose; ValueError (nothing changed) when it does not fit the scene."""
+        with self._cv:
+            scene = self._scene
+            if scene is not None and len(pose.rotations) != 16 * len(scene.skeleton.joints):
+                raise ValueError(f"pose carries {len(pose.rotations) // 16} rotations, "
+                                 f"skeleton has {len(scene.skeleton.joints)} joints")
+            game = self._games.get(pose.game_id)
+            if game is None:
+                game = self._games[pose.game_id] = _Game(board=self._new_board(scene) if scene else None)
+            if game.board is None:
+                if len(game.early) >= EARLY_LIMIT:
+                    raise ValueError(f"no scene yet and {EARLY_LIMIT} poses of {pose.game_id} waiting")
+                game.early.append(pose)
+            else:
+                self._apply(game, pose)
+            if game.pending is not None:
+                game.dropped += 1
+            game.pending = pose
+            game.last_seen = time.monotonic()
+            self._cv.notify_all()
+
+    @staticmethod
+    def _new_board(scene: Scene) -> BoardState:
+        return BoardState.from_scene(scene)
+
+    @staticmethod
+    def _apply(game: _Game, pose: Pose) -> None:
+        assert game.board is not None
+        game.board.apply(pose)
+
+    def counts(self, game_id: str) -> GameCounts | None:
+        with self._cv:
+            g = self._games.get(game_id)
+            return None if g is None else GameCounts(g.rendered, g.dropped, g.pending is not None)
+
+    # ------------------------------------------------------------ render side
+    def step(self, timeout: float = 0.0) -> bool:
+        """Render one pending pose on the calling thread; False when none came within ``timeout``."""
+        deadline = time.monotonic() + timeout
+        with self._cv:
+            self._forget_idle()
+            while True:
+                ready = [(g.last_served, gid) for gid, g in self._games.items()
+                         if g.pending is not None and g.board is not None]
+                if ready or self._stop:
+                    break
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    return False
+                self._cv.wait(left)
+            if self._stop or not ready:
+                return False
+            _, gid = min(ready)
+            game = self._games[gid]
+            pose, game.pending = game.pending, None
+            assert pose is not None and game.board is not None and self._scene is not None
+            pegs = {k: v.copy() for k, v in game.board.positions().items()}
+            scene, serial = self._scene, self._scene_serial
+            game.last_served = time.monotonic()
+            dropped = game.dropped
+        try:
+            painter = self._painter_for(scene, serial)
+            painted = painter.paint(pose, pegs)
+            t0 = time.perf_counter()
+            data = encode.jpeg(painted.image, self.jpeg_quality)
+            encode_ms = (time.perf_counter() - t0) * 1000.0
+        except Exception:  # a bad pose must not stop the stream
+            self.errors += 1
+            log.exception("cannot render frame %d of %s", pose.frame, gid)
+            return True
+        with self._cv:
+            game.rendered += 1
+            fps = game.meter.tick()
+        w, h = painted.image.width, painted.image.height
+        self.on_frame(Frame(game_id=gid, frame=pose.frame, t=pose.t, width=w, height=h, jpeg=data))
+        cost = FrameCost(painted.cpu_ms, encode_ms, painted.draw_calls, painted.triangles)
+        self.on_stats(render_stats(gid, pose.frame, cost, fps, dropped, painter.backend))
+        if pose.last:
+            with self._cv:
+                if self._games.get(gid) is game and game.pending is None:
+                    del self._games[gid]
+            if self.on_done is not None:
+                self.on_done(gid)
+        return True
+
+    def _forget_idle(self) -> None:
+        now = time.monotonic()
+        for gid in [g for g, st in self._games.items() if st.pending is None and now - st.last_seen > IDLE_FORGET_S]:
+            log.info("forgetting game %s: no pose for %.0f s", gid, now - self._games[gid].last_seen)
+            del self._games[gid]
+            if self.on_done is not None:
+                self.on_done(gid)
+
+    def _painter_for(self, scene: Scene, serial: int) -> Painter:
+        from .painter import Painter  # imports GL: only the render thread gets here
+
+        if self._painter is None or self._painter_serial != serial:
+            self._close_painter()
+            self._painter = Painter(scene, self.options)
+            self._painter_serial = serial
+        return self._painter
+
+    def start(self) -> None:
+        if self._thread is not None:
+            return
+        self._stop = False
+        self._thread = threading.Thread(target=self._run, name="pegtwin-render", daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        try:
+            while not self._stop:
+                self.step(timeout=0.5)
+        finally:
+            self._close_painter()
+
+    def _close_painter(self) -> None:
+        if self._painter is not None:
+            try:
+                self._painter.close()
+            except Exception:
+                log.exception("closing the GL context failed")
+        self._painter = None
+
+    def close(self, timeout: float = 5.0) -> None:
+        with self._cv:
+            self._stop = True
+            self._cv.notify_all()
+        thread, self._thread = self._thread, None
+        if thread is not None:
+            thread.join(timeout)
+        else:
+            self._close_painter()
+
+
+def _same(a: Scene, b: Scene) -> bool:
+    return a.model_dump(exclude={"ts"}) == b.model_dump(exclude={"ts"})

@@ -1,0 +1,309 @@
+"""The pyrender scene of the twin, built from the retained ``contracts.Scene`` and posed per frame.
+
+At most four meshes carry everything: board (holes included), pegs (one
+instanced primitive), avatar (one primitive of rigid bone parts) and, with
+shadows, a floor where shadows can fall (elsewhere the clear colour is the lit
+floor's, so it costs nothing to shade).  The default camera frames the whole
+cross board and an avatar standing on it from an elevated three-quarter view,
+like the paper's Fig. 12.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from ..contracts.pose import Pose
+from ..contracts.scene import Scene
+from ..kinematics import Rig, unpack_rotations
+from . import meshes
+from .frame_renderer import DynamicPrimitive, Image, Offscreen, ShadowBox, shadow_texture
+from .gl import load as _load_pyrender
+
+F64 = npt.NDArray[np.float64]
+pyrender = _load_pyrender()
+UP = np.array([0.0, 1.0, 0.0])
+AVATAR_HEIGHT = 1.8  # framing and shadow volume allow this much above the board
+KEY_ELEVATION_DEG = 58.0  # the key light's height over the horizon
+
+
+@dataclass(frozen=True)
+class CameraSpec:
+    """Where the camera looks from: angles about the board centre; distance fitted when None."""
+
+    azimuth_deg: float = 30.0  # about +Y; 0 looks from +Z (the board's front, row 6) toward -Z
+    elevation_deg: float = 47.0
+    fov_deg: float = 38.0
+    distance: float | None = None
+    target: tuple[float, float, float] | None = None
+    margin: float = 0.04  # fraction of the half-frame kept free around the fitted content
+
+
+@dataclass(frozen=True)
+class ViewOptions:
+    """Everything about how frames look and cost."""
+
+    width: int = 554
+    height: int = 703
+    shadows: bool = True
+    samples: int = 0  # MSAA samples; 0 is fastest in software
+    shadow_size: int = 1024
+    camera: CameraSpec = field(default_factory=CameraSpec)
+    palette: meshes.Palette = field(default_factory=meshes.Palette)
+
+    def __post_init__(self) -> None:
+        if self.width < 2 or self.height < 2 or self.width > 8192 or self.height > 8192:
+            raise ValueError(f"bad frame size {self.width}x{self.height}")
+        if self.shadow_size & (self.shadow_size - 1) or not 64 <= self.shadow_size <= 8192:
+            raise ValueError(f"shadow size {self.shadow_size} is not a power of two in 64..8192")
+
+
+def parse_size(text: str) -> tuple[int, int]:
+    """``"554x703"`` to (554, 703); ValueError with the reason otherwise."""
+    parts = text.lower().split("x")
+    if len(parts) != 2 or not all(p.strip().isdigit() for p in parts):
+        raise ValueError(f"size {text!r} is not WIDTHxHEIGHT, e.g. 554x703")
+    w, h = int(parts[0]), int(parts[1])
+    if not (2 <= w <= 8192 and 2 <= h <= 8192):
+        raise ValueError(f"size {text!r} is out of range 2..8192")
+    return w, h
+
+
+def look_at(eye: F64, target: F64, up: F64 = UP) -> F64:
+    """Camera-to-world pose (OpenGL: camera looks down -Z, +Y up)."""
+    f = target - eye
+    f = f / np.linalg.norm(f)
+    s = np.cross(f, up)
+    s = s / np.linalg.norm(s)
+    u = np.cross(s, f)
+    m = np.eye(4)
+    m[:3, 0], m[:3, 1], m[:3, 2], m[:3, 3] = s, u, -f, eye
+    return m
+
+
+def _direction(azimuth_deg: float, elevation_deg: float) -> F64:
+    az, el = math.radians(azimuth_deg), math.radians(elevation_deg)
+    return np.array([math.sin(az) * math.cos(el), math.sin(el), math.cos(az) * math.cos(el)])
+
+
+def fit_distance(points: F64, target: F64, direction: F64, yfov: float, aspect: float, margin: float) -> float:
+    """Smallest camera distance along ``direction`` from ``target`` that keeps every point in frame."""
+    limit = 1.0 - 2.0 * margin
+    ty = math.tan(yfov / 2)
+    tx = ty * aspect
+
+    def fits(d: float) -> bool:
+        pose = look_at(target + direction * d, target)
+        v = (np.linalg.inv(pose) @ np.c_[points, np.ones(len(points))].T).T
+        z = -v[:, 2]
+        if np.any(z <= 0.05):
+            return False
+        return bool(np.all(np.abs(v[:, 0] / (z * tx)) <= limit) and np.all(np.abs(v[:, 1] / (z * ty)) <= limit))
+
+    lo, hi = 0.1, 1.0
+    while not fits(hi):
+        hi *= 2.0
+        if hi > 1e4:
+            raise ValueError("cannot fit the scene in the camera")
+    for _ in range(40):
+        mid = (lo + hi) / 2
+        lo, hi = (lo, mid) if fits(mid) else (mid, hi)
+    return hi
+
+
+def fit_view(points: F64, target: F64, direction: F64, yfov: float, aspect: float,
+             margin: float) -> tuple[F64, float]:
+    """Pan the target so the points sit centred in frame, and the distance that just fits them."""
+    ty = math.tan(yfov / 2)
+    tx = ty * aspect
+    distance = fit_distance(points, target, direction, yfov, aspect, margin)
+    for _ in range(3):
+        pose = look_at(target + direction * distance, target)
+        v = (np.linalg.inv(pose) @ np.c_[points, np.ones(len(points))].T).T
+        z = -v[:, 2]
+        x, y = v[:, 0] / (z * tx), v[:, 1] / (z * ty)
+        cx, cy = (x.max() + x.min()) / 2, (y.max() + y.min()) / 2
+        target = target + pose[:3, 0] * cx * tx * distance + pose[:3, 1] * cy * ty * distance
+        distance = fit_distance(points, target, direction, yfov, aspect, margin)
+    return target, distance
+
+
+class TwinScene:
+    """The drawable twin for one ``Scene`` message: build once, then ``pose()`` and ``render()`` per frame."""
+
+    def __init__(self, scene: Scene, options: ViewOptions = ViewOptions()) -> None:
+        self.message = scene
+        self.options = options
+        self.rig = Rig(scene.skeleton)
+        board = scene.board
+        pal = options.palette
+        self.pr = pyrender.Scene(ambient_light=np.array([0.26, 0.27, 0.3]))
+
+        xs = np.array([c.x for c in board.cells])
+        zs = np.array([c.z for c in board.cells])
+        half = board.spacing / 2
+        self.center = np.array([(xs.min() + xs.max()) / 2, board.top_y, (zs.min() + zs.max()) / 2])
+        extent = max(xs.max() - xs.min(), zs.max() - zs.min()) + board.spacing
+
+        # The board receives shadows but casts none: its own shadow would only darken a strip of
+        # floor beside it, and leaving it out of the shadow pass halves that pass.
+        self.board = self._add_static(meshes.board_mesh(board, pal), _material(roughness=0.6), casts_shadow=False,
+                                      draw_order=2)
+
+        peg = meshes.peg_geometry(board, pal)
+        self.peg_geometry = peg
+        self.cell_pos = {c.cell: np.array([c.x, c.y, c.z]) for c in board.cells}
+        self.pegs = DynamicPrimitive(peg.positions, peg.normals, peg.colors, peg.indices,
+                                     _material(roughness=0.35), capacity=len(board.cells))
+        self.pegs.set_instances(np.zeros((0, 4, 4), np.float32))
+        self.peg_mesh = pyrender.Mesh([self.pegs])
+        self.peg_mesh.draw_order = 1
+        self.pr.add(self.peg_mesh)
+
+        self.avatar = meshes.avatar_mesh(scene.skeleton, pal)
+        a = self.avatar.local
+        self.body = DynamicPrimitive(a.positions, a.normals, a.colors, a.indices, _material(roughness=0.8))
+        self.body_mesh = pyrender.Mesh([self.body])
+        self.body_mesh.draw_order = 0  # nearest things first: see FrameRenderer._sorted_mesh_nodes
+        self.pr.add(self.body_mesh)
+        self.avatar_visible = False
+        self.body_mesh.is_visible = False
+
+        # Lights: a shadow-casting key light, a fill point light by the camera (no shadow pass), ambient.
+        self.key = pyrender.DirectionalLight(color=np.array([1.0, 0.97, 0.92]), intensity=3.2)
+        if options.shadows:
+            self.key.shadow_texture = shadow_texture(options.shadow_size)
+        key_dir = _direction(options.camera.azimuth_deg - 55.0, KEY_ELEVATION_DEG)
+        self.pr.add(self.key, pose=look_at(self.center + key_dir * 10.0, self.center))
+
+        cam = options.camera
+        target = np.asarray(cam.target, dtype=np.float64) if cam.target else self.center + np.array([0.0, 0.45, 0.0])
+        direction = _direction(cam.azimuth_deg, cam.elevation_deg)
+        yfov = math.radians(cam.fov_deg)
+        aspect = options.width / options.height
+        if cam.distance is None:
+            target, distance = fit_view(_framing_points(board, half), target, direction, yfov, aspect, cam.margin)
+        else:
+            distance = cam.distance
+        eye = target + direction * distance
+        self.camera_pose = look_at(eye, target)
+        self.camera = pyrender.PerspectiveCamera(yfov=yfov, aspectRatio=aspect, znear=0.1,
+                                                 zfar=distance * 4 + extent * 4)
+        self.pr.add(self.camera, pose=self.camera_pose)
+        # The fill sits by the camera; the twin's shader lights from its direction without falloff.
+        fill = pyrender.PointLight(color=np.array([0.9, 0.93, 1.0]), intensity=0.55)
+        self.pr.add(fill, pose=look_at(eye - target + np.array([0.0, 1.5, 0.0]), np.zeros(3)))
+
+        # The floor: the clear colour is the floor's lit colour (as the shader computes it), so a
+        # floor mesh is only needed where shadows can fall, and its edge never shows.  Without
+        # shadows none is drawn; either way the pixels beyond it cost nothing to shade.
+        key_pose = self.pr.get_pose(next(iter(self.pr.directional_light_nodes)))
+        fill_dir = eye - target + np.array([0.0, 1.5, 0.0])
+        floor_rgb = lit_floor_color(np.array(meshes.srgb(pal.floor)[:3]), self.pr.ambient_light,
+                                    -key_pose[:3, 2], self.key.color * self.key.intensity,
+                                    fill_dir / np.linalg.norm(fill_dir), fill.color * fill.intensity)
+        self.pr.bg_color = np.array([*floor_rgb, 1.0])
+        self.floor: Any = None
+        if options.shadows:
+            reach = AVATAR_HEIGHT / math.tan(math.radians(KEY_ELEVATION_DEG)) + 0.5
+            floor = meshes.floor_mesh(self.center, extent + 2 * reach, board.top_y - meshes.BOARD_THICKNESS, pal)
+            self.floor = self._add_static(floor, _material(roughness=1.0), casts_shadow=False, draw_order=3)
+
+        radius = math.hypot(extent / math.sqrt(2) + 0.3, AVATAR_HEIGHT)
+        cx, cy, cz = (float(v) for v in self.center)
+        self.shadow_box = ShadowBox((cx, cy + AVATAR_HEIGHT / 2, cz), radius)
+        self.peg_count = 0
+
+    def _add_static(self, g: meshes.Geometry, material: Any, casts_shadow: bool, draw_order: int) -> Any:
+        prim = pyrender.Primitive(positions=g.positions, normals=g.normals, color_0=g.colors,
+                                  indices=g.indices, material=material, mode=pyrender.GLTF.TRIANGLES)
+        mesh = pyrender.Mesh([prim])
+        mesh.casts_shadow = casts_shadow
+        mesh.draw_order = draw_order
+        self.pr.add(mesh)
+        return mesh
+
+    def set_pegs(self, positions: Mapping[int, F64 | tuple[float, float, float]]) -> None:
+        """Draw one peg at each reference position (its foot on the board surface)."""
+        mats = np.tile(np.eye(4, dtype=np.float32), (len(positions), 1, 1))
+        for k, p in enumerate(positions.values()):
+            mats[k, :3, 3] = p
+        self.pegs.set_instances(mats)
+        self.peg_count = len(positions)
+
+    def set_pose(self, pose: Pose) -> None:
+        """Pose the avatar; raises ValueError when the pose does not fit the skeleton."""
+        local = unpack_rotations(pose.rotations, len(self.rig))
+        norms = np.linalg.norm(local, axis=1)
+        if not np.all(np.isfinite(local)) or np.any(np.abs(norms - 1.0) > 1e-2):
+            raise ValueError("pose rotations are not unit quaternions")
+        local = local / norms[:, None]
+        root_rot = np.asarray(pose.root_rot, dtype=np.float64)
+        root_rot = root_rot / np.linalg.norm(root_rot)
+        world_pos, world_rot = self.rig.forward(pose.root_pos, root_rot, local)
+        self.set_joints(world_pos, world_rot)
+
+    def set_joints(self, world_pos: F64, world_rot: F64) -> None:
+        pos, nrm = self.avatar.posed(world_pos, world_rot)
+        self.body.set_vertices(pos, nrm)
+        self.avatar_visible = True
+        self.body_mesh.is_visible = True
+
+    def rest_pose(self, root: tuple[float, float, float] | None = None) -> None:
+        """The avatar in its rest pose standing at ``root`` (pelvis), default on the board centre."""
+        joints = self.message.skeleton.joints
+        root_pos = root or (float(self.center[0]), float(self.center[1] + joints[0].offset[1]), float(self.center[2]))
+        ident = np.tile([0.0, 0.0, 0.0, 1.0], (len(joints), 1))
+        self.set_joints(*self.rig.forward(root_pos, np.array([0.0, 0.0, 0.0, 1.0]), ident))
+
+    @property
+    def triangles(self) -> int:
+        """Triangles the forward pass draws now."""
+        n = self.peg_geometry.triangle_count * self.peg_count
+        n += sum(len(m.primitives[0].indices) for m in (self.floor, self.board) if m is not None)
+        if self.avatar_visible:
+            n += self.avatar.local.triangle_count
+        return n
+
+    def offscreen(self) -> Offscreen:
+        """A GL context sized and configured for these options."""
+        o = self.options
+        return Offscreen(o.width, o.height, samples=o.samples, shadow_box=self.shadow_box)
+
+    def render(self, target: Offscreen) -> Image:
+        return target.render(self.pr, shadows=self.options.shadows)
+
+
+def _framing_points(board: Any, half: float) -> F64:
+    pts = []
+    for c in board.cells:
+        for dx in (-half, half):
+            for dz in (-half, half):
+                pts.append((c.x + dx, board.top_y, c.z + dz))
+        pts.append((c.x, board.top_y + AVATAR_HEIGHT, c.z))
+    return np.asarray(pts, dtype=np.float64)
+
+
+def _material(roughness: float) -> Any:
+    return pyrender.MetallicRoughnessMaterial(baseColorFactor=np.ones(4), metallicFactor=0.0,
+                                              roughnessFactor=roughness)
+
+
+def lit_floor_color(albedo: F64, ambient: F64, key_direction: F64, key_radiance: F64, fill_toward: F64,
+                    fill_radiance: F64) -> F64:
+    """The colour shaders/mesh.frag gives an unshadowed, fully rough, up-facing surface (gamma-encoded).
+
+    Mirrors the shader's terms for that case (hemisphere ambient at its top, the key, the fill);
+    a test renders the floor and holds the two to within a level.
+    """
+    up = np.array([0.0, 1.0, 0.0])
+    c = albedo * ambient * np.array([1.1, 1.12, 1.2])
+    c = c + albedo / math.pi * key_radiance * max(float(np.dot(up, -key_direction)), 0.0)
+    c = c + albedo / math.pi * fill_radiance * max(float(np.dot(up, fill_toward)), 0.0)
+    out: F64 = np.sqrt(np.clip(c, 0.0, 1.0))
+    return out

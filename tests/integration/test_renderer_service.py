@@ -1,0 +1,108 @@
+"""The renderer on a real mosquitto: scene and poses in, JPEG frames and render stats out."""
+
+from __future__ import annotations
+
+import io
+import time
+from collections.abc import Iterator
+
+import pytest
+from PIL import Image
+
+from pegtwin.animator.scene import build_scene
+from pegtwin.animator.skeleton import load_skeleton
+from pegtwin.boards import load_board
+from pegtwin.bus import Bus
+from pegtwin.contracts import DeadLetter, Frame, RenderStats
+from pegtwin.contracts import topics as tp
+from pegtwin.renderer.demo import demo_poses
+from tests.integration.busutil import Collector
+
+pytestmark = [pytest.mark.integration, pytest.mark.render]
+
+SCENE = build_scene(load_board(), load_skeleton().skeleton)
+
+
+@pytest.fixture
+def renderer(broker_url: str) -> Iterator[object]:
+    from pegtwin.renderer.scene import ViewOptions
+    from pegtwin.renderer.service import RendererService, ServiceOptions
+
+    bus = Bus(broker_url, "renderer")
+    svc = RendererService(bus, ServiceOptions(view=ViewOptions(width=200, height=254, shadows=True)))
+    bus.start()
+    yield svc
+    svc.close()
+    bus.close()
+
+
+def test_a_pose_stream_comes_back_as_frames_and_stats(broker_url: str, renderer: object, game_id: str) -> None:
+    col = Collector(broker_url, tp.game(game_id, "frame"), tp.game(game_id, "stats"), tp.dead_letter("renderer"))
+    pub = Bus(broker_url, "animator", announce=False)
+    pub.start()
+    try:
+        pub.publish(tp.SCENE, SCENE)
+        poses = list(demo_poses(SCENE, game_id, fps=30, seconds=2.0))
+        bad = poses[3].model_copy(update={"rotations": b"\x00" * 16})
+        pub.publish(tp.game(game_id, "pose"), bad)
+        for p in poses:
+            pub.publish(tp.game(game_id, "pose"), p)
+            time.sleep(1 / 30)
+        last = poses[-1].frame
+        assert col.wait_for(lambda items: any(isinstance(m, Frame) and m.frame == last for _, m in items), 30)
+        assert col.wait_for(lambda items: any(isinstance(m, RenderStats) and m.frame == last for _, m in items), 10)
+        assert col.wait_for(lambda items: any(isinstance(m, DeadLetter) for _, m in items), 10)
+    finally:
+        pub.close()
+        col.close()
+    frames = col.of(Frame)
+    stats = col.of(RenderStats)
+    assert frames and all(f.game_id == game_id for f in frames)
+    numbers = [f.frame for f in frames]
+    assert numbers == sorted(numbers) and len(set(numbers)) == len(numbers)
+    img = Image.open(io.BytesIO(frames[-1].jpeg))
+    assert img.format == "JPEG" and img.size == (200, 254)
+    final = next(s for s in stats if s.frame == last)
+    assert final.dropped + len(frames) == len(poses)  # every pose was either drawn or counted as dropped
+    assert final.draw_calls == 6 and final.triangles > 10_000 and final.rss_mb > 0 and final.cpu_ms > 0
+    dead = col.of(DeadLetter)[0]
+    assert "rotations" in dead.reason
+
+
+@pytest.mark.slow
+def test_the_animators_stream_is_rendered_with_every_pose_accounted_for(broker_url: str, renderer: object,
+                                                                      game_id: str) -> None:
+    """Planner segments in, through the real animator service, out as frames of the pegs it moves."""
+    from pegtwin.animator.service import attach
+    from pegtwin.contracts import Pose
+    from tests.unit.test_animator_core import game, solution_of
+
+    anim_bus = Bus(broker_url, "animator")
+    animator = attach(anim_bus)
+    anim_bus.start()
+    col = Collector(broker_url, tp.game(game_id, "pose"), tp.game(game_id, "frame"), tp.game(game_id, "stats"))
+    pub = Bus(broker_url, "planner", announce=False)
+    pub.start()
+    moves, plan = game(moves=1)
+    pub.publish(tp.game(game_id, "solution"), solution_of(game_id, load_board(), list(moves)))
+    for seg in plan:  # paced at the game's frame rate, as a live game is
+        pub.publish(tp.game(game_id, "plan"), seg.model_copy(update={"game_id": game_id, "realtime": True}))
+    try:
+        assert col.wait_for(lambda items: any(isinstance(m, Pose) and m.last for _, m in items), 60)
+        last = next(m.frame for _, m in col.items if isinstance(m, Pose) and m.last)
+        assert col.wait_for(lambda items: any(isinstance(m, RenderStats) and m.frame == last for _, m in items), 30)
+    finally:
+        pub.close()
+        col.close()
+        animator.close()
+        anim_bus.close()
+    poses = col.of(Pose)
+    frames = col.of(Frame)
+    final = next(s for s in col.of(RenderStats) if s.frame == last)
+    assert len(frames) >= 10 and final.dropped + len(frames) == len(poses)
+    assert all(Image.open(io.BytesIO(f.jpeg)).size == (200, 254) for f in frames[-3:])
+    # the board followed the events: the jumped peg is gone from the last frame (forward and shadow pass)
+    from pegtwin.renderer.meshes import peg_geometry
+
+    first = min(col.of(RenderStats), key=lambda s: s.frame)
+    assert first.triangles - final.triangles == 2 * peg_geometry(SCENE.board).triangle_count

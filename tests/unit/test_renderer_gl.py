@@ -1,0 +1,73 @@
+"""Backend choice and the pyrender compatibility fixes, on whichever headless GL this machine has."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from pegtwin.renderer import gl
+
+pytestmark = pytest.mark.render
+
+PROBE = r"""
+import json, os, sys
+from pegtwin.renderer import gl
+backend = gl.init(sys.argv[1] if len(sys.argv) > 1 else None)
+import numpy as np
+from pegtwin.animator.scene import build_scene
+from pegtwin.animator.skeleton import load_skeleton
+from pegtwin.boards import load_board
+from pegtwin.renderer.painter import Painter
+from pegtwin.renderer.scene import ViewOptions
+from pegtwin.renderer.stats import rss_mb
+import OpenGL.contextdata
+p = Painter(build_scene(load_board(), load_skeleton().skeleton), ViewOptions(width=160, height=200, shadows=True))
+p.paint(None, {})
+ctx = OpenGL.contextdata.getContext()
+before = rss_mb()
+for _ in range(25):
+    p.paint(None, {})
+print(json.dumps({"backend": backend, "platform": os.environ["PYOPENGL_PLATFORM"], "ctx_int": isinstance(ctx, int),
+                  "grew_mb": rss_mb() - before, "infty": hasattr(np, "infty"),
+                  "programs": len(p.target.renderer._program_cache._program_cache)}))
+"""
+
+
+def probe(*args: str, env: dict[str, str] | None = None) -> dict[str, object]:
+    import os
+
+    res = subprocess.run([sys.executable, "-c", PROBE, *args], capture_output=True, text=True, timeout=120,
+                         env={**os.environ, **(env or {})})
+    assert res.returncode == 0, res.stderr[-2000:]
+    out: dict[str, object] = json.loads(res.stdout.strip().splitlines()[-1])
+    return out
+
+
+@pytest.mark.parametrize(("backend", "env"), [("egl", "auto"), ("osmesa", "osmesa")])
+def test_each_backend_renders_with_shadows_without_recompiling_or_growing(backend: str, env: str) -> None:
+    """EGL as the automatic choice, OSMesa through $PEGTWIN_GL; each in a fresh process."""
+    available = gl.egl_works() if backend == "egl" else gl.osmesa_works()
+    if not available:
+        pytest.skip(f"{backend} is not usable on this machine")
+    out = probe(env={"PEGTWIN_GL": env, "PEGTWIN_GL_DEBUG": "1"})  # every GL call checked for errors
+    assert out["backend"] == out["platform"] == backend
+    assert out["ctx_int"] and out["infty"]
+    # one program for the forward pass and one for the shadow pass, however many frames
+    assert out["programs"] == 2
+    assert float(out["grew_mb"]) < 20  # type: ignore[arg-type]
+
+
+def test_an_unknown_backend_is_refused() -> None:
+    with pytest.raises(gl.GLError, match="unknown GL backend"):
+        gl.choose_backend("vulkan")
+
+
+def test_the_backend_cannot_switch_once_chosen() -> None:
+    chosen = gl.init(None)
+    other = "osmesa" if chosen == "egl" else "egl"
+    with pytest.raises(gl.GLError):
+        gl.init(other)
+    assert gl.init(chosen) == chosen
