@@ -21,4 +21,6 @@ PY=${PYTHON:-python3}
 $PY -m pip install -q -e ".[test]"
 # pyrender pins PyOpenGL 3.1.0, whose OSMesa binding is broken; 3.1.10 works (see shared notes).
 $PY -m pip install -q --no-deps "PyOpenGL==3.1.10"
+# Compile the numba kernels into numba's cache now, not at a service's first request.
+$PY -m pegtwin.precompile
 echo "setup: pegtwin $($PY -c 'import pegtwin; print(pegtwin.__version__)') installed"

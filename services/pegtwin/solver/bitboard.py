@@ -9,9 +9,10 @@ derived from :class:`pegtwin.boards.Board` data, never assumed.
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
-from functools import cache
+from functools import cache, cached_property
+from typing import Any, TypeVar, cast
 
 import numba as nb
 import numpy as np
@@ -19,7 +20,17 @@ import numpy.typing as npt
 
 from ..boards import Board, load_board
 
+F = TypeVar("F", bound=Callable[..., Any])
+
+
+def jit(**options: Any) -> Callable[[F], F]:
+    """``numba.njit`` with its compiled code cached on disk, typed for mypy."""
+    return cast(Callable[[F], F], nb.njit(cache=True, **options))
+
+
 U64 = np.uint64
+# A machine integer inside numba code: numba infers int64 or uint64 where mypy sees only numpy scalars.
+Word = Any
 U64s = npt.NDArray[np.uint64]
 I64s = npt.NDArray[np.int64]
 STRIDE = 8
@@ -35,23 +46,23 @@ _T2 = U64(0x0000CCCC0000CCCC)
 _T4 = U64(0x00000000F0F0F0F0)
 
 
-@nb.njit(cache=True, inline="always")
-def _shr(x: np.uint64, s: np.int64) -> np.uint64:
+@jit(inline="always")
+def _shr(x: np.uint64, s: int) -> np.uint64:
     """Shift toward lower bits by ``s`` (toward higher bits when negative)."""
     if s >= 0:
         return x >> U64(s)
     return x << U64(-s)
 
 
-@nb.njit(cache=True, inline="always")
-def _shl(x: np.uint64, s: np.int64) -> np.uint64:
+@jit(inline="always")
+def _shl(x: np.uint64, s: int) -> np.uint64:
     if s >= 0:
         return x << U64(s)
     return x >> U64(-s)
 
 
-@nb.njit(cache=True, inline="always")
-def hflip(x: np.uint64, width: np.int64) -> np.uint64:
+@jit(inline="always")
+def hflip(x: np.uint64, width: int) -> np.uint64:
     """Mirror every row (column c -> width-1-c): reverse each byte, then shift the row back into place."""
     x = ((x >> U64(1)) & _M1) | ((x & _M1) << U64(1))
     x = ((x >> U64(2)) & _M2) | ((x & _M2) << U64(2))
@@ -60,8 +71,8 @@ def hflip(x: np.uint64, width: np.int64) -> np.uint64:
     return (x >> U64(STRIDE - width)) & keep
 
 
-@nb.njit(cache=True, inline="always")
-def vflip(x: np.uint64, height: np.int64) -> np.uint64:
+@jit(inline="always")
+def vflip(x: np.uint64, height: int) -> np.uint64:
     """Mirror the rows (row r -> height-1-r): a byte swap, shifted back down."""
     x = ((x >> U64(8)) & _B8) | ((x & _B8) << U64(8))
     x = ((x >> U64(16)) & _B16) | ((x & _B16) << U64(16))
@@ -69,7 +80,7 @@ def vflip(x: np.uint64, height: np.int64) -> np.uint64:
     return x >> U64(STRIDE * (STRIDE - height))
 
 
-@nb.njit(cache=True, inline="always")
+@jit(inline="always")
 def transpose(x: np.uint64) -> np.uint64:
     """Swap rows and columns of the 8x8 bit matrix (Hacker's Delight, three delta swaps)."""
     t = (x ^ (x >> U64(7))) & _T1
@@ -81,8 +92,8 @@ def transpose(x: np.uint64) -> np.uint64:
     return x
 
 
-@nb.njit(cache=True, inline="always")
-def image(x: np.uint64, k: np.int64, width: np.int64, height: np.int64) -> np.uint64:
+@jit(inline="always")
+def image(x: np.uint64, k: int, width: int, height: int) -> np.uint64:
     """Symmetry ``k`` (0..7) of the grid: transpose if bit 2, then mirror rows if bit 0, columns if bit 1."""
     if k & 4:
         x = transpose(x)
@@ -93,64 +104,50 @@ def image(x: np.uint64, k: np.int64, width: np.int64, height: np.int64) -> np.ui
     return x
 
 
-@nb.njit(cache=True, inline="always")
-def canonical(x: np.uint64, group: np.int64, width: np.int64, height: np.int64) -> np.uint64:
-    """The least image of ``x`` under the symmetries whose bit is set in ``group`` (bit k: symmetry k)."""
-    best = x
+@jit(inline="always")
+def images(x: np.uint64, width: int, height: int) -> tuple[np.uint64, ...]:
+    """All eight grid images of ``x``, indexed like :func:`image`."""
     h = hflip(x, width)
-    v = vflip(x, height)
-    hv = vflip(h, height)
-    if group & 2 and h < best:
-        best = h
-    if group & 4 and v < best:
-        best = v
-    if group & 8 and hv < best:
-        best = hv
-    if group & 0xF0:
-        t = transpose(x)
-        th = hflip(t, width)
-        tv = vflip(t, height)
-        thv = vflip(th, height)
-        if group & 16 and t < best:
-            best = t
-        if group & 32 and th < best:
-            best = th
-        if group & 64 and tv < best:
-            best = tv
-        if group & 128 and thv < best:
-            best = thv
+    t = transpose(x)
+    th = hflip(t, width)
+    return (x, h, vflip(x, height), vflip(h, height), t, th, vflip(t, height), vflip(th, height))
+
+
+@jit(inline="always")
+def canonical(x: np.uint64, group: int, width: int, height: int) -> np.uint64:
+    """The least image of ``x`` under the symmetries whose bit is set in ``group`` (bit k: symmetry k)."""
+    imgs = images(x, width, height)
+    best = x
+    for k in range(1, 8):
+        if group >> k & 1 and imgs[k] < best:
+            best = imgs[k]
     return best
 
 
-@nb.njit(cache=True, inline="always")
-def orbit_size(x: np.uint64, group: np.int64, width: np.int64, height: np.int64) -> np.int64:
-    """How many distinct positions the symmetries map ``x`` to."""
-    imgs = np.empty(8, np.uint64)
-    n = 0
+@jit(inline="always")
+def orbit_size(x: np.uint64, group: int, width: int, height: int) -> Word:
+    """How many distinct positions the symmetries map ``x`` to: the group's order over the stabiliser's."""
+    imgs = images(x, width, height)
+    order = 0
+    fixed = 0
     for k in range(8):
-        if group & (1 << k):
-            y = image(x, k, width, height)
-            seen = False
-            for j in range(n):
-                if imgs[j] == y:
-                    seen = True
-                    break
-            if not seen:
-                imgs[n] = y
-                n += 1
-    return n
+        if group >> k & 1:
+            order += 1
+            if imgs[k] == x:
+                fixed += 1
+    return order // fixed
 
 
-@nb.njit(cache=True, inline="always")
-def popcount(x: np.uint64) -> np.int64:
+@jit(inline="always")
+def popcount(x: np.uint64) -> Word:
     x = x - ((x >> U64(1)) & _M1)
     x = (x & _M2) + ((x >> U64(2)) & _M2)
     x = (x + (x >> U64(4))) & _M4
     return np.int64((x * U64(0x0101010101010101)) >> U64(56))
 
 
-@nb.njit(cache=True, inline="always")
-def children(x: np.uint64, holes: np.uint64, shifts: I64s, out: U64s) -> np.int64:
+@jit(inline="always")
+def children(x: np.uint64, holes: np.uint64, shifts: I64s, out: U64s) -> int:
     """Write every position one jump from ``x`` into ``out``; returns how many (0: a dead end).
 
     For a direction of bit offset s, the pegs that can jump are those with a peg at +s and
@@ -170,33 +167,23 @@ def children(x: np.uint64, holes: np.uint64, shifts: I64s, out: U64s) -> np.int6
     return n
 
 
-@nb.njit(cache=True, inline="always")
-def has_move(x: np.uint64, holes: np.uint64, shifts: I64s) -> bool:
-    empty = holes & ~x
-    for d in range(shifts.shape[0]):
-        s = shifts[d]
-        if x & _shr(x, s) & _shr(empty, 2 * s):
-            return True
-    return False
-
-
-@nb.njit(cache=True)
-def canonical_many(xs: U64s, group: np.int64, width: np.int64, height: np.int64) -> U64s:
+@jit()
+def canonical_many(xs: U64s, group: int, width: int, height: int) -> U64s:
     out = np.empty_like(xs)
     for i in range(xs.shape[0]):
         out[i] = canonical(xs[i], group, width, height)
     return out
 
 
-@nb.njit(cache=True)
-def image_many(xs: U64s, k: np.int64, width: np.int64, height: np.int64) -> U64s:
+@jit()
+def image_many(xs: U64s, k: int, width: int, height: int) -> U64s:
     out = np.empty_like(xs)
     for i in range(xs.shape[0]):
         out[i] = image(xs[i], k, width, height)
     return out
 
 
-@nb.njit(cache=True)
+@jit()
 def children_of(x: np.uint64, holes: np.uint64, shifts: I64s) -> U64s:
     out = np.empty(MAX_MOVES, np.uint64)
     n = children(x, holes, shifts, out)
@@ -221,6 +208,14 @@ def _apply_rc(k: int, r: int, c: int, rows: int, cols: int) -> tuple[int, int]:
     return r, c
 
 
+def _cell_map(board: Board, k: int) -> dict[int, int]:
+    out = {}
+    for cell in board.cells:
+        r, c = _apply_rc(k, *board.rc(cell), board.rows, board.cols)
+        out[cell] = r * board.cols + c
+    return out
+
+
 @dataclass(frozen=True)
 class Geometry:
     """What the word-level kernels need to know about a board, derived from its data."""
@@ -229,7 +224,7 @@ class Geometry:
     holes: int  # bit mask of the playable cells
     start: int  # bit mask of the standard start
     shifts: tuple[int, ...]  # bit offset of each jump direction
-    group: int  # bit k set: symmetry k maps the board (holes and jumps) onto itself
+    group: int  # bit k set: symmetry k maps the board (holes, jumps and start) onto itself
     cell_bit: tuple[int, ...]  # cell index -> bit index, for every grid cell
 
     @property
@@ -250,12 +245,7 @@ class Geometry:
 
     def permutation(self, k: int) -> dict[int, int]:
         """Symmetry ``k`` as a map of cells, computed on coordinates (a second route, for checks)."""
-        b = self.board
-        out = {}
-        for cell in b.cells:
-            r, c = _apply_rc(k, *b.rc(cell), b.rows, b.cols)
-            out[cell] = r * b.cols + c
-        return out
+        return _cell_map(self.board, k)
 
     # --------------------------------------------------------- conversions
     def mask(self, cells: Iterable[int]) -> int:
@@ -278,12 +268,24 @@ class Geometry:
         return [int(c) for c in children_of(U64(mask), U64(self.holes), self.shifts_array)]
 
     def move_of(self, parent: int, child: int) -> tuple[int, int, int]:
-        """The jump (from, over, to) that turns ``parent`` into ``child``."""
+        """The jump (from, over, to) that turns ``parent`` into ``child``: the peg jumped over sits halfway."""
         gone, came = parent & ~child, child & ~parent
-        for f, o, t in self.board.jumps():
-            if gone == self.bit(f) | self.bit(o) and came == self.bit(t):
-                return f, o, t
+        if gone.bit_count() == 2 and came.bit_count() == 1:
+            to = came.bit_length() - 1
+            a, b = (gone & -gone).bit_length() - 1, gone.bit_length() - 1
+            over, frm = (a, b) if 2 * a == b + to else (b, a)
+            jump = (self._cell_of[frm], self._cell_of[over], self._cell_of[to])
+            if 2 * over == frm + to and jump in self._jumps:
+                return jump
         raise ValueError("the two positions are not one jump apart")
+
+    @cached_property
+    def _cell_of(self) -> dict[int, int]:
+        return {self.cell_bit[c]: c for c in self.board.cells}
+
+    @cached_property
+    def _jumps(self) -> frozenset[tuple[int, int, int]]:
+        return frozenset(self.board.jumps())
 
 
 def geometry_of(board: Board) -> Geometry:
@@ -300,15 +302,16 @@ def geometry_of(board: Board) -> Geometry:
     for k in range(8):
         if _grid_map(k, board.rows, board.cols) is None:
             continue
-        perm = {}
-        for cell in board.cells:
-            r, c = _apply_rc(k, *board.rc(cell), board.rows, board.cols)
-            perm[cell] = r * board.cols + c
+        perm = _cell_map(board, k)
         if set(perm.values()) != cells:
             continue
         if {(perm[f], perm[o], perm[t]) for f, o, t in jumps} != jumps:
             continue
+        if {perm[c] for c in board.start} != board.start:
+            continue  # the reachable set is symmetric only under symmetries that fix the start
         group |= 1 << k
+    if board.symmetry == "none":
+        group = 1  # the layout asks to be treated without symmetry
     return Geometry(board, holes, start, shifts, group, cell_bit)
 
 

@@ -1,0 +1,57 @@
+"""Compile every numba kernel into numba's on-disk cache, once, at install time.
+
+``deploy/setup.sh`` and the Dockerfile run ``python -m pegtwin.precompile`` so that no
+service (and no test) pays the JIT, 20 to 45 s on two cores, when its first request is due.
+Kernels are compiled by calling them on small inputs of the same types the services use.
+"""
+
+from __future__ import annotations
+
+import tempfile
+import time
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from .boards import parse_board
+
+if TYPE_CHECKING:
+    from .solver.bitboard import Geometry
+
+
+def _small_board_geometry() -> Geometry:
+    from .solver.bitboard import geometry_of
+
+    board = parse_board({"name": "precompile", "rows": 3, "cols": 5, "layout": ["ooooo"] * 3, "start_empty": [7],
+                         "directions": [[-1, 0], [1, 0], [0, -1], [0, 1]], "symmetry": "dihedral8",
+                         "geometry": {"spacing": 0.5, "top_y": 0, "thickness": 0.1, "hole_radius": 0.1,
+                                      "peg_radius": 0.05, "peg_height": 0.2}})
+    return geometry_of(board)
+
+
+def main() -> int:
+    t0 = time.perf_counter()
+    from .solver import table
+    from .solver.bitboard import load_geometry
+    from .solver.search import Search
+
+    with tempfile.TemporaryDirectory(prefix="pegtwin-precompile-") as tmp:
+        table.build(_small_board_geometry(), root=Path(tmp), show_progress=False)  # census and fold kernels
+    english = load_geometry()
+    Search(english, english.start).find(1, 0.001)  # search kernels
+    t1 = time.perf_counter()
+
+    from .animator import skeleton as skel_mod
+    from .animator.clips import load_clips
+    from .animator.evaluator import Evaluator, warm_up
+    from .boards import load_board
+    from .planner.states import load_states
+
+    skel = skel_mod.load_skeleton()
+    warm_up(Evaluator("precompile", 60, skel, load_clips(skel), load_states(), load_board()))
+    t2 = time.perf_counter()
+    print(f"precompile: solver kernels {t1 - t0:.1f} s, animator kernels {t2 - t1:.1f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,225 @@
+"""The solver on the bus: game requests in; status, moves and the retained solution out.
+
+The bus's dispatch thread validates a request and, when the table is there and the request
+is a score, walks the table and publishes right away (well under a millisecond: a thread
+hand-off would cost more than the work).  Anything slower (a search, a wait for the table)
+goes to one worker thread, so it never stalls delivery.  Until the table is
+built (on its own thread, at start) a score is answered by a search from the start;
+a request the solver cannot serve gets a failed status with the reason and a dead
+letter.  Nothing a client sends can stop the worker.
+"""
+
+from __future__ import annotations
+
+import collections
+import logging
+import queue
+import re
+import threading
+import time
+import uuid
+from collections.abc import Iterator
+from dataclasses import dataclass
+
+from ..bus import Bus
+from ..contracts import DeadLetter, codec, topics
+from ..contracts.base import GAME_ID_PATTERN
+from ..contracts.game import GameRequest, GameStatus, Move, MoveStep, Phase, Solution
+from .bitboard import Geometry, load_geometry
+from .games import (
+    Game,
+    GameError,
+    Jump,
+    UnknownScore,
+    board_mask,
+    cold_start,
+    from_board,
+    moves_along,
+    scores_of,
+    seeded_rng,
+    table_steps,
+)
+from .search import Search
+from .table import Background, Table
+
+log = logging.getLogger("pegtwin.solver")
+COLD_SEARCH_S = 0.9  # a search from the start before falling back on waiting for the table
+BOARD_SEARCH_S = 5.0  # bounded search for boards the table does not hold
+TABLE_WAIT_S = 120.0
+EXISTING_KEPT = 65_536  # ids of games seen with a status (about 5 MB)
+
+
+@dataclass
+class _Job:
+    game_id: str
+    request: GameRequest
+    received: float
+
+
+class SolverService:
+    """Wires the solver core to a bus; ``close()`` stops the worker."""
+
+    def __init__(self, bus: Bus, geom: Geometry | None = None, background: Background | None = None) -> None:
+        self.bus = bus
+        self.geom = geom or load_geometry()
+        self.tables = background or Background(self.geom)
+        self._jobs: queue.Queue[_Job | None] = queue.Queue()
+        self._failed: collections.deque[str] = collections.deque(maxlen=256)
+        self._existing: collections.OrderedDict[str, None] = collections.OrderedDict()  # games with a status
+        self.first_move_s: collections.deque[float] = collections.deque(maxlen=10_000)
+        bus.subscribe(topics.REQUESTS_GAME, self._on_request, GameRequest, shared=True)
+        bus.subscribe(topics.dead_letter(bus.service), self._on_dead_letter, DeadLetter)
+        bus.subscribe(topics.game_filter("status"), self._on_status, GameStatus)
+        self.tables.start()
+        self._worker = threading.Thread(target=self._work, name="solver-worker", daemon=True)
+        self._worker.start()
+
+    # ------------------------------------------------------------ intake
+    def _on_request(self, topic: str, req: GameRequest) -> None:
+        game_id = req.game_id or f"g-{uuid.uuid4().hex[:12]}"
+        try:
+            if req.board is not None:
+                board_mask(self.geom, req.board)
+            table = self.tables.table
+            if req.board is None and req.score is not None and table is not None and req.score not in table.scores:
+                raise UnknownScore(req.score, table.scores)
+        except GameError as exc:
+            if game_id in self._existing:  # a bad request must not mark a game that exists failed
+                self.bus.reject(topic, codec.encode(req), f"{exc} (game {game_id} exists: its status is kept)")
+                return
+            self._fail(game_id, str(exc), codec.encode(req), exc)
+            return
+        self._status(game_id, "accepted", score=req.score)
+        job = _Job(game_id, req, time.perf_counter())
+        if table is not None and req.board is None:
+            self._run(job)  # a table walk takes well under a millisecond: no thread hand-off on the way
+        else:
+            self._jobs.put(job)  # searches and waits for the table must not hold up the dispatch thread
+
+    def _on_dead_letter(self, topic: str, letter: DeadLetter) -> None:
+        """A request the bus could not decode (a score out of range, say): tell its game, when it names one."""
+        if letter.instance != self.bus.instance or letter.topic != topics.REQUESTS_GAME:
+            return
+        try:
+            game_id = codec.unpack(letter.payload).get("game_id")
+        except codec.DecodeError:
+            return
+        if isinstance(game_id, str) and _valid_id(game_id) and game_id not in self._failed \
+                and game_id not in self._existing:
+            self._failed.append(game_id)
+            self._status(game_id, "failed", error=f"bad request: {letter.reason}"[:2000])
+
+    def _on_status(self, topic: str, status: GameStatus) -> None:
+        """Remember which games exist (any status, retained ones included), so bad input cannot fail them."""
+        self._existing[status.game_id] = None
+        self._existing.move_to_end(status.game_id)
+        while len(self._existing) > EXISTING_KEPT:
+            self._existing.popitem(last=False)
+
+    # ------------------------------------------------------------ worker
+    def _work(self) -> None:
+        _warm_up(self.geom)
+        while True:
+            job = self._jobs.get()
+            if job is None:
+                return
+            self._run(job)
+
+    def _run(self, job: _Job) -> None:
+        try:
+            self._solve(job)
+        except GameError as exc:
+            self._fail(job.game_id, str(exc), codec.encode(job.request), exc)
+        except Exception as exc:  # a bug must not take the service down: report it on the game
+            log.exception("game %s failed", job.game_id)
+            self._fail(job.game_id, f"internal error: {type(exc).__name__}: {exc}", codec.encode(job.request))
+
+    def _solve(self, job: _Job) -> None:
+        req = job.request
+        self._status(job.game_id, "solving", score=req.score)
+        table = self.tables.table
+        if req.board is None:
+            assert req.score is not None
+            if table is None:
+                quick = cold_start(self.geom, req.score, COLD_SEARCH_S)
+                if quick is not None:
+                    self._stream(job, quick.start, iter(quick.moves), quick.score, None, "search")
+                    return
+                table = self._wait_table()
+                if req.score not in table.scores:
+                    raise UnknownScore(req.score, table.scores)
+            mask = table.mask(self.geom.start) or 0
+            if req.score not in scores_of(mask):
+                raise UnknownScore(req.score, scores_of(mask))
+            rng = seeded_rng(req.seed)
+            steps = table_steps(table, self.geom.start, req.score, rng)
+            self._stream(job, tuple(self.geom.cells(self.geom.start)), steps, req.score, scores_of(mask)[0], "table")
+            return
+        if table is None:
+            position = board_mask(self.geom, req.board)
+            found = Search(self.geom, position).find(req.score, COLD_SEARCH_S) if req.score else None
+            if found is not None and found.path is not None:
+                moves = moves_along(self.geom, found.path)
+                self._stream(job, tuple(self.geom.cells(position)), iter(moves), req.score or 0, None, "search")
+                return
+            table = self._wait_table()
+        game: Game = from_board(self.geom, table, req.board, req.score, req.seed, BOARD_SEARCH_S)
+        self._stream(job, game.start, iter(game.moves), game.score, game.best, game.source)
+
+    def _wait_table(self) -> Table:
+        table = self.tables.wait(TABLE_WAIT_S)
+        if table is None:
+            raise GameError(f"the score table is not available: {self.tables.error or 'still building'}")
+        return table
+
+    def _stream(self, job: _Job, start: tuple[int, ...], moves: Iterator[Jump], score: int, best: int | None,
+                source: str) -> None:
+        """Publish each move as soon as it is known, then the solution and done."""
+        total = len(start) - score
+        pegs = len(start)
+        done: list[MoveStep] = []
+        self._status(job.game_id, "streaming", score=score, moves_total=total)
+        moves_topic = topics.game(job.game_id, "moves")
+        for seq, (f, o, t) in enumerate(moves, 1):
+            pegs -= 1
+            self.bus.publish(moves_topic, Move(game_id=job.game_id, seq=seq, from_cell=f, to_cell=t, over_cell=o,
+                                               pegs_left=pegs, total=total))
+            if seq == 1:
+                self.first_move_s.append(time.perf_counter() - job.received)
+            done.append(MoveStep(from_cell=f, to_cell=t, over_cell=o))
+        self.bus.publish(topics.game(job.game_id, "solution"), Solution(
+            game_id=job.game_id, start=list(start), moves=done, score=pegs, best=best,
+            source="table" if source == "table" else "search"))
+        self._status(job.game_id, "done", score=pegs, moves_total=len(done))
+
+    # ------------------------------------------------------------ output
+    def _status(self, game_id: str, phase: Phase, **fields: object) -> None:
+        self.bus.publish(topics.game(game_id, "status"), GameStatus(game_id=game_id, phase=phase,
+                                                                     **fields))  # type: ignore[arg-type]
+
+    def _fail(self, game_id: str, reason: str, payload: bytes, exc: Exception | None = None) -> None:
+        achievable = exc.achievable if isinstance(exc, UnknownScore) else None
+        self._failed.append(game_id)
+        self._status(game_id, "failed", error=reason[:2000], achievable=achievable)
+        self.bus.reject(topics.REQUESTS_GAME, payload, reason)
+
+    def close(self) -> None:
+        self._jobs.put(None)
+        self._worker.join(timeout=5)
+
+
+def _valid_id(game_id: str) -> bool:
+    return re.fullmatch(GAME_ID_PATTERN, game_id) is not None  # fullmatch: "$" would let "g1\n" through
+
+
+def _warm_up(geom: Geometry) -> None:
+    """Load the compiled kernels before the first request needs them."""
+    try:
+        Search(geom, geom.start).find(1, 0.001)
+    except Exception:  # a warm-up must never stop the worker
+        log.exception("warm-up failed")
+
+
+def attach(bus: Bus) -> SolverService:
+    return SolverService(bus)
+

@@ -1,0 +1,304 @@
+"""The score table on disk: every canonical position reachable from the start with its reachable dead-end scores.
+
+Layout of a cache entry ``<cache>/solver/<board>-<fingerprint>/``:
+
+* ``keys.u64``: canonical positions as bitboards, level after level, each level sorted;
+* ``masks.u32`` (``.u64`` on boards with more than 32 pegs): bit ``s - 1`` set when a dead
+  end with ``s`` pegs can still be reached, aligned with the keys;
+* ``meta.json``, written last: format, board fingerprint, level offsets and the census figures.
+
+The fingerprint hashes the board's data and the format version, so another board file
+or a new format gets its own entry and an old one is never read.  An entry is built
+in a private folder and renamed into place, so readers only ever see a finished one.
+Lookups map the files read-only (``mmap``): a warm start costs no load time and
+shares its pages between processes.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import json
+import mmap
+import os
+import shutil
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+from typing import IO, Any
+
+import numpy as np
+import numpy.typing as npt
+import platformdirs
+
+from . import census as cen
+from . import kernels as k
+from .bitboard import Geometry, U64s, load_geometry
+
+FORMAT = 4
+ENV_DIR = "PEGTWIN_CACHE_DIR"
+
+
+def cache_root() -> Path:
+    """``$PEGTWIN_CACHE_DIR``, else the user's cache folder for pegtwin."""
+    env = os.environ.get(ENV_DIR)
+    return Path(env) if env else Path(platformdirs.user_cache_dir("pegtwin"))
+
+
+def fingerprint(geom: Geometry) -> str:
+    b = geom.board
+    data = {"format": FORMAT, "rows": b.rows, "cols": b.cols, "cells": b.cells, "start": sorted(b.start),
+            "directions": b.directions, "group": geom.group}
+    return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def entry_dir(geom: Geometry, root: Path | None = None) -> Path:
+    return (root or cache_root()) / "solver" / f"{geom.board.name}-{fingerprint(geom)}"
+
+
+class TableError(RuntimeError):
+    """The cache entry is missing, stale or damaged; the message says which."""
+
+
+class FileStore:
+    """A :class:`census.LevelStore` writing straight into the entry's files, so levels leave memory."""
+
+    def __init__(self, folder: Path, mask_dtype: type[np.unsignedinteger[Any]]) -> None:
+        self.folder = folder
+        self.mask_dtype = mask_dtype
+        self.offsets = [0]
+        self._keys: IO[bytes] = open(folder / "keys.u64", "wb")  # noqa: SIM115 - closed in finish()
+        self._masks: IO[bytes] | None = None
+
+    def put_keys(self, level: int, keys: U64s) -> None:
+        assert level == len(self.offsets) - 1
+        keys.tofile(self._keys)
+        self.offsets.append(self.offsets[-1] + len(keys))
+
+    def keys(self, level: int) -> U64s:
+        if not self._keys.closed:
+            self._keys.close()
+        a, b = self.offsets[level], self.offsets[level + 1]
+        return np.fromfile(self.folder / "keys.u64", dtype=np.uint64, count=b - a, offset=8 * a)
+
+    def put_masks(self, level: int, masks: U64s) -> None:
+        if self._masks is None:
+            path = self.folder / mask_file(self.mask_dtype)
+            with open(path, "wb") as f:
+                f.truncate(self.offsets[-1] * np.dtype(self.mask_dtype).itemsize)
+            self._masks = open(path, "r+b")  # noqa: SIM115 - closed in finish()
+        self._masks.seek(self.offsets[level] * np.dtype(self.mask_dtype).itemsize)
+        masks.astype(self.mask_dtype).tofile(self._masks)
+
+    def finish(self) -> None:
+        self._keys.close()
+        if self._masks is not None:
+            self._masks.close()
+
+
+def mask_file(dtype: type[np.unsignedinteger[Any]]) -> str:
+    return "masks.u32" if dtype is np.uint32 else "masks.u64"
+
+
+def _mask_dtype(geom: Geometry) -> type[np.unsignedinteger[Any]]:
+    return np.uint32 if bin(geom.start).count("1") <= 32 else np.uint64
+
+
+def _map(path: Path, dtype: type[np.generic]) -> npt.NDArray[Any]:
+    if path.stat().st_size == 0:
+        return np.zeros(0, dtype)
+    with open(path, "rb") as f:
+        mm = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)
+    return np.frombuffer(mm, dtype=dtype)
+
+
+class Table:
+    """A finished cache entry, mapped read-only."""
+
+    def __init__(self, geom: Geometry, folder: Path) -> None:
+        self.geom = geom
+        self.folder = folder
+        try:
+            meta = json.loads((folder / "meta.json").read_text())
+        except (OSError, ValueError) as exc:
+            raise TableError(f"no readable meta.json in {folder}: {exc}") from None
+        if meta.get("format") != FORMAT or meta.get("fingerprint") != fingerprint(geom):
+            raise TableError(f"{folder} holds another format or board")
+        self.offsets: list[int] = [int(x) for x in meta["offsets"]]
+        self.census = cen.Census.from_json(meta["census"], meta.get("counts"))
+        dtype = np.uint32 if meta["mask_dtype"] == "uint32" else np.uint64
+        keys_path, masks_path = folder / "keys.u64", folder / mask_file(dtype)
+        total = self.offsets[-1]
+        for path, size in ((keys_path, 8), (masks_path, np.dtype(dtype).itemsize)):
+            if not path.is_file() or path.stat().st_size != total * size:
+                raise TableError(f"{path} is missing or truncated")
+        self.keys: U64s = _map(keys_path, np.uint64)
+        self.masks: npt.NDArray[Any] = _map(masks_path, dtype)
+        self.pegs0 = bin(geom.start).count("1")
+        self._holes = np.uint64(geom.holes)
+        self._shifts = geom.shifts_array
+        self._offsets = np.array(self.offsets, np.int64)
+
+    @property
+    def scores(self) -> list[int]:
+        return self.census.scores
+
+    def __len__(self) -> int:
+        return self.offsets[-1]
+
+    def _span(self, position: int) -> tuple[int, int] | None:
+        level = self.pegs0 - bin(position).count("1")
+        if not 0 <= level < len(self.offsets) - 1:
+            return None
+        return self.offsets[level], self.offsets[level + 1]
+
+    def mask(self, position: int) -> int | None:
+        """Reachable dead-end scores (bit s-1) of a position, or None when the start cannot reach it."""
+        span = self._span(position)
+        if span is None:
+            return None
+        g = self.geom
+        idx = int(k.search_sorted(self.keys, span[0], span[1], np.uint64(g.canonical(position))))
+        return None if idx < 0 else int(self.masks[idx])
+
+    def warm(self) -> Table:
+        """Load the walk's compiled code now, not on the first request."""
+        if self.scores:
+            self.walk(self.geom.start, self.scores[0], [0.5] * self.pegs0)
+        return self
+
+    def walk(self, position: int, score: int, draws: list[float]) -> list[int]:
+        """Positions from a table position toward a dead end with ``score`` pegs, picking with ``draws``."""
+        g = self.geom
+        path = k.walk(np.uint64(position), np.uint64(1 << (score - 1)), np.array(draws, np.float64), self._holes,
+                      self._shifts, g.group, g.width, g.height, self.keys, self.masks, self._offsets, self.pegs0)
+        return [int(x) for x in path]
+
+
+def _progress_bar() -> tuple[cen.Progress | None, contextlib.AbstractContextManager[Any]]:
+    """A rich progress bar on a terminal, nothing otherwise."""
+    if not sys.stderr.isatty():
+        return None, contextlib.nullcontext()
+    from rich.progress import BarColumn, Progress, TaskProgressColumn, TextColumn, TimeElapsedColumn
+
+    bar = Progress(TextColumn("{task.description}"), BarColumn(), TaskProgressColumn(), TimeElapsedColumn(),
+                   transient=True)
+    tasks: dict[str, Any] = {}
+
+    def update(phase: str, done: int, total: int) -> None:
+        if phase not in tasks:
+            label = "census: levels" if phase == "census" else "score table"
+            tasks[phase] = bar.add_task(label, total=total)
+        bar.update(tasks[phase], completed=done)
+
+    return update, bar
+
+
+def build(geom: Geometry, root: Path | None = None, progress: cen.Progress | None = None,
+          show_progress: bool = True) -> Table:
+    """Run the census into a fresh entry and move it into place; returns the mapped table."""
+    final = entry_dir(geom, root)
+    final.parent.mkdir(parents=True, exist_ok=True)
+    work = Path(tempfile.mkdtemp(prefix=f".build-{geom.board.name}-", dir=final.parent))
+    try:
+        dtype = _mask_dtype(geom)
+        store = FileStore(work, dtype)
+        bar: contextlib.AbstractContextManager[Any] = contextlib.nullcontext()
+        if progress is None and show_progress:
+            progress, bar = _progress_bar()
+        with bar:
+            try:
+                result = cen.run(geom, store, progress)
+            finally:
+                store.finish()
+        meta = {"format": FORMAT, "fingerprint": fingerprint(geom), "board": geom.board.name,
+                "offsets": store.offsets, "mask_dtype": np.dtype(dtype).name, "census": result.to_json(),
+                "counts": result.counts_json(),
+                "built": time.time()}
+        (work / "meta.json").write_text(json.dumps(meta))
+        _install(work, final)
+    finally:
+        if work.exists():
+            shutil.rmtree(work, ignore_errors=True)
+    _drop_stale(geom, final)
+    return Table(geom, final)
+
+
+def _install(work: Path, final: Path) -> None:
+    """Rename the finished entry into place; a valid one another process installed first wins."""
+    try:
+        os.replace(work, final)
+        return
+    except OSError:
+        pass
+    old = final.with_name(final.name + f".old-{os.getpid()}")
+    with contextlib.suppress(OSError):
+        os.replace(final, old)
+    with contextlib.suppress(OSError):
+        os.replace(work, final)
+    shutil.rmtree(old, ignore_errors=True)
+
+
+def _drop_stale(geom: Geometry, keep: Path) -> None:
+    """Remove entries of the same board under older fingerprints (and leftover builds of dead processes)."""
+    for path in keep.parent.glob(f"{geom.board.name}-*"):
+        if path != keep and path.is_dir():
+            shutil.rmtree(path, ignore_errors=True)
+
+
+def open_table(geom: Geometry, root: Path | None = None) -> Table | None:
+    """The cached table, or None when it is missing or stale."""
+    folder = entry_dir(geom, root)
+    if not folder.is_dir():
+        return None
+    try:
+        return Table(geom, folder)
+    except TableError:
+        return None
+
+
+def load(geom: Geometry | None = None, root: Path | None = None, rebuild: bool = False,
+         progress: cen.Progress | None = None, show_progress: bool = True) -> Table:
+    """The table for a board, built (and cached) when missing, stale or ``rebuild`` is asked."""
+    geom = geom or load_geometry()
+    if not rebuild:
+        table = open_table(geom, root)
+        if table is not None:
+            return table
+    return build(geom, root, progress, show_progress)
+
+
+class Background:
+    """Builds or opens the table on a thread, so a service answers while the census runs."""
+
+    def __init__(self, geom: Geometry | None = None, root: Path | None = None) -> None:
+        self.geom = geom or load_geometry()
+        self.root = root
+        self.table: Table | None = open_table(self.geom, root)
+        if self.table is not None:
+            self.table.warm()
+        self.error: str | None = None
+        self.ready = threading.Event()
+        self._thread: threading.Thread | None = None
+        if self.table is not None:
+            self.ready.set()
+
+    def start(self) -> None:
+        if self.ready.is_set() or self._thread is not None:
+            return
+        self._thread = threading.Thread(target=self._run, name="solver-census", daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        try:
+            self.table = load(self.geom, self.root, show_progress=False).warm()
+        except Exception as exc:  # reported on every later request instead of killing the thread silently
+            self.error = f"{type(exc).__name__}: {exc}"
+        finally:
+            self.ready.set()
+
+    def wait(self, timeout: float | None = None) -> Table | None:
+        self.ready.wait(timeout)
+        return self.table
