@@ -16,8 +16,12 @@ WORKDIR /app
 COPY pyproject.toml README.md ./
 COPY services ./services
 # pyrender pins PyOpenGL 3.1.0, whose OSMesa binding is broken; 3.1.10 works (see deploy/setup.sh).
+# Numba's compiled kernels go into the image (python -m pegtwin.precompile), so no container pays the JIT.
+ENV NUMBA_CACHE_DIR=/opt/pegtwin/numba-cache
 RUN pip install . \
- && pip install --no-deps "PyOpenGL==3.1.10"
+ && pip install --no-deps "PyOpenGL==3.1.10" \
+ && python -m pegtwin.precompile \
+ && chmod -R a+rX /opt/pegtwin
 
 RUN useradd --system --uid 10001 --home-dir /data --create-home pegtwin
 USER pegtwin
