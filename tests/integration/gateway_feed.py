@@ -31,7 +31,8 @@ from pegtwin.contracts import (
 )
 from pegtwin.contracts import topics as t
 from pegtwin.gateway.census import Census
-from pegtwin.gateway.service import GatewayService
+from pegtwin.gateway.ratelimit import RateLimit
+from pegtwin.gateway.service import DEFAULT_RATE_LIMIT, GatewayService
 from pegtwin.kinematics import pack_rotations, quat_from_axis_angle
 
 JOINTS = [  # name, parent, offset (metres, rest pose facing +Z)
@@ -181,10 +182,11 @@ class SyntheticGame:
 
 
 @contextmanager
-def running_gateway(broker_url: str, census: object) -> Iterator[GatewayService]:
+def running_gateway(broker_url: str, census: object,
+                    rate_limit: RateLimit | None = DEFAULT_RATE_LIMIT) -> Iterator[GatewayService]:
     """A gateway on its own port (chosen by the OS), connected to the test broker."""
     bus = Bus(broker_url, service="gateway", instance=f"test-{time.monotonic_ns()}")
-    gw = GatewayService(bus, port=0, census=Census(lambda: census))
+    gw = GatewayService(bus, port=0, census=Census(lambda: census), rate_limit=rate_limit)
     gw.start()
     bus.start()
     try:

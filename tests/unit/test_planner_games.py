@@ -71,7 +71,9 @@ def test_a_move_that_contradicts_one_already_planned_is_rejected() -> None:
     assert not out.segments and "conflicts" in out.rejects[0][1]
     early = moves[5]
     book.on_move(early)
-    out = book.on_move(early.model_copy(update={"from_cell": 10}))
+    # another jump of the board (a move that is no jump at all is refused before it is compared)
+    f, o, t = next(j for j in book.board.jumps() if j != (early.from_cell, early.over_cell, early.to_cell))
+    out = book.on_move(early.model_copy(update={"from_cell": f, "over_cell": o, "to_cell": t}))
     assert "already received" in out.rejects[0][1]
 
 

@@ -3,6 +3,10 @@
 Routes: the viewer (``/``, ``/static/``), ``POST /api/games``, ``GET /api/games[/{id}]``,
 ``GET /api/census``, ``GET /api/board``, ``GET /api/services``, ``/ws/games/{id}``,
 ``/api/games/{id}/video.mjpeg``, ``/api/games/{id}/frame.jpg``, ``/healthz`` and ``/metrics``.
+
+``POST /api/games`` is guarded in order of cost: a per-client token bucket (429 with ``Retry-After``),
+the body size (413, from Content-Length or while reading a chunked body), the content type (415),
+then the request itself (422); every refusal is a JSON ``{"error": reason}`` and counted in /metrics.
 """
 
 from __future__ import annotations
@@ -20,9 +24,10 @@ from aiohttp import WSMsgType, web
 
 from ..boards import load_board
 from ..contracts import GAME_ID_PATTERN
-from .api import InvalidRequest, parse_game_request
+from .api import MAX_BODY, InvalidRequest, parse_game_request
 from .census import Census
 from .hub import ALL_VIEWER_CHANNELS, DEFAULT_VIEWER_CHANNELS, GameExists, Hub
+from .ratelimit import RateLimiter, retry_after_header
 
 BOUNDARY = "pegtwinframe"
 MJPEG_IDLE_CLOSE_S = 5.0  # a finished game's stream ends after this long without a frame
@@ -32,14 +37,15 @@ HUB: web.AppKey[Hub] = web.AppKey("hub", Hub)
 CENSUS: web.AppKey[Census] = web.AppKey("census", Census)
 CONNECTED: web.AppKey[Callable[[], bool]] = web.AppKey("connected", Callable[[], bool])  # type: ignore[arg-type]
 BUS_DROPPED: web.AppKey[Callable[[], int]] = web.AppKey("bus_dropped", Callable[[], int])  # type: ignore[arg-type]
+LIMITER: web.AppKey[RateLimiter | None] = web.AppKey("limiter")
 
 
 def static_dir() -> Path:
     return Path(str(resources.files("pegtwin") / "gateway" / "static"))
 
 
-def _error(status: int, reason: str) -> web.Response:
-    return web.json_response({"error": reason}, status=status)
+def _error(status: int, reason: str, headers: dict[str, str] | None = None) -> web.Response:
+    return web.json_response({"error": reason}, status=status, headers=headers)
 
 
 def _unprocessable(reason: str) -> web.HTTPUnprocessableEntity:
@@ -48,7 +54,7 @@ def _unprocessable(reason: str) -> web.HTTPUnprocessableEntity:
 
 def _game_id(request: web.Request) -> str:
     game_id = request.match_info["game_id"]
-    if not _GAME_ID.match(game_id):
+    if not _GAME_ID.fullmatch(game_id):  # fullmatch: "$" alone would let a trailing newline through
         raise _unprocessable(f"bad game id {game_id[:80]!r}: letters, digits, '_' and '-', at most 64")
     return game_id
 
@@ -57,9 +63,34 @@ async def index(request: web.Request) -> web.FileResponse:
     return web.FileResponse(static_dir() / "index.html", headers={"Cache-Control": "no-cache"})
 
 
+def _json_type(request: web.Request) -> bool:
+    """No Content-Type (a bare client) or a JSON one; a form or text body is a client mistake worth naming."""
+    if "Content-Type" not in request.headers:
+        return True
+    ctype = request.content_type.lower()
+    return ctype == "application/json" or ctype.endswith("+json")
+
+
 async def create_game(request: web.Request) -> web.Response:
     hub = request.app[HUB]
-    body = await request.read()
+    limiter = request.app[LIMITER]
+    if limiter is not None:  # first: a flood is turned away before its body is even read
+        wait = limiter.take(request.remote or "unknown", time.monotonic())
+        if wait is not None:
+            hub.metrics.count_request("rate_limited")
+            return _error(429, f"too many game requests from this client (limit {limiter.limit}); "
+                               f"retry in {wait:.1f} s", headers={"Retry-After": retry_after_header(wait)})
+    if request.content_length is not None and request.content_length > MAX_BODY:
+        hub.metrics.count_request("too_large")
+        return _error(413, f"body of {request.content_length} bytes exceeds {MAX_BODY}")
+    if not _json_type(request):
+        hub.metrics.count_request("invalid")
+        return _error(415, f"body must be JSON (Content-Type: application/json), not {request.content_type[:80]}")
+    try:
+        body = await request.read()
+    except web.HTTPRequestEntityTooLarge:  # chunked, so no Content-Length to check first
+        hub.metrics.count_request("too_large")
+        return _error(413, f"body exceeds {MAX_BODY} bytes")
     board = load_board()
     try:
         game = parse_game_request(body, holes=board.cell_set)
@@ -210,8 +241,9 @@ async def latest_frame(request: web.Request) -> web.Response:
 
 
 def make_app(hub: Hub, census_table: Census, connected: Callable[[], bool],
-             bus_dropped: Callable[[], int] = lambda: 0) -> web.Application:
-    app = web.Application(client_max_size=64 * 1024)
+             bus_dropped: Callable[[], int] = lambda: 0, limiter: RateLimiter | None = None) -> web.Application:
+    app = web.Application(client_max_size=MAX_BODY)
+    app[LIMITER] = limiter
     app[HUB] = hub
     app[CENSUS] = census_table
     app[CONNECTED] = connected

@@ -7,6 +7,7 @@ import os
 
 from ..cli import CliError
 from ..runtime.serve import add_bus_args, serve
+from .ratelimit import DEFAULT_BURST, DEFAULT_SPEC, parse_rate_limit
 
 DEFAULT_PORT = 8080
 
@@ -39,6 +40,12 @@ def add_commands(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-
     g.add_argument("--port", type=_port, default=None,
                    help=f"port to listen on (env PEGTWIN_GATEWAY_PORT, default {DEFAULT_PORT})")
     g.add_argument("--max-games", type=int, default=256, help="games kept in memory for late joiners")
+    g.add_argument("--rate-limit", default=os.environ.get("PEGTWIN_GATEWAY_RATE_LIMIT", DEFAULT_SPEC),
+                   help=f"game requests (POST /api/games) per client address, e.g. 5/s, 300/min or off; "
+                        f"more get 429 with Retry-After (env PEGTWIN_GATEWAY_RATE_LIMIT, default {DEFAULT_SPEC})")
+    g.add_argument("--rate-burst", type=int, default=None,
+                   help=f"game requests a client may send back to back (env PEGTWIN_GATEWAY_RATE_BURST, "
+                        f"default {DEFAULT_BURST} or one second's worth, whichever is more)")
     g.set_defaults(handler=_gateway)
 
     d = sub.add_parser("demo", help="start a broker and every service, play a game live, write CSV, MP4, MCAP")
@@ -73,8 +80,19 @@ def _gateway(args: argparse.Namespace) -> int:
     from ..bus import Bus
     from .service import GatewayService
 
+    burst_env = os.environ.get("PEGTWIN_GATEWAY_RATE_BURST")
+    if args.rate_burst is None and burst_env:
+        try:
+            args.rate_burst = int(burst_env)
+        except ValueError:
+            raise CliError(f"PEGTWIN_GATEWAY_RATE_BURST must be a whole number, not {burst_env!r}") from None
+    try:
+        rate_limit = parse_rate_limit(args.rate_limit, args.rate_burst)
+    except ValueError as exc:
+        raise CliError(f"--rate-limit: {exc}") from None
+
     def attach(bus: Bus) -> GatewayService:
-        service = GatewayService(bus, args.host, args.port, max_games=args.max_games)
+        service = GatewayService(bus, args.host, args.port, max_games=args.max_games, rate_limit=rate_limit)
         try:
             service.start()
         except RuntimeError as exc:

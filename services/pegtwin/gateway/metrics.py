@@ -58,7 +58,8 @@ class Metrics:
     invalid_in: int = 0  # bus payloads the gateway could not decode (dead-lettered)
     dead_letters: dict[str, int] = field(default_factory=dict)  # service -> dead letters seen on the bus
     lag: dict[str, Histogram] = field(default_factory=dict)  # channel -> sender ts to gateway loop
-    requests: dict[str, int] = field(default_factory=dict)  # accepted | invalid | unavailable
+    # accepted | invalid | too_large | rate_limited | conflict | unavailable
+    requests: dict[str, int] = field(default_factory=dict)
     viewers: dict[str, int] = field(default_factory=lambda: {"ws": 0, "mjpeg": 0})
     viewers_total: dict[str, int] = field(default_factory=lambda: {"ws": 0, "mjpeg": 0})
     slow_viewers_closed: int = 0

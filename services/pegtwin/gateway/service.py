@@ -23,9 +23,11 @@ from .app import make_app
 from .census import Census
 from .hub import Hub
 from .metrics import Metrics
+from .ratelimit import DEFAULT_BURST, RateLimit, RateLimiter
 from .state import Games
 
 log = logging.getLogger("pegtwin.gateway")
+DEFAULT_RATE_LIMIT = RateLimit(5.0, DEFAULT_BURST)  # game requests per client: 5 a second, 10 at once
 
 SUBSCRIPTIONS = (
     f"{t.ROOT}/games/+/+",
@@ -39,8 +41,9 @@ class GatewayService:
     """The aiohttp server on a thread of its own, fed by a :class:`Bus`."""
 
     def __init__(self, bus: Bus, host: str = "127.0.0.1", port: int = 8080, *, max_games: int = 256,
-                 census: Census | None = None) -> None:
+                 census: Census | None = None, rate_limit: RateLimit | None = DEFAULT_RATE_LIMIT) -> None:
         self.bus = bus
+        self.limiter = RateLimiter(rate_limit) if rate_limit is not None else None
         self.host = host
         self.port = port
         self.games = Games(max_games)
@@ -89,7 +92,8 @@ class GatewayService:
 
     async def _serve(self) -> None:
         self.hub = Hub(self.games, self.metrics, self._publish_request)
-        app = make_app(self.hub, self.census, lambda: self.bus.connected, lambda: self.bus.stats.dropped)
+        app = make_app(self.hub, self.census, lambda: self.bus.connected, lambda: self.bus.stats.dropped,
+                       self.limiter)
         self._runner = web.AppRunner(app, handle_signals=False, access_log=None, shutdown_timeout=2.0)
         await self._runner.setup()
         site = web.TCPSite(self._runner, self.host, self.port, reuse_address=True)
@@ -147,8 +151,9 @@ class GatewayService:
             self._thread.join(10)
 
 
-def attach(bus: Bus, host: str = "127.0.0.1", port: int = 8080, max_games: int = 256) -> GatewayService:
+def attach(bus: Bus, host: str = "127.0.0.1", port: int = 8080, max_games: int = 256,
+           rate_limit: RateLimit | None = DEFAULT_RATE_LIMIT) -> GatewayService:
     """Start the gateway on ``bus``; the returned object's ``close()`` stops it."""
-    service = GatewayService(bus, host, port, max_games=max_games)
+    service = GatewayService(bus, host, port, max_games=max_games, rate_limit=rate_limit)
     service.start()
     return service

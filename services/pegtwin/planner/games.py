@@ -71,6 +71,7 @@ class PlanBook:
         self.games: dict[str, _Game] = {}
         self.hints: OrderedDict[str, _Hint] = OrderedDict()
         self.finished: OrderedDict[str, None] = OrderedDict()
+        self._jumps = frozenset(self.board.jumps())
 
     # --- inputs --------------------------------------------------------------------------------------------------
 
@@ -86,8 +87,29 @@ class PlanBook:
         if request.board is not None:
             hint.start = frozenset(request.board)
 
+    def check(self, move: Move) -> str | None:
+        """Why no game on this board can contain ``move``, whatever came before it; None when one can.
+
+        Checked before a move is held for its turn, so a bad move never takes the place of a good one.
+        """
+        jump = _jump(move)
+        if jump not in self._jumps:
+            return illegal(self.board, (), jump)
+        if move.seq + move.pegs_left > len(self.board.cells):
+            return (f"move {move.seq} leaves {move.pegs_left} pegs, but the {self.board.name} board holds "
+                    f"{len(self.board.cells)}, so at most {len(self.board.cells) - move.seq} are left after it")
+        if move.total is not None and move.seq > move.total:
+            return f"move {move.seq} of a game of {move.total} moves"
+        if move.total is not None and move.pegs_left - (move.total - move.seq) < 1:
+            return f"{move.total - move.seq} more moves cannot be played with {move.pegs_left} pegs left"
+        return None
+
     def on_move(self, move: Move, now: float = 0.0) -> Outcome:
         out = Outcome()
+        problem = self.check(move)
+        if problem is not None:
+            out.rejects.append((move, f"move {move.seq} of {move.game_id}: {problem}"))
+            return out
         if move.game_id in self.finished:
             return out  # a repeat after the end
         game = self._game(move.game_id, now)
