@@ -45,6 +45,8 @@ Handler = Callable[[str, Any], None]
 RawHandler = Callable[[str, bytes], None]
 DEAD_LETTER_PAYLOAD_LIMIT = 64 * 1024
 SESSION_EXPIRY_S = 3600
+# A broker restart must cost a live stream well under 2 s: retry soon, and never wait long between tries.
+RECONNECT_MIN_S, RECONNECT_MAX_S = 0.25, 1.0
 V5_PROBE_S = 2.0
 
 
@@ -124,11 +126,13 @@ class Bus:
         self._client: mqtt.Client | None = None
         self._connected = threading.Event()
         self._subscribed = threading.Event()
+        self._current = threading.local()
         self._pending_subs: set[int] = set()
         self._closing = False
         self._lock = threading.Lock()
         self._dispatcher: threading.Thread | None = None
         self._props_cache: dict[str, Properties] = {}
+        self._last_publish: mqtt.MQTTMessageInfo | None = None
         self.client_id = f"pegtwin-{service}-{self.instance}"[:120] if persistent else (
             f"pegtwin-{service}-{self.instance}-{uuid.uuid4().hex[:6]}"[:120]
         )
@@ -234,7 +238,7 @@ class Bus:
             reconnect_on_failure=True,
         )
         client.enable_logger(paho_log)
-        client.reconnect_delay_set(min_delay=1, max_delay=8)
+        client.reconnect_delay_set(min_delay=RECONNECT_MIN_S, max_delay=RECONNECT_MAX_S)  # type: ignore[arg-type]
         client.max_inflight_messages_set(200)
         client.max_queued_messages_set(0)
         if self.url.username:
@@ -266,11 +270,13 @@ class Bus:
         self._closing = True
         client = self._client
         if client is not None:
+            last = self._last_publish
             if self._announce and self._connected.is_set():
-                info = self._publish_bytes(self._status_topic, _encode(self._status("offline")), 1, True,
+                last = self._publish_bytes(self._status_topic, _encode(self._status("offline")), 1, True,
                                            self._status("offline"))
+            if last is not None and self._connected.is_set():
                 with contextlib.suppress(RuntimeError, ValueError):
-                    info.wait_for_publish(timeout)
+                    last.wait_for_publish(timeout)  # what was published before close() goes out first
             client.disconnect()
             client.loop_stop()
         self._queue.put(None)
@@ -328,6 +334,7 @@ class Bus:
             raise BusError("publish before start()")
         props = self._props(message) if (message is not None and self.protocol == "5") else None
         info = client.publish(topic, payload, qos=qos, retain=retain, properties=props)
+        self._last_publish = info
         self.stats.published += 1
         name = _channel_name(topic)
         self.stats.per_channel_out[name] = self.stats.per_channel_out.get(name, 0) + 1
@@ -449,11 +456,19 @@ class Bus:
         except DecodeError as exc:
             self.reject(topic, payload, str(exc))
             return
+        self._current.payload = payload
         try:
             cast(Handler, sub.handler)(topic, message)
         except Exception as exc:
             log.exception("handler for %s failed", topic)
             self.reject(topic, payload, f"handler error: {type(exc).__name__}: {exc}")
+        finally:
+            self._current.payload = b""
+
+    @property
+    def current_payload(self) -> bytes:
+        """The wire bytes of the message the running handler was given (for :meth:`reject`)."""
+        return getattr(self._current, "payload", b"")
 
 
 class _PackedProperties(Properties):  # type: ignore[misc]

@@ -9,7 +9,7 @@ from functools import lru_cache
 ROOT = "pegtwin/v1"
 REQUESTS_GAME = f"{ROOT}/requests/game"
 SCENE = f"{ROOT}/scene"
-GAME_CHANNELS = ("moves", "solution", "plan", "pose", "frame", "status", "stats")
+GAME_CHANNELS = ("moves", "solution", "plan", "pose", "frame", "status", "stats", "resend")
 _GAME_ID = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
 
 
@@ -17,7 +17,7 @@ def game(game_id: str, channel: str) -> str:
     """Topic of one of a game's channels, e.g. ``pegtwin/v1/games/g1/moves``."""
     if channel not in GAME_CHANNELS:
         raise ValueError(f"unknown game channel {channel!r}")
-    if not _GAME_ID.match(game_id):
+    if not _GAME_ID.fullmatch(game_id):
         raise ValueError(f"bad game id {game_id!r}")
     return f"{ROOT}/games/{game_id}/{channel}"
 
@@ -34,6 +34,16 @@ def service_status(service: str, instance: str) -> str:
 def claim(game_id: str, service: str) -> str:
     """Retained record of the instance of ``service`` that owns ``game_id``."""
     return f"{ROOT}/claims/{service}/{game_id}"
+
+
+def replay(game_id: str) -> str:
+    """Where the planner answers a resend request: plan segments again, off the live plan stream."""
+    if not _GAME_ID.fullmatch(game_id):
+        raise ValueError(f"bad game id {game_id!r}")
+    return f"{ROOT}/replay/{game_id}"
+
+
+REPLAY_FILTER = f"{ROOT}/replay/+"
 
 
 def dead_letter(service: str) -> str:
@@ -78,6 +88,10 @@ CHANNELS: tuple[Channel, ...] = (
             "Rendered JPEG frames."),
     Channel("stats", f"{ROOT}/games/{{game_id}}/stats", "pegtwin.render_stats", "renderer", 0, False,
             "Per-frame render statistics."),
+    Channel("resend", f"{ROOT}/games/{{game_id}}/resend", "pegtwin.plan_resend", "animator", 1, False,
+            "A restarted animator asks for a game's plan again (it lost what it had received)."),
+    Channel("replay", f"{ROOT}/replay/{{game_id}}", "pegtwin.plan_segment", "planner", 1, False,
+            "Plan segments sent again in answer to a resend request; never the live plan stream."),
     Channel("scene", SCENE, "pegtwin.scene", "animator", 1, True,
             "Skeleton, board geometry and units."),
     Channel("services", f"{ROOT}/services/{{service}}/{{instance}}", "pegtwin.service_status", "any", 1, True,

@@ -77,6 +77,10 @@ class SolverService:
     # ------------------------------------------------------------ intake
     def _on_request(self, topic: str, req: GameRequest) -> None:
         game_id = req.game_id or f"g-{uuid.uuid4().hex[:12]}"
+        wire = self.bus.current_payload or codec.encode(req)
+        if game_id in self._existing:  # a second request for a game must not play it twice
+            self.bus.reject(topic, wire, f"game id {game_id!r} is already in use; ask again with a new id")
+            return
         try:
             if req.board is not None:
                 board_mask(self.geom, req.board)
@@ -84,10 +88,7 @@ class SolverService:
             if req.board is None and req.score is not None and table is not None and req.score not in table.scores:
                 raise UnknownScore(req.score, table.scores)
         except GameError as exc:
-            if game_id in self._existing:  # a bad request must not mark a game that exists failed
-                self.bus.reject(topic, codec.encode(req), f"{exc} (game {game_id} exists: its status is kept)")
-                return
-            self._fail(game_id, str(exc), codec.encode(req), exc)
+            self._fail(game_id, str(exc), wire, exc)
             return
         self._status(game_id, "accepted", score=req.score)
         job = _Job(game_id, req, time.perf_counter())
