@@ -75,3 +75,10 @@ def test_events_naming_unknown_pegs_or_cells_are_refused_without_change(bad: Pos
     with pytest.raises(ValueError):
         b.apply(bad)
     assert b.standing == before and b.last_frame == 1
+
+
+def test_a_board_request_starts_from_its_own_board() -> None:
+    scene = build_scene(load_board(), load_skeleton().skeleton)
+    state = BoardState.from_scene(scene, [16, 17, 25])
+    assert set(state.standing.values()) == {16, 17, 25}
+    assert len(BoardState.from_scene(scene).standing) == 32

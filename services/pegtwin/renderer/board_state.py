@@ -34,10 +34,10 @@ class BoardState:
         self.reset()
 
     @classmethod
-    def from_scene(cls, scene: Scene) -> BoardState:
-        """The standard start of the scene's board."""
+    def from_scene(cls, scene: Scene, start: Iterable[int] | None = None) -> BoardState:
+        """The scene's board at ``start``, by default its standard start."""
         b = scene.board
-        return cls(b.start, {c.cell: np.array([c.x, c.y, c.z]) for c in b.cells})
+        return cls(b.start if start is None else start, {c.cell: np.array([c.x, c.y, c.z]) for c in b.cells})
 
     def reset(self) -> None:
         self.standing: dict[int, int] = {p: p for p in sorted(self.start)}  # peg -> cell

@@ -14,7 +14,7 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
@@ -30,6 +30,7 @@ if TYPE_CHECKING:
     from .painter import Painter
 
 log = logging.getLogger("pegtwin.renderer")
+MAX_STARTS = 10_000  # start boards of recent games kept (most games start at the standard start)
 EARLY_LIMIT = 20_000  # poses kept per game while no scene has arrived yet
 IDLE_FORGET_S = 600.0  # a game whose poses stopped (no ``last`` ever came) is forgotten after this
 
@@ -73,6 +74,7 @@ class LiveRenderer:
         self._scene: Scene | None = None
         self._scene_serial = 0
         self._games: dict[str, _Game] = {}
+        self._starts: dict[str, frozenset[int]] = {}  # a game's own start board (from its solution)
         self._painter: Painter | None = None
         self._painter_serial = -1
         self._thread: threading.Thread | None = None
@@ -90,9 +92,9 @@ class LiveRenderer:
                 return
             self._scene = scene
             self._scene_serial += 1
-            for game in self._games.values():
+            for gid, game in self._games.items():
                 early = game.early
-                game.board, game.early = self._new_board(scene), []
+                game.board, game.early = self._new_board(scene, self._starts.get(gid)), []
                 for pose in early:
                     self._apply(game, pose)
             self._cv.notify_all()
@@ -106,7 +108,8 @@ class LiveRenderer:
                                  f"skeleton has {len(scene.skeleton.joints)} joints")
             game = self._games.get(pose.game_id)
             if game is None:
-                game = self._games[pose.game_id] = _Game(board=self._new_board(scene) if scene else None)
+                start = self._starts.get(pose.game_id)
+                game = self._games[pose.game_id] = _Game(board=self._new_board(scene, start) if scene else None)
             if game.board is None:
                 if len(game.early) >= EARLY_LIMIT:
                     raise ValueError(f"no scene yet and {EARLY_LIMIT} poses of {pose.game_id} waiting")
@@ -119,9 +122,26 @@ class LiveRenderer:
             game.last_seen = time.monotonic()
             self._cv.notify_all()
 
+    def set_start(self, game_id: str, start: Iterable[int]) -> None:
+        """A game that does not begin at the standard start (a board request): its pegs before move 1.
+
+        ValueError when the start names a cell that is not a hole of the scene's board.
+        """
+        cells = frozenset(int(c) for c in start)
+        with self._cv:
+            if self._starts.get(game_id) == cells:
+                return
+            game = self._games.get(game_id)
+            board = self._new_board(self._scene, cells) if self._scene is not None else None
+            self._starts[game_id] = cells
+            while len(self._starts) > MAX_STARTS:
+                self._starts.pop(next(iter(self._starts)))
+            if game is not None and board is not None and game.board is not None:
+                game.board = board  # solutions come before the first pose; if not, restart from the right board
+
     @staticmethod
-    def _new_board(scene: Scene) -> BoardState:
-        return BoardState.from_scene(scene)
+    def _new_board(scene: Scene, start: frozenset[int] | None = None) -> BoardState:
+        return BoardState.from_scene(scene, start)
 
     @staticmethod
     def _apply(game: _Game, pose: Pose) -> None:

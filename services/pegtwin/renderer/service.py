@@ -9,6 +9,7 @@ from ..bus import Bus
 from ..bus.ownership import Ownership
 from ..contracts import topics
 from ..contracts.frame import Frame, RenderStats
+from ..contracts.game import Solution
 from ..contracts.pose import Pose
 from ..contracts.scene import Scene
 from .live import LiveRenderer
@@ -33,10 +34,17 @@ class RendererService:
                                  jpeg_quality=options.jpeg_quality)
         bus.subscribe(topics.SCENE, self._on_scene, Scene)
         bus.subscribe(topics.game_filter("pose"), self._on_pose, Pose)
+        bus.subscribe(topics.game_filter("solution"), self._on_solution, Solution)
         self.core.start()
 
     def _on_scene(self, topic: str, scene: Scene) -> None:
         self.core.set_scene(scene)
+
+    def _on_solution(self, topic: str, solution: Solution) -> None:
+        """A game's own start board: board requests do not begin at the standard start."""
+        if topics.game_id_of(topic) != solution.game_id:
+            raise ValueError(f"solution of game {solution.game_id!r} arrived on {topic}")
+        self.core.set_start(solution.game_id, solution.start)  # kept for any game: claiming happens on poses
 
     def _on_pose(self, topic: str, pose: Pose) -> None:
         if topics.game_id_of(topic) != pose.game_id:
