@@ -81,6 +81,24 @@ channels:
     parameters:
       game_id:
         description: the game id
+  resend:
+    address: pegtwin/v1/games/{game_id}/resend
+    description: A restarted animator asks for a game's plan again (it lost what it had received).
+    messages:
+      plan_resend:
+        $ref: '#/components/messages/plan_resend'
+    parameters:
+      game_id:
+        description: the game id
+  replay:
+    address: pegtwin/v1/replay/{game_id}
+    description: Plan segments sent again in answer to a resend request; never the live plan stream.
+    messages:
+      plan_segment:
+        $ref: '#/components/messages/plan_segment'
+    parameters:
+      game_id:
+        description: the game id
   scene:
     address: pegtwin/v1/scene
     description: Skeleton, board geometry and units.
@@ -215,6 +233,30 @@ operations:
         qos: 0
         retain: false
         bindingVersion: 0.2.0
+  resendPublish:
+    action: send
+    channel:
+      $ref: '#/channels/resend'
+    summary: published by animator
+    messages:
+    - $ref: '#/channels/resend/messages/plan_resend'
+    bindings:
+      mqtt:
+        qos: 1
+        retain: false
+        bindingVersion: 0.2.0
+  replayPublish:
+    action: send
+    channel:
+      $ref: '#/channels/replay'
+    summary: published by planner
+    messages:
+    - $ref: '#/channels/replay/messages/plan_segment'
+    bindings:
+      mqtt:
+        qos: 1
+        retain: false
+        bindingVersion: 0.2.0
   scenePublish:
     action: send
     channel:
@@ -325,6 +367,10 @@ components:
           game_id: g1
           service: planner
           instance: planner-0
+          since: 1759999940.0
+          progress: 4
+          realtime: true
+          fps: 60
     game_request:
       name: pegtwin.game_request
       title: GameRequest
@@ -364,6 +410,7 @@ components:
           game_id: g1
           phase: streaming
           service: solver
+          instance: null
           error: null
           score: 1
           moves_total: 31
@@ -390,6 +437,27 @@ components:
           over_cell: 25
           pegs_left: 31
           total: 31
+    plan_resend:
+      name: pegtwin.plan_resend
+      title: PlanResend
+      summary: A restarted downstream instance asks the planner for a game's plan again, from ``from_index`` on.
+      contentType: application/vnd.pegtwin.plan_resend.v1+msgpack
+      payload:
+        schemaFormat: application/schema+json;version=draft-2020-12
+        schema:
+          $ref: ./pegtwin.plan_resend.schema.json
+      examples:
+      - name: plan_resend-example
+        payload:
+          version: 1
+          ts: 1760000000.0
+          type: pegtwin.plan_resend
+          game_id: g1
+          service: animator
+          instance: animator-0
+          from_index: 0
+          realtime: true
+          fps: 60
     plan_segment:
       name: pegtwin.plan_segment
       title: PlanSegment

@@ -6,6 +6,7 @@ retained solution and status must be right at the end.
 
 from __future__ import annotations
 
+import itertools
 import os
 import signal
 import time
@@ -15,12 +16,12 @@ from typing import Any
 import pytest
 
 from pegtwin.bus import Bus
-from pegtwin.contracts import GameRequest, GameStatus, Move, PlanSegment, Pose, Solution
+from pegtwin.contracts import Frame, GameRequest, GameStatus, Move, PlanSegment, Pose, Solution
 from pegtwin.contracts import topics as t
 from pegtwin.runtime.broker import MosquittoBroker
 from pegtwin.runtime.stack import Stack
 
-from .busutil import Collector
+from .busutil import Collector, clear_games, wait_online
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 # A short game keeps the test short: the highest achievable score ends after a handful of moves.
@@ -64,10 +65,11 @@ def _retained(url: str, topic: str, kind: type[Any]) -> Any:
 def test_broker_restarts_three_times_during_a_realtime_game(fresh_mosquitto: MosquittoBroker) -> None:
     gid = f"restart-{uuid.uuid4().hex[:8]}"
     url = fresh_mosquitto.url
+    since = time.time()
     with Stack(url, CORE, quiet=True):
-        sink = Collector(url, f"{t.ROOT}/games/{gid}/#")
-        sink.bus.persistent = True
-        time.sleep(2.0)
+        # persistent like the services: what is published while it reconnects waits for it at the broker
+        sink = Collector(url, f"{t.ROOT}/games/{gid}/#", persistent=True, instance=f"sink-{gid}")
+        wait_online(url, dict.fromkeys(CORE, 1), since)
         run_game(url, gid)
         assert sink.wait_for(lambda items: any(isinstance(m, Pose) for _, m in items), 30), "no poses"
         gaps: list[float] = []
@@ -79,24 +81,110 @@ def test_broker_restarts_three_times_during_a_realtime_game(fresh_mosquitto: Mos
             assert sink.wait_for(lambda items, n=n: len([m for _, m in items if isinstance(m, Pose)]) > n, 10)
             gaps.append(time.monotonic() - back)
         assert sink.wait_for(game_over, 120), "the game never finished"
+        print(f"\nbroker restarts: poses back after {[round(g, 3) for g in gaps]} s")
         assert max(gaps) < 2.0, f"poses resumed after {gaps} s"
         check_game(sink, url, gid)
         sink.close()
 
 
-@pytest.mark.parametrize("victim", ["planner", "animator"])
+@pytest.mark.parametrize("victim", ["planner", "animator", pytest.param("renderer", marks=pytest.mark.render)])
 def test_sigkill_a_service_mid_game(broker_url: str, victim: str) -> None:
     gid = f"kill-{victim}-{uuid.uuid4().hex[:8]}"
-    with Stack(broker_url, CORE, quiet=True) as stack:
+    services = (*CORE, "renderer") if victim == "renderer" else CORE
+    since = time.time()
+    with Stack(broker_url, services, quiet=True) as stack:
         sink = Collector(broker_url, f"{t.ROOT}/games/{gid}/#")
-        time.sleep(2.0)
+        wait_online(broker_url, dict.fromkeys(services, 1), since)
         run_game(broker_url, gid)
-        assert sink.wait_for(lambda items: len([m for _, m in items if isinstance(m, Pose)]) > 60, 30)
+        assert sink.wait_for(lambda items: len([m for _, m in items if isinstance(m, Pose)]) > 60, 60)
+        if victim == "renderer":
+            assert sink.wait_for(lambda items: any(isinstance(m, Frame) for _, m in items), 60), "no frames"
         pid = stack.pid(f"{victim}-0")
         assert pid is not None
         os.kill(pid, signal.SIGKILL)
+        killed = time.time()
         assert sink.wait_for(game_over, 180), "the game never finished after the kill"
+        if victim == "renderer":  # the restarted renderer takes the game up again
+            assert sink.wait_for(lambda items: any(isinstance(m, Frame) and m.ts > killed + 0.5 for _, m in items),
+                                 60), "no frames after the renderer restarted"
         check_game(sink, broker_url, gid)
         restarted = [p for p in stack.procs if p.service == victim]
         assert restarted[0].restarts >= 1
+        frames = [m.frame for m in sink.of(Pose)]
+        assert len(set(frames)) == len(frames), "a pose frame went out twice"
+        if victim == "animator":
+            # The restart kept the original clock: frames that fell due while no animator ran are not sent.
+            poses = sink.of(Pose)
+            cut = max(range(1, len(poses)), key=lambda i: poses[i].ts - poses[i - 1].ts)
+            print(f"\nanimator SIGKILL: no poses for {poses[cut].ts - poses[cut - 1].ts:.2f} s, frames "
+                  f"{poses[cut - 1].frame} -> {poses[cut].frame}")
+            assert poses[cut].frame > poses[cut - 1].frame
+            assert all(a.frame < b.frame for a, b in itertools.pairwise(poses)), "frames out of order"
         sink.close()
+    clear_games(broker_url, [gid])
+
+
+def _solution(gid: str, moves: int) -> tuple[Solution, list[PlanSegment]]:
+    from pegtwin.boards import load_board
+    from pegtwin.contracts import MoveStep
+    from pegtwin.planner.plan import GamePlanner, random_game
+
+    board = load_board()
+    jumps = random_game(7, board=board)[:moves]
+    planner = GamePlanner(gid, board=board, pacing=(False, 10))
+    plan: list[PlanSegment] = []
+    for seq, (f, o, to) in enumerate(jumps, 1):
+        plan += planner.plan_move(f, o, to, seq)
+    plan += planner.finish()
+    solution = Solution(game_id=gid, start=sorted(board.start), score=len(board.start) - moves, source="search",
+                        moves=[MoveStep(from_cell=f, over_cell=o, to_cell=to) for f, o, to in jumps])
+    return solution, plan
+
+
+def _same(a: PlanSegment, b: PlanSegment) -> bool:
+    return a.model_dump(exclude={"ts"}) == b.model_dump(exclude={"ts"})
+
+
+def test_a_restarted_planner_publishes_only_what_had_not_gone_out(broker_url: str) -> None:
+    """The claim of an earlier life says segments 0..k went out: the planner re-plans and sends k+1.. once."""
+    from pegtwin.contracts import GameClaim, PlanResend
+    from pegtwin.planner.service import PlannerService
+
+    gid = f"resume-{uuid.uuid4().hex[:8]}"
+    instance = f"planner-{gid}"
+    solution, plan = _solution(gid, 4)
+    k = len(plan) // 2
+    pub = Bus(broker_url, "gateway", f"pub-{gid}", announce=False)
+    pub.start()
+    pub.publish(t.game(gid, "solution"), solution)
+    pub.publish(t.claim(gid, "planner"), GameClaim(game_id=gid, service="planner", instance=instance, since=1.0,
+                                                   progress=k, realtime=False, fps=10))
+    sink = Collector(broker_url, t.game(gid, "plan"), t.replay(gid))
+    bus = Bus(broker_url, "planner", instance, persistent=True)
+    service = PlannerService(bus)
+    bus.start()
+    try:
+        assert sink.wait_for(lambda items: any(m.last for _, m in items), 20), "the rest of the plan never came"
+        sent = sink.of(PlanSegment)
+        assert [s.index for s in sent] == list(range(k + 1, len(plan)))
+        assert all(_same(s, plan[s.index]) for s in sent), "the re-plan differs from the original plan"
+        # A restarted animator asks again from index 3: the replay channel answers, the plan channel stays quiet.
+        pub.publish(t.game(gid, "resend"), PlanResend(game_id=gid, service="animator", instance="animator-x",
+                                                      from_index=3, realtime=False, fps=10))
+        assert sink.wait_for(lambda items: sum(1 for tp, _ in items if tp == t.replay(gid)) >= len(plan) - 3, 20)
+        time.sleep(0.5)
+        replayed = [m for tp, m in sink.items if tp == t.replay(gid)]
+        assert [s.index for s in replayed] == list(range(3, len(plan)))
+        assert all(_same(s, plan[s.index]) for s in replayed)
+        assert [s.index for tp, s in sink.items if tp == t.game(gid, "plan")] == list(range(k + 1, len(plan)))
+        # The game is over for the planner: its claim is cleared.
+        claims = Collector(broker_url, t.claim(gid, "planner"))
+        time.sleep(1.0)
+        assert not claims.items, "the finished game's claim is still retained"
+        claims.close()
+        clear_games(broker_url, [gid])
+    finally:
+        service.close()
+        bus.close()
+        sink.close()
+        pub.close()

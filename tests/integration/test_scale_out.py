@@ -6,6 +6,7 @@ frames in the output), and the games must be spread across the instances.
 
 from __future__ import annotations
 
+import os
 import time
 import uuid
 from collections import Counter, defaultdict
@@ -17,7 +18,7 @@ from pegtwin.contracts import GameClaim, GameRequest, GameStatus, Move, PlanSegm
 from pegtwin.contracts import topics as t
 from pegtwin.runtime.stack import Stack
 
-from .busutil import Collector
+from .busutil import Collector, clear_games, wait_online
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 INSTANCES = {"solver": 2, "planner": 2, "animator": 3}
@@ -28,8 +29,12 @@ def test_twelve_games_on_seven_instances(broker_url: str) -> None:
     games = [f"scale-{run}-{i}" for i in range(12)]
     sink = Collector(broker_url, *(t.game_filter(ch) for ch in ("moves", "plan", "pose", "status")),
                      t.claim("+", "+"))
-    with Stack(broker_url, tuple(INSTANCES), instances=INSTANCES, quiet=True):
-        time.sleep(3.0)  # every instance online and aware of its peers before the first game
+    since = time.time()
+    with Stack(broker_url, tuple(INSTANCES), instances=INSTANCES, quiet=True,
+               log_dir=os.environ.get("PEGTWIN_TEST_LOGS")):
+        # every instance online and aware of its peers (their retained births) before the first game
+        wait_online(broker_url, INSTANCES, since, timeout=120)
+        time.sleep(1.0)
         client = Bus(broker_url, "gateway", f"scale-{run}", announce=False)
         client.start()
         for i, gid in enumerate(games):
@@ -39,7 +44,8 @@ def test_twelve_games_on_seven_instances(broker_url: str) -> None:
         def all_done(items: list[tuple[str, object]]) -> bool:
             return {m.game_id for _, m in items if isinstance(m, Pose) and m.last} >= set(games)
 
-        assert sink.wait_for(all_done, 240), "not every game finished"
+        if not sink.wait_for(all_done, 240):
+            pytest.fail("not every game finished: " + "; ".join(_where(sink.items, gid) for gid in games))
         client.close()
     mine = [(tp, m) for tp, m in sink.items if getattr(m, "game_id", None) in games]
     # Exactly once: no move, segment or frame twice.
@@ -61,3 +67,15 @@ def test_twelve_games_on_seven_instances(broker_url: str) -> None:
         assert len(used) >= 2, f"{service}: all games went to one instance"
         assert len(used) <= count
     sink.close()
+    clear_games(broker_url, games)
+
+
+def _where(items: list[tuple[str, object]], gid: str) -> str:
+    """How far a game got: its phase, moves, segments and poses (for a failure message)."""
+    mine = [m for _, m in items if getattr(m, "game_id", None) == gid]
+    phases = [m.phase for m in mine if isinstance(m, GameStatus)]
+    segs = [m for m in mine if isinstance(m, PlanSegment)]
+    poses = [m for m in mine if isinstance(m, Pose)]
+    return (f"{gid}: phase {phases[-1] if phases else None}, {sum(isinstance(m, Move) for m in mine)} moves, "
+            f"{len(segs)} segments{' (last)' if any(s.last for s in segs) else ''}, {len(poses)} poses"
+            f"{' (last)' if any(p.last for p in poses) else ''}")

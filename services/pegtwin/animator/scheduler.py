@@ -17,20 +17,34 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
+from typing import Any
+
+import numpy as np
 
 from ..contracts.plan import PlanSegment
+from ..contracts.pose import BoardEvent
 from .evaluator import Evaluator, Frames
 from .wire import Outgoing, pack_frames
 
 log = logging.getLogger("pegtwin.animator")
 
 Publish = Callable[[str, bytes], None]  # (game id, pose payload)
+Progress = Callable[[str, int, bool, int], None]  # (game id, last frame published, realtime, fps)
+PROGRESS_EVERY_S = 0.5  # how often a game's progress is reported (for a restart to resume from)
 LEAD_S = 0.05  # first frame of a realtime game this long after its first segment
 REFILL_BELOW = 40  # frames left in a realtime game's buffer that trigger evaluating the next batch
 FAST_CHUNK = 16  # frames a fast game publishes per turn, so it never holds a realtime deadline up for long
 EVAL_BUDGET_S = 0.004  # slack needed before a deadline to evaluate a batch there
 HOLD_LIMIT_S = 120.0  # a realtime game whose plan stops coming for this long is given up
+
+
+@dataclass(frozen=True)
+class Resume:
+    """Where an earlier process left a game: its last frame published, and (realtime) frame 0's wall time."""
+
+    after: int = -1
+    anchor: float | None = None
 
 
 @dataclass
@@ -46,13 +60,21 @@ class GameRun:
     holds: int = 0
     holding: int = 0  # hold frames in a row
     finished: bool = False
+    resume: Resume | None = None
+    catching: bool = False  # a resumed realtime game evaluating its way up to the clock, not yet scheduled
+    carried: list[BoardEvent] = field(default_factory=list)  # events of dropped frames, for the next one sent
+    skipped: int = 0  # frames evaluated again after a restart and not published
+    reported: float = -math.inf  # monotonic time of the last progress report
 
     def drain(self) -> None:
         while self.inbox:
             self.ev.add(self.inbox.popleft())
 
-    def refill(self, allow_hold: bool) -> bool:
-        """Evaluate the next batch into the buffer; a hold frame when the plan is behind and ``allow_hold``."""
+    def refill(self, allow_hold: bool, skip_before: int = 0) -> bool:
+        """Evaluate the next batch into the buffer; a hold frame when the plan is behind and ``allow_hold``.
+
+        Frames before ``skip_before`` (all but the last) are evaluated and dropped: a resumed game.
+        """
         self.drain()
         batch: Frames | None = self.ev.next_batch()
         if batch is None:
@@ -63,19 +85,45 @@ class GameRun:
             self.holding += 1
         else:
             self.holding = 0
+        if self.resume is not None:
+            batch = self._trim(batch, max(skip_before, self.resume.after + 1))
         self.buffer.extend(pack_frames(batch, self.game_id))
         return True
+
+    def _trim(self, batch: Frames, first: int) -> Frames:
+        keep = [i for i, (f, last) in enumerate(zip(batch.frame, batch.last, strict=True)) if f >= first or last]
+        after = self.resume.after if self.resume is not None else -1
+        for i, f in enumerate(batch.frame):
+            if f < first and not batch.last[i] and f > after:
+                self.carried.extend(batch.events[i])  # never sent: the board must still learn of them
+        self.skipped += len(batch) - len(keep)
+        if len(keep) == len(batch):
+            out = batch
+        else:
+            idx = np.array(keep, dtype=np.int64)
+            columns: dict[str, Any] = {}
+            for column in fields(batch):
+                col = getattr(batch, column.name)
+                columns[column.name] = col[idx] if isinstance(col, np.ndarray) else [col[i] for i in keep]
+            out = Frames(**columns)
+        if keep and self.carried:
+            out.events[0] = [*self.carried, *out.events[0]]
+            self.carried = []
+        return out
 
 
 class Scheduler:
     """Owns the games and the pacing thread; ``add`` may be called from any thread."""
 
     def __init__(self, make: Callable[[str, int], Evaluator], publish: Publish,
-                 on_done: Callable[[str], None] | None = None, clock: Callable[[], float] = time.monotonic) -> None:
+                 on_done: Callable[[str], None] | None = None, clock: Callable[[], float] = time.monotonic,
+                 on_progress: Progress | None = None, wall: Callable[[], float] = time.time) -> None:
         self._make = make
         self._publish = publish
         self._on_done = on_done
+        self._on_progress = on_progress
         self._clock = clock
+        self._wall = wall
         self._cond = threading.Condition()
         self._games: dict[str, GameRun] = {}
         self._finished: deque[str] = deque(maxlen=4096)
@@ -101,17 +149,24 @@ class Scheduler:
         with self._cond:
             return len(self._games)
 
-    def add(self, seg: PlanSegment, realtime: bool, fps: int) -> bool:
-        """Queue a segment of a game (creating the game on its first segment); False when the game is over."""
+    def add(self, seg: PlanSegment, realtime: bool, fps: int, resume: Resume | None = None) -> bool:
+        """Queue a segment of a game (creating the game on its first segment); False when the game is over.
+
+        ``resume`` (used when the game is created) says what an earlier process already published.
+        """
         with self._cond:
             gid = seg.game_id
             if gid in self._finished:
                 return False
             run = self._games.get(gid)
             if run is None:
-                run = GameRun(gid, self._make(gid, fps), realtime, fps)
+                run = GameRun(gid, self._make(gid, fps), realtime, fps, resume=resume)
                 self._games[gid] = run
-                if realtime:
+                if realtime and resume is not None:
+                    run.catching = True  # scheduled once evaluation has caught up with the clock
+                    anchor = resume.anchor if resume.anchor is not None else self._wall()
+                    run.start = self._clock() - (self._wall() - anchor)
+                elif realtime:
                     now = self._clock()
                     run.start = math.ceil((now + LEAD_S) * fps) / fps  # on the fps tick grid
                     heapq.heappush(self._heap, (run.start, next(self._order), gid))
@@ -187,8 +242,11 @@ class Scheduler:
             if fast is not None:
                 self._fast.rotate(-1)
         if low:
-            low.sort(key=lambda r: len(r.buffer))
-            low[0].refill(allow_hold=False)
+            low.sort(key=lambda r: (not r.catching, len(r.buffer)))
+            first = low[0]
+            first.refill(allow_hold=False, skip_before=self._due_frame(first) if first.catching else 0)
+            if first.catching and first.buffer:
+                self._schedule_resumed(first)
             return True
         if fast is None:
             return False
@@ -211,9 +269,28 @@ class Scheduler:
                 break
         return True
 
+    def _due_frame(self, run: GameRun) -> int:
+        """The frame of a realtime game due now on its (original) schedule."""
+        assert run.start is not None
+        return max(0, math.ceil((self._clock() - run.start) * run.fps))
+
+    def _schedule_resumed(self, run: GameRun) -> None:
+        run.catching = False
+        run.published = run.buffer[0].frame  # frame-numbered from here on, as if never interrupted
+        assert run.start is not None
+        log.info("game %s resumed at frame %d (%d frames not sent again)", run.game_id, run.published,
+                 run.skipped)
+        with self._cond:
+            heapq.heappush(self._heap, (run.start + run.published / run.fps, next(self._order), run.game_id))
+
     def _send(self, run: GameRun, pose: Outgoing) -> None:
         run.published += 1
-        self._publish(run.game_id, pose.stamped(time.time()))
+        self._publish(run.game_id, pose.stamped(self._wall()))
+        if self._on_progress is not None and not pose.last:
+            now = self._clock()
+            if now - run.reported >= PROGRESS_EVERY_S:
+                run.reported = now
+                self._on_progress(run.game_id, pose.frame, run.realtime, run.fps)
 
     def _finish(self, run: GameRun) -> None:
         with self._cond:

@@ -1,41 +1,51 @@
-"""The animator on the bus: plan segments in, poses out, the scene retained at every connect."""
+"""The animator on the bus: plan segments in, poses out, the scene retained at every connect.
+
+Recovery: the claim of each game records the last frame published (every
+half second), so an animator restarted under the same name finds the games it
+held, asks the planner to send their plans again (the replay channel), and
+resumes them where the earlier process left off (see ``scheduler.Resume``).
+"""
 
 from __future__ import annotations
 
 import logging
+import time
 from collections import OrderedDict
 
 from ..boards import Board, load_board
 from ..bus import Bus
 from ..bus.ownership import Ownership
-from ..contracts import GameRequest, PlanSegment
+from ..contracts import GameClaim, GameRequest, PlanResend, PlanSegment
 from ..contracts import topics as tp
 from ..planner.states import StateMachine, load_states
 from .clips import ClipLibrary, load_clips
 from .evaluator import Evaluator, validate_segment, warm_up
 from .scene import build_scene
-from .scheduler import Scheduler
+from .scheduler import Resume, Scheduler
 from .skeleton import SkeletonData, load_skeleton
 
 log = logging.getLogger("pegtwin.animator")
 REQUESTS_KEPT = 4096
 POSE_QOS = next(c.qos for c in tp.CHANNELS if c.name == "pose")
+RESUME_WINDOW_S = 120.0  # a claim whose progress is older than this is a game given up, not one to resume
 
 
 class AnimatorService:
     def __init__(self, bus: Bus, skel: SkeletonData, clips: ClipLibrary, machine: StateMachine, board: Board) -> None:
         self.bus = bus
-        self.own = Ownership(bus)
+        self.own = Ownership(bus, on_resume=self._on_resume)
         self.board = board
         self.scene = build_scene(board, skel.skeleton)
         self._requests: OrderedDict[str, GameRequest] = OrderedDict()
+        self._resuming: dict[str, tuple[Resume, bool, int]] = {}  # games held before a restart
 
         def make(game_id: str, fps: int) -> Evaluator:
             return Evaluator(game_id, fps, skel, clips, machine, board)
 
         warm_up(make("warm-up", 60))
-        self.scheduler = Scheduler(make, self._publish, on_done=self.own.release)
+        self.scheduler = Scheduler(make, self._publish, on_done=self._done, on_progress=self._progress)
         bus.subscribe(tp.game_filter("plan"), self._on_plan, PlanSegment)
+        bus.subscribe(tp.REPLAY_FILTER, self._on_replay, PlanSegment)
         bus.subscribe(tp.REQUESTS_GAME, self._on_request, GameRequest, shared=False)
         bus.on_connect_hooks.append(self._publish_scene)
         self.scheduler.start()
@@ -58,10 +68,52 @@ class AnimatorService:
             raise ValueError(f"segment of game {seg.game_id!r} on {topic}")
         if not self.own.owns(seg.game_id):
             return
+        self._add(seg)
+
+    def _on_replay(self, topic: str, seg: PlanSegment) -> None:
+        if topic != tp.replay(seg.game_id):
+            raise ValueError(f"segment of game {seg.game_id!r} on {topic}")
+        if seg.game_id in self._resuming:  # a replay answers one restarted animator; the others ignore it
+            self._add(seg)
+
+    def _add(self, seg: PlanSegment) -> None:
         validate_segment(seg, self.board)
+        resumed = self._resuming.get(seg.game_id)
+        if resumed is not None:
+            resume, realtime, fps = resumed
+            self.scheduler.add(seg, realtime, fps, resume)
+            return
         req = self._requests.get(seg.game_id)
         realtime, fps = (req.realtime, req.fps) if req is not None else (seg.realtime, seg.fps)
         self.scheduler.add(seg, realtime, fps)
+
+    # --- recovery --------------------------------------------------------------------------------------------
+
+    def _on_resume(self, claim: GameClaim) -> None:
+        """A game this instance played before it restarted: get its plan again and go on where it stopped."""
+        gid = claim.game_id
+        if time.time() - claim.ts > RESUME_WINDOW_S:
+            log.info("game %s: claim from an earlier run is %.0f s old; letting it go", gid, time.time() - claim.ts)
+            self.own.owns(gid)
+            self.own.release(gid)
+            return
+        realtime = True if claim.realtime is None else claim.realtime
+        fps = claim.fps or 60
+        after = -1 if claim.progress is None else claim.progress
+        # the progress was recorded right after frame ``after`` went out: frame 0 was that much earlier
+        anchor = claim.ts - max(after, 0) / fps if realtime else None
+        self._resuming[gid] = (Resume(after=after, anchor=anchor), realtime, fps)
+        self.own.owns(gid)
+        self.bus.publish(tp.game(gid, "resend"), PlanResend(
+            game_id=gid, service="animator", instance=self.bus.instance[:128], from_index=0, realtime=realtime,
+            fps=fps))
+
+    def _progress(self, game_id: str, frame: int, realtime: bool, fps: int) -> None:
+        self.own.progress(game_id, frame, realtime=realtime, fps=fps)
+
+    def _done(self, game_id: str) -> None:
+        self._resuming.pop(game_id, None)
+        self.own.release(game_id)
 
     def close(self) -> None:
         self.scheduler.close()

@@ -277,7 +277,14 @@ class Bus:
             if last is not None and self._connected.is_set():
                 with contextlib.suppress(RuntimeError, ValueError):
                     last.wait_for_publish(timeout)  # what was published before close() goes out first
-            client.disconnect()
+            if self.persistent and self.protocol == "5":
+                # A clean stop ends the session: a session left behind would keep its (shared) subscriptions
+                # and take a share of the requests for nobody. A crash keeps it, for the restart to resume.
+                props = Properties(PacketTypes.DISCONNECT)  # type: ignore[no-untyped-call]
+                props.SessionExpiryInterval = 0
+                client.disconnect(properties=props)
+            else:
+                client.disconnect()
             client.loop_stop()
         self._queue.put(None)
         if self._dispatcher is not None and self._dispatcher is not threading.current_thread():

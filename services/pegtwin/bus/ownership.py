@@ -7,16 +7,28 @@ of a game is the live instance with the highest rendezvous hash of
 (game, instance), recorded as a retained claim so that an instance joining
 mid-game leaves the game where it is, and a game whose owner went offline
 (its last will) is taken over by the next rendezvous winner.
+
+A claim also carries the owner's progress (the last output it published) and
+the process's start time, so an instance restarted under the same name finds,
+among the retained claims, the games it held in an earlier life and where it
+stood in each (``on_resume``).
 """
 
 from __future__ import annotations
 
 import hashlib
+import logging
 import threading
+from collections import OrderedDict
+from collections.abc import Callable
 
 from ..contracts import GameClaim, ServiceStatus
 from ..contracts import topics as t
 from .client import Bus
+
+log = logging.getLogger("pegtwin.bus.ownership")
+Resume = Callable[[GameClaim], None]
+RELEASED_KEPT = 4096  # games this instance finished, so it still answers for them (see responsible)
 
 
 def rendezvous(key: str, members: set[str] | frozenset[str]) -> str:
@@ -27,9 +39,13 @@ def rendezvous(key: str, members: set[str] | frozenset[str]) -> str:
 class Ownership:
     """Tracks live instances and claims of ``bus.service``; create it before ``bus.start()``."""
 
-    def __init__(self, bus: Bus) -> None:
+    def __init__(self, bus: Bus, on_resume: Resume | None = None) -> None:
         self.bus = bus
         self.me = bus.instance
+        self.since = bus.started  # tells this process's claims from those of an earlier one of the same name
+        self._on_resume = on_resume
+        self._resumed: set[str] = set()
+        self._released: OrderedDict[str, None] = OrderedDict()
         self._lock = threading.Lock()
         self._live: set[str] = {self.me}
         self._claims: dict[str, str] = {}
@@ -47,10 +63,20 @@ class Ownership:
                 self._live.discard(status.instance)
 
     def _on_claim(self, topic: str, claim: GameClaim) -> None:
+        earlier = False
         with self._lock:
             self._claims[claim.game_id] = claim.instance
             if claim.instance != self.me:
                 self._mine.discard(claim.game_id)
+                self._released.pop(claim.game_id, None)
+            elif claim.since != self.since and claim.game_id not in self._mine \
+                    and claim.game_id not in self._resumed:
+                earlier = True  # held by this instance before it restarted
+                self._resumed.add(claim.game_id)
+        if earlier and self._on_resume is not None:
+            log.info("%s/%s resumes game %s after %s", self.bus.service, self.me, claim.game_id,
+                     claim.progress)
+            self._on_resume(claim)
 
     @property
     def live(self) -> frozenset[str]:
@@ -72,16 +98,46 @@ class Ownership:
                 return False
             self._mine.add(game_id)
             self._claims[game_id] = self.me
-        self.bus.publish(t.claim(game_id, self.bus.service),
-                         GameClaim(game_id=game_id, service=self.bus.service, instance=self.me))  # type: ignore[arg-type]
+        self._publish(game_id)
         return True
+
+    def responsible(self, game_id: str) -> bool:
+        """Whether this instance should answer for ``game_id`` (its live holder, else the rendezvous winner).
+
+        Unlike :meth:`owns` it claims nothing: a finished game's claim is gone, yet a question about it
+        (a resend) still needs exactly one answer.
+        """
+        with self._lock:
+            if game_id in self._mine or game_id in self._released:
+                return True
+            holder = self._claims.get(game_id)
+            if holder is not None and holder in self._live:
+                return holder == self.me  # a cleared claim never reaches peers: their record names the last holder
+            return rendezvous(game_id, self._live) == self.me
+
+    def progress(self, game_id: str, progress: int, *, realtime: bool | None = None, fps: int | None = None) -> None:
+        """Record in the retained claim how far this instance got, so a restart resumes there."""
+        with self._lock:
+            if game_id not in self._mine:
+                return
+        self._publish(game_id, progress=progress, realtime=realtime, fps=fps)
+
+    def _publish(self, game_id: str, **fields: object) -> None:
+        self.bus.publish(t.claim(game_id, self.bus.service), GameClaim(
+            game_id=game_id, service=self.bus.service, instance=self.me, since=self.since,  # type: ignore[arg-type]
+            **fields))  # type: ignore[arg-type]
 
     def release(self, game_id: str) -> None:
         """The game is over for this service: forget it and clear the retained claim."""
         with self._lock:
             was_mine = game_id in self._mine
             self._mine.discard(game_id)
+            self._resumed.discard(game_id)
             self._claims.pop(game_id, None)
+            if was_mine:
+                self._released[game_id] = None
+                while len(self._released) > RELEASED_KEPT:
+                    self._released.popitem(last=False)
         if was_mine:
             self.bus.clear_retained(t.claim(game_id, self.bus.service))
 

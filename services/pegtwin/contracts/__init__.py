@@ -6,6 +6,7 @@ from .frame import Frame, RenderStats
 from .game import GameRequest, GameStatus, Move, MoveStep, Phase, Solution
 from .plan import AnimState, ParamKey, PathPoint, PlanEvent, PlanSegment, Primitive
 from .pose import BoardEvent, Pose
+from .recovery import PlanResend
 from .registry import MODELS, model_for
 from .scene import BoardCell, BoardGeometry, Joint, Scene, Skeleton
 from .service import DeadLetter, GameClaim, ServiceStatus
@@ -13,6 +14,6 @@ from .service import DeadLetter, GameClaim, ServiceStatus
 __all__ = [
     "GAME_ID_PATTERN", "MODELS", "AnimState", "BoardCell", "BoardEvent", "BoardGeometry", "DeadLetter",
     "DecodeError", "Frame", "GameClaim", "GameRequest", "GameStatus", "Joint", "Message", "Move", "MoveStep",
-    "ParamKey", "Part", "PathPoint", "Phase", "PlanEvent", "PlanSegment", "Pose", "Primitive", "RenderStats",
-    "Scene", "ServiceStatus", "Skeleton", "Solution", "decode", "encode", "model_for", "unpack",
+    "ParamKey", "Part", "PathPoint", "Phase", "PlanEvent", "PlanResend", "PlanSegment", "Pose", "Primitive",
+    "RenderStats", "Scene", "ServiceStatus", "Skeleton", "Solution", "decode", "encode", "model_for", "unpack",
 ]

@@ -9,6 +9,7 @@ from .frame import Frame, RenderStats
 from .game import GameRequest, GameStatus, Move, MoveStep, Solution
 from .plan import ParamKey, PathPoint, PlanEvent, PlanSegment
 from .pose import BoardEvent, Pose
+from .recovery import PlanResend
 from .scene import BoardCell, BoardGeometry, Joint, Scene, Skeleton
 from .service import DeadLetter, GameClaim, ServiceStatus
 
@@ -48,6 +49,9 @@ def examples() -> dict[str, Message]:
         ServiceStatus(ts=_TS, service="solver", instance="solver-0", state="online", pid=1, protocol="5"),
         DeadLetter(ts=_TS, service="solver", instance="solver-0", topic="pegtwin/v1/requests/game",
                    reason="not msgpack", payload=b"\x00", payload_size=1),
-        GameClaim(ts=_TS, game_id="g1", service="planner", instance="planner-0"),
+        GameClaim(ts=_TS, game_id="g1", service="planner", instance="planner-0", since=_TS - 60, progress=4,
+                  realtime=True, fps=60),
+        PlanResend(ts=_TS, game_id="g1", service="animator", instance="animator-0", from_index=0, realtime=True,
+                   fps=60),
     ]
     return {m.TYPE: m for m in items}

@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Annotated, Literal
 
 from pydantic import Field, model_validator
 
 from .base import Cell, GameId, Message, Part
+
+Score = Annotated[int, Field(ge=1, le=49, description="pegs left at the end of a game")]
 
 
 class GameRequest(Message):
@@ -60,7 +62,8 @@ class Solution(Message):
     start: list[Cell] = Field(max_length=49, description="occupied cells before the first move")
     moves: list[MoveStep] = Field(max_length=48)
     score: int = Field(ge=1, le=49, description="pegs left at the end")
-    best: int | None = Field(default=None, description="best score reachable from the start board, when known")
+    best: int | None = Field(default=None, ge=1, le=49,
+                             description="best score reachable from the start board, when known")
     source: Literal["table", "search"] = Field(description="census lookup, or bounded search")
 
 
@@ -74,7 +77,10 @@ class GameStatus(Message):
     game_id: GameId
     phase: Phase
     service: str = Field(default="solver", max_length=32, description="which service set this phase")
+    instance: str | None = Field(default=None, max_length=128,
+                                 description="the instance of that service handling the game (scale-out)")
     error: str | None = Field(default=None, max_length=2000)
-    score: int | None = None
-    moves_total: int | None = None
-    achievable: list[int] | None = Field(default=None, description="scores that can be reached, on a score error")
+    score: int | None = Field(default=None, ge=1, le=49)
+    moves_total: int | None = Field(default=None, ge=0, le=48)
+    achievable: list[Score] | None = Field(default=None, max_length=48,
+                                           description="scores that can be reached, on a score error")

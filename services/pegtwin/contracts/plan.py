@@ -6,7 +6,7 @@ from typing import Literal
 
 from pydantic import Field
 
-from .base import GameId, Message, Part, Vec3
+from .base import Cell, GameId, Message, Part, Vec3
 
 Primitive = Literal["idle", "run", "pick", "carry", "place", "dance"]
 AnimState = Literal["Idle", "RunForward", "MiningLoop", "Dance"]
@@ -18,7 +18,7 @@ class ParamKey(Part):
     t: float = Field(ge=0)
     speed: float = Field(ge=0)
     throw: bool
-    dance: int = Field(ge=0)
+    dance: int = Field(ge=0, le=16)
 
 
 class PathPoint(Part):
@@ -39,8 +39,8 @@ class PlanEvent(Part):
 
     t: float = Field(ge=0)
     kind: Literal["grab", "release", "remove"]
-    peg: int = Field(ge=0)
-    cell: int = Field(ge=0)
+    peg: Cell
+    cell: Cell
 
 
 class PlanSegment(Message):
@@ -48,8 +48,8 @@ class PlanSegment(Message):
 
     type: Literal["pegtwin.plan_segment"] = "pegtwin.plan_segment"
     game_id: GameId
-    index: int = Field(ge=0, description="0-based position of the segment in the game's plan")
-    seq: int = Field(ge=0, description="move this segment belongs to; 0 before the first move")
+    index: int = Field(ge=0, le=1_000_000, description="0-based position of the segment in the game's plan")
+    seq: int = Field(ge=0, le=48, description="move this segment belongs to; 0 before the first move")
     primitive: Primitive
     state: AnimState = Field(description="animator state the primitive plays in")
     t0: float = Field(ge=0, description="start, seconds since the game's first frame")
@@ -60,9 +60,10 @@ class PlanSegment(Message):
     target: Vec3 | None = Field(
         default=None, description="hand target, world metres: the peg top, over its hole when picking or placing"
     )
-    peg: int | None = Field(default=None, ge=0, description="the peg acted on or run to (named by its start cell)")
-    cell: int | None = Field(default=None, ge=0, description="the cell run to, picked from or placed into")
-    held: int | None = Field(default=None, ge=0, description="the peg in hand when the segment starts")
+    peg: int | None = Field(default=None, ge=0, le=48,
+                            description="the peg acted on or run to (named by its start cell)")
+    cell: int | None = Field(default=None, ge=0, le=48, description="the cell run to, picked from or placed into")
+    held: int | None = Field(default=None, ge=0, le=48, description="the peg in hand when the segment starts")
     last: bool = Field(default=False, description="the game's final segment")
     realtime: bool = Field(default=True, description="the request's pacing, copied so the animator need not see it")
     fps: int = Field(default=60, ge=1, le=240, description="the request's frame rate, copied likewise")

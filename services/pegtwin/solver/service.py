@@ -196,7 +196,7 @@ class SolverService:
     # ------------------------------------------------------------ output
     def _status(self, game_id: str, phase: Phase, **fields: object) -> None:
         self.bus.publish(topics.game(game_id, "status"), GameStatus(game_id=game_id, phase=phase,
-                                                                     **fields))  # type: ignore[arg-type]
+                                                                     instance=self.bus.instance[:128], **fields))  # type: ignore[arg-type]
 
     def _fail(self, game_id: str, reason: str, payload: bytes, exc: Exception | None = None) -> None:
         achievable = exc.achievable if isinstance(exc, UnknownScore) else None
