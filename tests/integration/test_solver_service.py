@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 import uuid
 from collections.abc import Iterator
 from typing import Any
@@ -99,10 +100,14 @@ def test_a_game_for_a_score_streams_moves_in_order_then_the_solution(
 def test_a_missing_game_id_is_generated(solver: SolverService, client: Bus, broker_url: str) -> None:
     watch = Collector(broker_url, topics.game_filter("status"))
     try:
+        sent = time.time()  # retained statuses of earlier tests' games are older than this request
         client.publish(topics.REQUESTS_GAME, GameRequest(score=26, seed=1))
-        assert watch.wait_for(lambda items: any(isinstance(m, GameStatus) and m.phase == "done" and m.score == 26
-                                                for _, m in items), 15)
-        done = [s for s in watch.of(GameStatus) if s.phase == "done" and s.score == 26]
+
+        def fresh_done(m: object) -> bool:
+            return isinstance(m, GameStatus) and m.phase == "done" and m.score == 26 and m.ts >= sent
+
+        assert watch.wait_for(lambda items: any(fresh_done(m) for _, m in items), 15)
+        done = [s for s in watch.of(GameStatus) if fresh_done(s)]
         assert done[0].game_id.startswith("g-")
     finally:
         watch.close()
