@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import asyncio
 import logging
-import threading
 from collections.abc import Callable
 
 from aiohttp import web
@@ -19,6 +18,7 @@ from aiohttp import web
 from ..bus import Bus
 from ..contracts import DecodeError, GameRequest, decode, model_for
 from ..contracts import topics as t
+from ..loopthread import LoopThread
 from .app import make_app
 from .census import Census
 from .hub import Hub
@@ -51,7 +51,7 @@ class GatewayService:
         self.census = census or Census()
         self._loop: asyncio.AbstractEventLoop | None = None
         self._runner: web.AppRunner | None = None
-        self._thread: threading.Thread | None = None
+        self._web: LoopThread | None = None
         self.hub: Hub | None = None
         self._closing = False
 
@@ -62,30 +62,14 @@ class GatewayService:
 
     def start(self, timeout: float = 10.0) -> None:
         """Start serving, then subscribe (so no message arrives before the loop can take it)."""
-        ready = threading.Event()
-        errors: list[BaseException] = []
-
-        def run() -> None:
-            loop = asyncio.new_event_loop()
-            asyncio.set_event_loop(loop)
-            self._loop = loop
-            try:
-                loop.run_until_complete(self._serve())
-            except BaseException as exc:  # reported to the starting thread
-                errors.append(exc)
-                ready.set()
-                return
-            ready.set()
-            loop.run_forever()
-            loop.run_until_complete(self._shutdown())
-            loop.close()
-
-        self._thread = threading.Thread(target=run, name="gateway-http", daemon=True)
-        self._thread.start()
-        if not ready.wait(timeout):
-            raise RuntimeError(f"gateway did not start listening on {self.host}:{self.port} in {timeout} s")
-        if errors:
-            raise RuntimeError(f"gateway cannot listen on {self.host}:{self.port}: {errors[0]}") from errors[0]
+        self._web = LoopThread("gateway-http", self._serve, self._shutdown)
+        try:
+            self._web.start(timeout)
+        except TimeoutError:
+            raise RuntimeError(f"gateway did not start listening on {self.host}:{self.port} in {timeout} s") from None
+        except Exception as exc:
+            raise RuntimeError(f"gateway cannot listen on {self.host}:{self.port}: {exc}") from exc
+        self._loop = self._web.loop
         for topic_filter in SUBSCRIPTIONS:
             self.bus.subscribe_raw(topic_filter, self._on_raw)
         log.info("gateway serving %s", self.url)
@@ -144,11 +128,8 @@ class GatewayService:
 
     def close(self) -> None:
         self._closing = True
-        loop = self._loop
-        if loop is not None and loop.is_running():
-            loop.call_soon_threadsafe(loop.stop)
-        if self._thread is not None:
-            self._thread.join(10)
+        if self._web is not None:
+            self._web.stop(10)
 
 
 def attach(bus: Bus, host: str = "127.0.0.1", port: int = 8080, max_games: int = 256,

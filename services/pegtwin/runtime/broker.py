@@ -15,10 +15,11 @@ import shutil
 import socket
 import subprocess
 import tempfile
-import threading
 import time
 from pathlib import Path
 from typing import Any
+
+from ..loopthread import LoopThread
 
 MOSQUITTO_CONF = """\
 # written by pegtwin for an embedded broker
@@ -128,8 +129,7 @@ class AmqttBroker:
     def __init__(self, port: int | None = None, host: str = "127.0.0.1") -> None:
         self.host = host
         self.port = port or free_port(host)
-        self._loop: asyncio.AbstractEventLoop | None = None
-        self._thread: threading.Thread | None = None
+        self._thread: LoopThread | None = None
         self._broker: Any = None
 
     @property
@@ -147,42 +147,28 @@ class AmqttBroker:
             "listeners": {"default": {"type": "tcp", "bind": f"{self.host}:{self.port}", "max_connections": 1000}},
             "plugins": {"amqtt.plugins.authentication.AnonymousAuthPlugin": {"allow_anonymous": True}},
         }
-        ready = threading.Event()
-        errors: list[BaseException] = []
 
-        def run() -> None:
-            loop = asyncio.new_event_loop()
-            self._loop = loop
-            asyncio.set_event_loop(loop)
-            try:
-                self._broker = Broker(config, loop=loop)
-                loop.run_until_complete(self._broker.start())
-            except BaseException as exc:  # reported to the starting thread
-                errors.append(exc)
-                ready.set()
-                return
-            ready.set()
-            loop.run_forever()
+        async def startup() -> None:
+            self._broker = Broker(config, loop=asyncio.get_running_loop())
+            await self._broker.start()
 
-        self._thread = threading.Thread(target=run, name="amqtt", daemon=True)
-        self._thread.start()
-        ready.wait(timeout)
-        if errors:
-            raise RuntimeError(f"amqtt failed to start: {errors[0]}")
+        self._thread = LoopThread("amqtt", startup, self._shutdown)
+        try:
+            self._thread.start(timeout)
+        except Exception as exc:
+            raise RuntimeError(f"amqtt failed to start: {exc}") from exc
         if not wait_port(self.host, self.port, timeout):
             raise RuntimeError(f"amqtt did not open {self.host}:{self.port}")
         return self.url
 
+    async def _shutdown(self) -> None:
+        if self._broker is not None:
+            with contextlib.suppress(Exception):
+                await self._broker.shutdown()
+
     def close(self) -> None:
-        loop, broker = self._loop, self._broker
-        if loop is None or broker is None:
-            return
-        fut = asyncio.run_coroutine_threadsafe(broker.shutdown(), loop)
-        with contextlib.suppress(Exception):
-            fut.result(5)
-        loop.call_soon_threadsafe(loop.stop)
         if self._thread is not None:
-            self._thread.join(5)
+            self._thread.stop(5)
 
     stop = close
 
