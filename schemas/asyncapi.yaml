@@ -491,10 +491,10 @@ components:
             z: 0.0
             heading: 0.0
           events:
-          - t: 1.0
-            kind: grab
+          - kind: grab
             peg: 26
             cell: 26
+            t: 1.0
           target: null
           peg: null
           cell: null

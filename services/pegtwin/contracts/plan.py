@@ -34,13 +34,18 @@ class PathPoint(Part):
     heading: float
 
 
-class PlanEvent(Part):
+class BoardEvent(Part):
     """A board event: peg ``peg`` (named by its starting cell) grabbed, released or removed at ``cell``."""
 
-    t: float = Field(ge=0)
     kind: Literal["grab", "release", "remove"]
     peg: Cell
     cell: Cell
+
+
+class PlanEvent(BoardEvent):
+    """A board event planned at time ``t``, seconds from the segment start."""
+
+    t: float = Field(ge=0)
 
 
 class PlanSegment(Message):

@@ -6,18 +6,12 @@ from typing import Literal
 
 from pydantic import Field
 
-from .base import Cell, GameId, Message, Part, Quat, Vec3
-from .plan import AnimState
+from .base import GameId, Message, Quat, Vec3
+from .plan import AnimState, BoardEvent
+
+__all__ = ["BoardEvent", "Pose"]  # BoardEvent lives with PlanEvent; poses carry it too
 
 MAX_FRAME = 10**8  # over 19 days of poses at 60 fps: no game is that long
-
-
-class BoardEvent(Part):
-    """Something that happened to the board at this frame."""
-
-    kind: Literal["grab", "release", "remove"]
-    peg: Cell
-    cell: Cell
 
 
 class Pose(Message):
