@@ -9,6 +9,7 @@ from functools import cache
 import pytest
 
 from pegtwin.boards import Board, parse_board
+from pegtwin.solver import census as census_mod
 from pegtwin.solver import table as tbl
 from pegtwin.solver.bitboard import Geometry, geometry_of, load_geometry
 from pegtwin.solver.census import Census, MemoryStore, run
@@ -101,11 +102,11 @@ class Brute:
         return 1 if steps == 0 else sum(self.paths(k, steps - 1) for k in self.kids(pos))
 
 
-def _check_whole_board(board: Board) -> None:
+def _check_whole_board(board: Board, threads: int = 1) -> None:
     geom = geometry_of(board)
     brute = Brute(board)
     store = MemoryStore()
-    census = run(geom, store, threads=1)
+    census = run(geom, store, threads=threads)
     levels = list(brute.levels())
     assert len(census.layers) == len(levels)
     dead: dict[int, list[int]] = defaultdict(lambda: [0, 0])
@@ -125,6 +126,21 @@ def _check_whole_board(board: Board) -> None:
         for key, mask in zip(keys, store.level_masks[lev], strict=True):
             pos = frozenset(geom.cells(int(key)))
             assert {s + 1 for s in range(64) if int(mask) >> s & 1} == brute.scores(pos)
+
+
+@pytest.fixture
+def split_everything(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Every level on two threads, buffers that fill after one parent, tables too small at every level."""
+    monkeypatch.setattr(census_mod, "PARALLEL_FROM", 0)
+    monkeypatch.setattr(census_mod, "ROOM", 1)
+    monkeypatch.setattr(census_mod, "FIRST_GROWTH", 0.01)
+    monkeypatch.setattr(census_mod, "GROW_AT", 0.3)
+
+
+@pytest.mark.usefixtures("split_everything")
+def test_census_split_over_threads_buffers_and_regrown_tables_matches_a_plain_search() -> None:
+    _check_whole_board(_board(["ooooo", "ooooo", "ooooo"], [7]), threads=2)
+    _check_whole_board(_board(["oooo", "oooo", "oooo", "oooo"], [0]), threads=2)
 
 
 def test_census_of_a_3x5_board_matches_a_plain_search() -> None:

@@ -33,6 +33,7 @@ U64 = np.uint64
 Word = Any
 U64s = npt.NDArray[np.uint64]
 I64s = npt.NDArray[np.int64]
+I32s = npt.NDArray[np.int32]
 STRIDE = 8
 MAX_MOVES = 4 * 64  # an upper bound on the jumps from one position (4 directions x 64 bits)
 
@@ -168,6 +169,52 @@ def children(x: np.uint64, holes: np.uint64, shifts: I64s, out: U64s) -> int:
 
 
 @jit()
+def move_images(holes: np.uint64, shifts: I64s, width: int, height: int) -> U64s:
+    """``[d, b, k]``: the eight images of the three cells a jump in direction ``d`` from bit ``b`` changes.
+
+    Every symmetry is a permutation of the board's bits, so it maps ``a ^ b`` to the XOR of
+    the images: a child's images are its parent's XOR the move's, eight XORs instead of the
+    word shuffles of :func:`images` for every child.
+    """
+    out = np.zeros((shifts.shape[0], 64, 8), np.uint64)
+    for d in range(shifts.shape[0]):
+        s = shifts[d]
+        for b in range(64):
+            one = U64(1) << U64(b)
+            move = one ^ _shl(one, s) ^ _shl(one, 2 * s)
+            if popcount(move) == 3 and move & holes == move:
+                imgs = images(move, width, height)
+                for k in range(8):
+                    out[d, b, k] = imgs[k]
+    return out
+
+
+@jit(inline="always")
+def canonical_children(x: np.uint64, holes: np.uint64, shifts: I64s, moved: U64s, group: int, width: int,
+                       height: int, out: U64s) -> int:
+    """:func:`children` of ``x``, each already :func:`canonical`; ``moved`` is :func:`move_images`' table."""
+    imgs = images(x, width, height)
+    empty = holes & ~x
+    n = 0
+    for d in range(shifts.shape[0]):
+        s = shifts[d]
+        movers = x & _shr(x, s) & _shr(empty, 2 * s)
+        while movers:
+            b = movers & (~movers + U64(1))
+            movers ^= b
+            at = popcount(b - U64(1))
+            best = imgs[0] ^ moved[d, at, 0]
+            for k in range(1, 8):
+                if group >> k & 1:
+                    c = imgs[k] ^ moved[d, at, k]
+                    if c < best:
+                        best = c
+            out[n] = best
+            n += 1
+    return n
+
+
+@jit()
 def canonical_many(xs: U64s, group: int, width: int, height: int) -> U64s:
     out = np.empty_like(xs)
     for i in range(xs.shape[0]):
@@ -238,6 +285,11 @@ class Geometry:
     @property
     def shifts_array(self) -> I64s:
         return np.array(self.shifts, dtype=np.int64)
+
+    @cached_property
+    def moved(self) -> U64s:
+        """The images of every jump's three cells (see :func:`move_images`)."""
+        return move_images(U64(self.holes), self.shifts_array, self.width, self.height)
 
     @property
     def symmetries(self) -> tuple[int, ...]:

@@ -10,6 +10,8 @@ so the caller decides whether they live in memory (tests, small boards) or on di
 
 from __future__ import annotations
 
+import contextlib
+import ctypes
 import os
 import time
 from collections.abc import Callable
@@ -20,12 +22,17 @@ from typing import Any, Protocol
 import numpy as np
 
 from . import kernels as k
-from .bitboard import Geometry, I64s, U64s
+from .bitboard import MAX_MOVES, Geometry, I32s, I64s, U64s
 
 Progress = Callable[[str, int, int], None]  # (phase, done, total)
 TAIL = 2500  # levels of at most this many classes keep their per-class counts
 LOAD = 0.7  # target fill of the forward tables; a level is redone bigger past GROW_AT
 GROW_AT = 0.85
+HALVES = 2  # an expand's table is two halves, picked by a hash bit, each filled by its own thread
+M_MMAP_THRESHOLD = -3  # mallopt's parameter number in glibc
+ROOM = 1 << 18  # children a producer buffers per half before they are settled
+PARALLEL_FROM = 65536  # smaller levels run on one thread: a thread hand-off costs more than they do
+FIRST_GROWTH = 8.0  # children per parent the first level's table is sized for
 
 
 @dataclass(frozen=True)
@@ -123,17 +130,24 @@ def _u128(lo: int, hi: int) -> int:
     return int(lo) | int(hi) << 64
 
 
-def _fold_level(keys: U64s, holes: np.uint64, shifts: I64s, group: int, width: int, height: int, index: U64s,
-                out: U64s, threads: int) -> int:
-    """Fold one level, split over Python threads (the kernel drops the GIL; numba's own pool costs 60 MB)."""
+Pool = Callable[[Callable[[int], Any], int], list[Any]]  # (job of part i, parts) -> results, in order
+
+
+def _pool_map(pool: ThreadPoolExecutor | None) -> Pool:
+    """Run ``job(0..parts-1)`` on the threads, or in this one: the kernels drop the GIL, so threads overlap."""
+    if pool is None:
+        return lambda job, parts: [job(i) for i in range(parts)]
+    return lambda job, parts: list(pool.map(job, range(parts)))
+
+
+def _fold_level(geom: Geometry, keys: U64s, index: U64s, out: U64s, run_parts: Pool, threads: int) -> int:
+    """Fold one level, split over the threads (numba's own pool costs 60 MB)."""
     n = len(keys)
-    if threads <= 1 or n < 65536:
-        return int(k.fold(keys, 0, n, holes, shifts, group, width, height, index, out))
-    bounds = [n * i // threads for i in range(threads + 1)]
-    with ThreadPoolExecutor(threads) as pool:
-        parts = pool.map(lambda i: int(k.fold(keys, bounds[i], bounds[i + 1], holes, shifts, group, width, height,
-                                              index, out)), range(threads))
-        return sum(parts)
+    parts = threads if n >= PARALLEL_FROM else 1
+    bounds = [n * i // parts for i in range(parts + 1)]
+    return sum(run_parts(lambda i: int(k.fold(keys, bounds[i], bounds[i + 1], np.uint64(geom.holes),
+                                              geom.shifts_array, geom.moved, geom.group, geom.width, geom.height,
+                                              index, out)), parts))
 
 
 @dataclass
@@ -145,61 +159,132 @@ class _Forward:
     counts: dict[int, dict[int, int]]
 
 
-def _expand_level(geom: Geometry, keys: U64s, flo: U64s, fhi: U64s, growth: float, dead: I64s,
-                  overflow: U64s) -> tuple[U64s, U64s, int, I64s, U64s, U64s]:
-    """One level's children in a table sized by ``growth`` (redone bigger when the guess was short)."""
-    n_cells = len(geom.board.cells)
-    cap = max(64, int(len(keys) * growth / LOAD))
-    while True:
-        stats = np.zeros(1, np.int64)
-        seq = np.zeros(2, np.uint64)
-        dead[:] = 0
-        dead_f = np.zeros(2 * (n_cells + 1), np.uint64)
-        table = np.zeros(2 * cap, np.uint64)
-        thi = np.zeros(cap, np.uint64)  # calloc'd: pages nobody writes cost nothing
-        count = int(k.expand(keys, flo, fhi, np.uint64(geom.holes), geom.shifts_array, geom.group, geom.width,
-                             geom.height, table, thi, int(cap * GROW_AT), stats, seq, dead, dead_f, overflow))
-        if count >= 0:
-            return table, thi, count, stats, seq, dead_f
-        del table, thi
+@dataclass
+class _Spawned:
+    """One producer's buffers and its share of the level's figures (summed by the caller)."""
+
+    ck: U64s
+    cs: I32s
+    cp: I32s
+    filled: I64s
+    stats: I64s
+    seq: U64s
+    dead: I64s
+    dead_f: U64s
+
+    @classmethod
+    def empty(cls, room: int, n_cells: int) -> _Spawned:
+        rows = (HALVES, room)
+        per_peg = 2 * (n_cells + 1)
+        return cls(np.empty(rows, np.uint64), np.empty(rows, np.int32), np.empty(rows, np.int32),
+                   np.zeros(HALVES, np.int64), np.zeros(1, np.int64), np.zeros(2, np.uint64),
+                   np.zeros(per_peg, np.int64), np.zeros(per_peg, np.uint64))
+
+
+@dataclass
+class _Level:
+    """A level's children, in two half tables, and the parents' figures."""
+
+    halves: list[tuple[U64s, U64s]]  # (rows of key and count lo, count hi words) per half
+    count: int
+    stats: int  # distinct positions
+    seq: int  # sequences reaching the level
+    dead: I64s  # [canonical, positions] per peg count
+    dead_f: list[int]  # games per peg count
+
+
+def _expand_level(geom: Geometry, keys: U64s, flo: U64s, fhi: U64s, growth: float, overflow: U64s,
+                  run_parts: Pool, threads: int) -> _Level:
+    """One level's children in two half tables sized by ``growth`` (redone bigger when the guess was short)."""
+    cap = max(64, int(len(keys) * growth / LOAD / HALVES))  # slots per half
+    while (level := _try_level(geom, keys, flo, fhi, cap, growth, overflow, run_parts, threads)) is None:
         cap = int(cap * 1.6) + 64
+    return level
 
 
-def _forward(geom: Geometry, store: LevelStore, progress: Progress | None) -> _Forward:
+def _try_level(geom: Geometry, keys: U64s, flo: U64s, fhi: U64s, cap: int, growth: float, overflow: U64s,
+               run_parts: Pool, threads: int) -> _Level | None:
+    """Expand into halves of ``cap`` slots; None once one fills past :data:`GROW_AT`.
+
+    ``threads`` producers each take a slice of the parents and buffer their children by half
+    (:func:`kernels.spawn`), then one thread per half sums the buffers into it
+    (:func:`kernels.settle`): the halves share no row, so the threads need no lock.
+    """
+    n_cells = len(geom.board.cells)
+    n = len(keys)
+    producers = threads if n >= PARALLEL_FROM else 1
+    room = max(MAX_MOVES, min(ROOM, 2 * int(n * growth / producers)))  # room for any parent's children
+    bounds = [n * i // producers for i in range(producers + 1)]
+    shared = (np.uint64(geom.holes), geom.shifts_array, geom.moved, geom.group, geom.width, geom.height)
+    spawned = [_Spawned.empty(room, n_cells) for _ in range(producers)]
+    halves = [(np.zeros(2 * cap, np.uint64), np.zeros(cap, np.uint64))  # calloc'd: unwritten pages cost nothing
+              for _ in range(HALVES)]
+    fill = [0] * HALVES
+    at = bounds[:-1]
+
+    def produce(i: int) -> int:
+        sp = spawned[i]
+        sp.filled[:] = 0
+        return int(k.spawn(keys, at[i], bounds[i + 1], flo, fhi, *shared, cap, sp.ck, sp.cs, sp.cp, sp.filled,
+                           sp.stats, sp.seq, sp.dead, sp.dead_f, overflow))
+
+    def settle(h: int) -> int:
+        table, thi = halves[h]
+        return sum(int(k.settle(table, thi, sp.ck[h], sp.cs[h], sp.cp[h], int(sp.filled[h]), flo, fhi, overflow))
+                   for sp in spawned)
+
+    while any(a < b for a, b in zip(at, bounds[1:], strict=True)):
+        at = run_parts(produce, producers)
+        fill = [f + g for f, g in zip(fill, run_parts(settle, HALVES), strict=True)]
+        if max(fill) > cap * GROW_AT:
+            return None
+    return _Level(halves, sum(fill), sum(int(sp.stats[0]) for sp in spawned),
+                  sum(_u128(sp.seq[0], sp.seq[1]) for sp in spawned), np.sum([sp.dead for sp in spawned], axis=0),
+                  [sum(_u128(sp.dead_f[2 * p], sp.dead_f[2 * p + 1]) for sp in spawned) for p in range(n_cells + 1)])
+
+
+def _children(level: _Level) -> tuple[U64s, U64s, U64s]:
+    """The occupied rows of both halves, as (keys, count lo, count hi); the halves go as they are copied."""
+    keys, lo, hi = np.empty(level.count, np.uint64), np.empty(level.count, np.uint64), np.zeros(level.count, np.uint64)
+    at = 0
+    while level.halves:
+        table, thi = level.halves.pop(0)
+        at = int(k.compact(table, thi, at, keys, lo, hi))
+        del table, thi
+    assert at == level.count
+    return keys, lo, hi
+
+
+def _forward(geom: Geometry, store: LevelStore, progress: Progress | None, run_parts: Pool,
+             threads: int) -> _Forward:
     pegs0 = bin(geom.start).count("1")
     n_cells = len(geom.board.cells)
-    dead = np.zeros(2 * (n_cells + 1), np.int64)
-    dead_total = np.zeros_like(dead)
+    dead_total = np.zeros(2 * (n_cells + 1), np.int64)
     games = [0] * (n_cells + 1)
     overflow = np.zeros(1, np.uint64)
     parent: tuple[U64s, ...] = (np.array([geom.canonical(geom.start)], np.uint64), np.ones(1, np.uint64),
                                 np.zeros(1, np.uint64))  # the level being expanded: keys, counts lo, hi
     layers: list[Layer] = []
     counts: dict[int, dict[int, int]] = {}
-    growth = 8.0
+    growth = FIRST_GROWTH
     for level in range(pegs0):
         keys, flo, fhi = parent
         parent = ()
         store.put_keys(level, np.sort(keys))
         if len(keys) <= TAIL:
             counts[level] = {int(x): _u128(int(a), int(b)) for x, a, b in zip(keys, flo, fhi, strict=True)}
-        table, thi, count, stats, seq, dead_f = _expand_level(geom, keys, flo, fhi, growth, dead, overflow)
-        dead_total += dead
-        for p in range(n_cells + 1):
-            games[p] += _u128(dead_f[2 * p], dead_f[2 * p + 1])
-        layers.append(Layer(level, pegs0 - level, int(stats[0]), len(keys), _u128(seq[0], seq[1])))
+        lv = _expand_level(geom, keys, flo, fhi, growth, overflow, run_parts, threads)
+        dead_total += lv.dead
+        games = [a + b for a, b in zip(games, lv.dead_f, strict=True)]
+        layers.append(Layer(level, pegs0 - level, lv.stats, len(keys), lv.seq))
         if progress:
             progress("census", level + 1, pegs0)
         del keys, flo, fhi
-        if count == 0:
+        if lv.count == 0:
             break
-        child_keys, child_lo, hi_at, hi = k.compact(table, thi, count)
-        del table, thi
-        child_hi = np.zeros(count, np.uint64)
-        child_hi[hi_at] = hi
-        parent = (child_keys, child_lo, child_hi)
-        del child_keys, child_lo, child_hi  # only ``parent`` holds the level, so it can go before the next
-        growth = min(16.0, max(1.0, count / max(1, layers[-1].canonical)) * 1.1)
+        parent = _children(lv)  # only ``parent`` holds the level, so it can go before the next
+        del lv
+        growth = min(16.0, max(1.0, len(parent[0]) / max(1, layers[-1].canonical)) * 1.1)
     if overflow[0]:
         raise CountOverflow("a sequence count passed 2**128")
     dead_ends = [DeadEnds(p, int(dead_total[2 * p + 1]), int(dead_total[2 * p]), games[p])
@@ -207,17 +292,16 @@ def _forward(geom: Geometry, store: LevelStore, progress: Progress | None) -> _F
     return _Forward(layers, dead_ends, counts)
 
 
-def _fold_all(geom: Geometry, store: LevelStore, last: int, threads: int, progress: Progress | None) -> None:
+def _fold_all(geom: Geometry, store: LevelStore, last: int, progress: Progress | None, run_parts: Pool,
+              threads: int) -> None:
     """Masks level by level from the last up, each from the level below it (hashed for the lookups)."""
-    holes, shifts = np.uint64(geom.holes), geom.shifts_array
     bad = 0
     below = (np.zeros(0, np.uint64), np.zeros(0, np.uint64))  # (keys, masks) of the level under this one
     for lev in range(last, -1, -1):
         index = k.index_table(below[0], below[1], max(16, int(len(below[0]) / LOAD)))
         keys_here = store.keys(lev)
         masks_here = np.empty(len(keys_here), np.uint64)
-        bad += _fold_level(keys_here, holes, shifts, geom.group, geom.width, geom.height, index, masks_here,
-                           threads)
+        bad += _fold_level(geom, keys_here, index, masks_here, run_parts, threads)
         del index
         store.put_masks(lev, masks_here)
         below = (keys_here, masks_here)
@@ -227,17 +311,30 @@ def _fold_all(geom: Geometry, store: LevelStore, last: int, threads: int, progre
         raise AssertionError(f"{bad} children missing from the next level: census and fold disagree")
 
 
+def _unmap_freed_arrays() -> None:
+    """Have glibc map every array of 1 MiB or more on its own, so that freeing it hands the pages back.
+
+    Its default threshold rises to 32 MiB after the first big free, after which a level's
+    arrays come from the heap and stay in the RSS once freed (50 MB more at the peak).
+    """
+    with contextlib.suppress(OSError, AttributeError):
+        ctypes.CDLL(None).mallopt(M_MMAP_THRESHOLD, 1 << 20)
+
+
 def run(geom: Geometry, store: LevelStore, progress: Progress | None = None, threads: int | None = None) -> Census:
     """Enumerate every level from the start, then fold the reachable scores back; returns the figures.
 
-    ``threads`` (default: the CPUs this process may use, at most 2) run the fold's blocks.
+    ``threads`` (default: the CPUs this process may use, at most 2) share both passes.
     Levels of at most :data:`TAIL` classes keep their exact per-class counts in ``counts``.
     """
     threads = threads or min(2, len(os.sched_getaffinity(0)))
+    _unmap_freed_arrays()
     t0, c0 = time.perf_counter(), time.process_time()
-    fwd = _forward(geom, store, progress)
-    t_forward, c_forward = time.perf_counter() - t0, time.process_time() - c0
-    _fold_all(geom, store, len(fwd.layers) - 1, threads, progress)
+    with ThreadPoolExecutor(threads) if threads > 1 else contextlib.nullcontext() as pool:
+        run_parts = _pool_map(pool)
+        fwd = _forward(geom, store, progress, run_parts, threads)
+        t_forward, c_forward = time.perf_counter() - t0, time.process_time() - c0
+        _fold_all(geom, store, len(fwd.layers) - 1, progress, run_parts, threads)
     seconds, cpu = time.perf_counter() - t0, time.process_time() - c0
     return Census(geom.board.name, fwd.layers, fwd.dead_ends, seconds,
                   {"forward": t_forward, "scores": seconds - t_forward,

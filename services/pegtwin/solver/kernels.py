@@ -8,6 +8,12 @@ The tables are open-addressing hash tables in flat uint64 arrays (one row per sl
 0 marks a free slot since no position is the empty board).  Probes are random over
 100+ MB, so the loops hash a batch of children first and prefetch their rows: the
 cache misses then overlap instead of queueing one after another.
+
+An expand runs on two threads in two halves: :func:`spawn` buffers a slice of the
+parents' children by the half their hash picks, and :func:`settle` sums one half's
+buffers into that half's table, so no two threads ever write the same row.  The
+children's canonical forms come from the parent's eight images XOR the move's
+(:func:`bitboard.canonical_children`), not from eight word shuffles per child.
 """
 
 from __future__ import annotations
@@ -20,11 +26,24 @@ from llvmlite import ir  # type: ignore[import-untyped]
 from numba.core import cgutils, types
 from numba.extending import intrinsic
 
-from .bitboard import MAX_MOVES, I64s, U64s, Word, canonical, children, jit, orbit_size, popcount
+from .bitboard import (
+    MAX_MOVES,
+    I32s,
+    I64s,
+    U64s,
+    Word,
+    canonical,
+    canonical_children,
+    children,
+    jit,
+    orbit_size,
+    popcount,
+)
 
 U64 = np.uint64
 EMPTY = U64(0)
 BATCH = 64  # parents whose children are hashed and prefetched together
+AHEAD = 8  # rows a settle prefetches ahead of the one it adds to
 _MIX1 = U64(0xBF58476D1CE4E5B9)
 _MIX2 = U64(0x94D049BB133111EB)
 
@@ -119,7 +138,7 @@ def _batch_buffers() -> tuple[U64s, I64s, U64s, I64s, I64s]:
 
 @jit(inline="always")
 def _hash_batch(
-    keys: U64s, i: int, e: int, holes: np.uint64, shifts: I64s, group: int, width: int, height: int,
+    keys: U64s, i: int, e: int, holes: np.uint64, shifts: I64s, moved: U64s, group: int, width: int, height: int,
     table: U64s, moves: I64s, buf: U64s, ck: U64s, cs: I64s, cp: I64s,
 ) -> int:
     """Canonical children of parents ``i..e`` with their home slots, each slot's row prefetched.
@@ -130,10 +149,10 @@ def _hash_batch(
     cap = table.shape[0] // 2
     q = 0
     for p in range(i, e):
-        m = children(keys[p], holes, shifts, buf)
+        m = canonical_children(keys[p], holes, shifts, moved, group, width, height, buf)
         moves[p - i] = m
         for j in range(m):
-            c = canonical(buf[j], group, width, height)
+            c = buf[j]
             s = slot_of(c, cap)
             prefetch(table, 2 * s)
             ck[q] = c
@@ -144,83 +163,101 @@ def _hash_batch(
 
 
 @jit(nogil=True)
-def expand(
-    keys: U64s, flo: U64s, fhi: U64s, holes: np.uint64, shifts: I64s, group: int, width: int,
-    height: int, table: U64s, thi: U64s, max_fill: int,
+def spawn(
+    keys: U64s, lo: int, hi: int, flo: U64s, fhi: U64s, holes: np.uint64, shifts: I64s, moved: U64s, group: int,
+    width: int, height: int, cap: int, ck: U64s, cs: I32s, cp: I32s, filled: I64s,
     stats: I64s, seq: U64s, dead: I64s, dead_f: U64s, overflow: U64s,
 ) -> int:
-    """Sum the parents' counts into their children's rows of the table; returns the table's fill.
+    """Canonical children of parents ``lo..hi`` into the buffers of the two half tables; returns the next parent.
+
+    The first half of an expand: a child goes to half ``mix(c) & 1`` with its home slot (the
+    hash's high bits) in a half of ``cap`` slots, and its parent's index.  ``filled[h]`` counts
+    the rows of buffer ``h`` (``ck[h]``, ``cs[h]``, ``cp[h]``); it stops early, before a parent
+    whose children might not fit, so the caller settles the buffers and calls again.  Also
+    gathers the parents' figures (see :func:`_level_stats`), each parent once.
+    """
+    buf = np.empty(MAX_MOVES, np.uint64)
+    room = ck.shape[1]
+    p = lo
+    while p < hi:
+        m = canonical_children(keys[p], holes, shifts, moved, group, width, height, buf)
+        if filled[0] + m > room or filled[1] + m > room:
+            break
+        _level_stats(keys[p], flo[p], fhi[p], m, group, width, height, stats, seq, dead, dead_f, overflow)
+        for j in range(m):
+            c = buf[j]
+            z = mix(c)
+            h = np.int64(z & U64(1))
+            r = filled[h]
+            ck[h, r] = c
+            cs[h, r] = np.int32(((z >> U64(32)) * U64(cap)) >> U64(32))
+            cp[h, r] = np.int32(p)
+            filled[h] = r + 1
+        p += 1
+    return p
+
+
+@jit(nogil=True)
+def settle(table: U64s, thi: U64s, ck: U64s, cs: I32s, cp: I32s, n: int, flo: U64s, fhi: U64s,
+           overflow: U64s) -> int:
+    """The second half of an expand: sum ``n`` buffered children's parent counts into a half table.
 
     ``table`` holds 16-byte rows (key, count lo), four to a cache line; the count's high word
     goes to ``thi``, written only on a carry, so its pages mostly stay untouched (and cost no
     memory).  Each child class gets the sum, over moves from canonical parents, of the
     parent's count: with counts kept per orbit, that is the number of sequences reaching the
-    child's orbit.  Returns -1 once the fill passes ``max_fill`` (the caller retries with a
-    bigger table).  Also gathers the parent level's figures: ``stats[0]`` distinct positions,
-    ``seq`` its sequences (lo, hi), ``dead`` [canonical, positions] and ``dead_f`` games (lo, hi)
-    per peg count.  (Splitting the table between threads by hash bits was tried: on two
-    shared cores each thread regenerating every child cost more than it saved.)
+    child's orbit.  Returns how many rows it filled.  Rows a few children ahead are
+    prefetched, so their cache misses overlap.
     """
-    buf, moves, ck, cs, cp = _batch_buffers()
     fill = 0
-    n = keys.shape[0]
-    for i in range(0, n, BATCH):
-        e = min(n, i + BATCH)
-        q = _hash_batch(keys, i, e, holes, shifts, group, width, height, table, moves, buf, ck, cs, cp)
-        for p in range(i, e):
-            _level_stats(keys[p], flo[p], fhi[p], moves[p - i], group, width, height, stats, seq, dead, dead_f,
-                         overflow)
+    late_s = np.empty(BATCH * MAX_MOVES, np.int64)
+    late_h = np.empty(BATCH * MAX_MOVES, np.uint64)
+    for i in range(0, n, BATCH * MAX_MOVES):
+        e = min(n, i + BATCH * MAX_MOVES)
         late = 0  # rows whose high word needs a carry or a high part: kept apart so that the hot
-        for r in range(q):  # loop never loads from ``thi`` (compilers hoist such loads out of a branch)
+        for r in range(i, e):  # loop never loads from ``thi`` (compilers hoist such loads out of a branch)
+            if r + AHEAD < n:
+                prefetch(table, 2 * int(cs[r + AHEAD]))
             c = ck[r]
-            s = find_slot(table, c, cs[r])
+            s = find_slot(table, c, np.int64(cs[r]))
             if table[2 * s] == EMPTY:
                 table[2 * s] = c
                 fill += 1
-            lo = table[2 * s + 1] + flo[cp[r]]
+            f = flo[cp[r]]
+            lo = table[2 * s + 1] + f
             table[2 * s + 1] = lo
             h = fhi[cp[r]]
-            if lo < flo[cp[r]] or h != U64(0):
-                if lo < flo[cp[r]]:
+            if lo < f or h != U64(0):
+                if lo < f:
                     if h == ~U64(0):
                         overflow[0] = U64(1)
                     h += U64(1)
-                cs[late] = s  # cs[late] is no longer needed: late <= r
-                ck[late] = h
+                late_s[late] = s
+                late_h[late] = h
                 late += 1
         for r in range(late):
-            t = thi[cs[r]] + ck[r]
-            if t < ck[r]:
+            t = thi[late_s[r]] + late_h[r]
+            if t < late_h[r]:
                 overflow[0] = U64(1)
-            thi[cs[r]] = t
-        if fill > max_fill:
-            return -1
+            thi[late_s[r]] = t
     return fill
 
 
 @jit(nogil=True)
-def compact(table: U64s, thi: U64s, count: int) -> tuple[U64s, U64s, I64s, U64s]:
-    """The occupied rows of an expand table: keys, count lo words, and the few nonzero hi words (index, value)."""
-    keys = np.empty(count, np.uint64)
-    lo = np.empty(count, np.uint64)
-    n_hi = 0
-    for s in range(thi.shape[0]):
-        if thi[s] != U64(0):
-            n_hi += 1
-    hi_at = np.empty(n_hi, np.int64)
-    hi = np.empty(n_hi, np.uint64)
-    j = 0
-    h = 0
+def compact(table: U64s, thi: U64s, at: int, keys: U64s, lo: U64s, hi: U64s) -> int:
+    """Copy the occupied rows of an expand table to ``keys``, ``lo``, ``hi`` from index ``at``; returns the next.
+
+    ``hi`` is written only where a high word is nonzero: given calloc'd, its pages mostly stay untouched.
+    """
+    j = at
     for s in range(table.shape[0] // 2):
         if table[2 * s] != EMPTY:
             keys[j] = table[2 * s]
             lo[j] = table[2 * s + 1]
             if thi[s] != U64(0):
-                hi_at[h] = j
-                hi[h] = thi[s]
-                h += 1
+                hi[j] = thi[s]
             j += 1
-    return keys, lo, hi_at, hi
+    return j
 
 
 @jit(nogil=True)
@@ -237,7 +274,7 @@ def index_table(keys: U64s, masks: U64s, cap: int) -> U64s:
 
 @jit(nogil=True)
 def fold(
-    keys: U64s, lo: int, hi: int, holes: np.uint64, shifts: I64s, group: int, width: int,
+    keys: U64s, lo: int, hi: int, holes: np.uint64, shifts: I64s, moved: U64s, group: int, width: int,
     height: int, table: U64s, out: U64s,
 ) -> int:
     """Dead-end scores reachable from positions ``lo..hi``: a dead end's own peg count, else its children's union.
@@ -250,7 +287,7 @@ def fold(
     missing = 0
     for i in range(lo, hi, BATCH):
         e = min(hi, i + BATCH)
-        q = _hash_batch(keys, i, e, holes, shifts, group, width, height, table, moves, buf, ck, cs, cp)
+        q = _hash_batch(keys, i, e, holes, shifts, moved, group, width, height, table, moves, buf, ck, cs, cp)
         for p in range(i, e):
             out[p] = (U64(1) << U64(popcount(keys[p]) - 1)) if moves[p - i] == 0 else U64(0)
         for r in range(q):
