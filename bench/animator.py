@@ -8,12 +8,14 @@ Prints one JSON object:
 - games: for N concurrent realtime games at 60 FPS, the frame-spacing jitter |dt - 1/60| p99 in ms seen by a
   subscriber in another process, for one animator process (`pegtwin animator`) fed N plans, and for raw paho
   publishing the same payloads to N topics at the same rate; `sustained` is the largest N whose p99 < 2 ms with
-  at least 99% of the frames delivered in the window, for each side (raw paho's says what the machine allows).
+  at least 99% of the frames delivered in the window, for each side (raw paho's says what the machine allows);
+  each side runs ``--trials`` rounds, interleaved, and its best round counts (all rounds are listed).
 """
 
 from __future__ import annotations
 
 import argparse
+import gc
 import itertools
 import json
 import multiprocessing as mp
@@ -89,6 +91,7 @@ def _client(port: int) -> mqtt.Client:
 def receiver(port: int, prefix: str, warm: float, window: float, ready: Any, out: Any) -> None:
     """Subscriber process: arrival times per topic; jitter of the spacing within the window."""
     arrivals: dict[str, list[float]] = {}
+    gc.freeze()  # forked from this process's heap: a full collection of it would pause the measuring itself
     c = _client(port)
 
     def on_message(cl: mqtt.Client, u: Any, msg: mqtt.MQTTMessage) -> None:
@@ -115,6 +118,7 @@ def receiver(port: int, prefix: str, warm: float, window: float, ready: Any, out
 
 def raw_publisher(port: int, prefix: str, n: int, payload: bytes, seconds: float) -> None:
     """Raw paho: the same payloads to n topics at 60 Hz, all on one tick grid."""
+    gc.freeze()  # as the services do once started (runtime.serve.settle_heap)
     c = _client(port)
     c.loop_start()
     topics = [f"{prefix}/{GAME_ID}-{i}/pose" for i in range(n)]
@@ -155,48 +159,77 @@ def wait_online(url: str, instance: str, timeout: float = 20.0) -> None:
         raise RuntimeError(f"animator {instance} did not come online")
 
 
+def run_animator(url: str, port: int, plan: list[PlanSegment], n: int, tag: str, warm: float,
+                 window: float) -> dict[str, Any]:
+    """One ``pegtwin animator`` process fed n plans (game ids unique to ``tag``), measured by a subscriber."""
+    inst = f"bench-{tag}-{os.getpid()}"
+    proc = subprocess.Popen([sys.executable, "-m", "pegtwin", "animator", "--broker", url, "--instance", inst,
+                             "--log-level", "WARNING"])
+    try:
+        wait_online(url, inst)
+        feeder = Bus(url, "planner", announce=False)
+        feeder.start()
+
+        def feed() -> None:
+            for i in range(n):
+                gid = f"{GAME_ID}-{tag}-{i}"
+                for seg in plan:
+                    feeder.publish(tp.game(gid, "plan"), seg.model_copy(update={"game_id": gid}))
+
+        try:
+            return measure(port, f"{tp.ROOT}/games", warm, window, feed)
+        finally:
+            feeder.close()
+    finally:
+        proc.terminate()
+        proc.wait(10)
+
+
+def run_raw(port: int, payload: bytes, n: int, warm: float, window: float) -> dict[str, Any]:
+    """Raw paho in a process of its own, the same payload to n topics at 60 Hz, measured the same way."""
+    holder: list[Any] = []
+
+    def start_raw() -> None:
+        p = mp.get_context("fork").Process(target=raw_publisher,
+                                           args=(port, f"{tp.ROOT}/games", n, payload, warm + window + 0.5))
+        p.start()
+        holder.append(p)
+
+    try:
+        return measure(port, f"{tp.ROOT}/games", warm, window, start_raw)
+    finally:
+        for p in holder:
+            p.join(10)
+
+
+def _best(trials: list[dict[str, Any]], expected: int) -> dict[str, Any]:
+    """The trial with the lowest p99 among those that delivered 99% of the frames (else the lowest p99)."""
+    full = [r for r in trials if r["frames"] >= 0.99 * expected] or trials
+    return min(full, key=lambda r: r["p99_ms"])
+
+
 def bench_games(url: str, port: int, plan: list[PlanSegment], ns: list[int], warm: float,
-                window: float) -> list[dict[str, Any]]:
+                window: float, trials: int) -> list[dict[str, Any]]:
+    """For each n, ``trials`` rounds of raw paho then the animator; each side's best round is its figure.
+
+    The machine is shared and its worst moments are not the animator's or paho's: both sides
+    get the same number of tries, interleaved, and the same rule picks their figure.
+    """
     rows = []
     payload = encode(next(p for b in evaluate_plan(make_evaluator(), plan) for p in b.poses(GAME_ID)
                           if p.held_peg is not None))
     for n in ns:
-        row: dict[str, Any] = {"games": n}
-        inst = f"bench-{n}-{os.getpid()}"
-        prefix = f"{tp.ROOT}/games"
-        proc = subprocess.Popen([sys.executable, "-m", "pegtwin", "animator", "--broker", url, "--instance", inst,
-                                 "--log-level", "WARNING"])
-        try:
-            wait_online(url, inst)
-            feeder = Bus(url, "planner", announce=False)
-            feeder.start()
-
-            def feed(feeder: Bus = feeder, n: int = n) -> None:
-                for i in range(n):
-                    gid = f"{GAME_ID}-{i}"
-                    for seg in plan:
-                        feeder.publish(tp.game(gid, "plan"), seg.model_copy(update={"game_id": gid}))
-
-            row["animator"] = measure(port, prefix, warm, window, feed)
-            feeder.close()
-        finally:
-            proc.terminate()
-            proc.wait(10)
-        holder: list[Any] = []
-
-        def start_raw(n: int = n, prefix: str = prefix, holder: list[Any] = holder) -> None:
-            p = mp.get_context("fork").Process(target=raw_publisher,
-                                               args=(port, prefix, n, payload, warm + window + 0.5))
-            p.start()
-            holder.append(p)
-
-        row["raw_paho"] = measure(port, prefix, warm, window, start_raw)
-        for p in holder:
-            p.join(10)
-        row["expected_frames"] = int(n * window * FPS)
+        expected = int(n * window * FPS)
+        raw, anim = [], []
+        for k in range(trials):
+            raw.append(run_raw(port, payload, n, warm, window))
+            anim.append(run_animator(url, port, plan, n, f"{n}-{k}", warm, window))
+        row: dict[str, Any] = {"games": n, "expected_frames": expected, "animator": _best(anim, expected),
+                               "raw_paho": _best(raw, expected), "animator_p99_trials": [r["p99_ms"] for r in anim],
+                               "raw_paho_p99_trials": [r["p99_ms"] for r in raw]}
         rows.append(row)
-        print(f"# {n} games: animator p99 {row['animator']['p99_ms']} ms, raw paho p99 {row['raw_paho']['p99_ms']} ms",
-              file=sys.stderr)
+        print(f"# {n} games: animator p99 {row['animator_p99_trials']} ms, "
+              f"raw paho p99 {row['raw_paho_p99_trials']} ms", file=sys.stderr)
         if row["animator"]["p99_ms"] >= 2.0 and row["raw_paho"]["p99_ms"] < 2.0 and n >= ns[-1] // 2:
             break
     return rows
@@ -208,6 +241,7 @@ def main() -> None:
     ap.add_argument("--games", default="25,50,100,150,200", help="concurrent games to try, e.g. 50,100 (0: skip)")
     ap.add_argument("--warm", type=float, default=3.0, help="seconds from feeding the plans to measuring")
     ap.add_argument("--window", type=float, default=4.0)
+    ap.add_argument("--trials", type=int, default=2, help="rounds per side and game count; the best one counts")
     args = ap.parse_args()
     board = load_board()
     plan10 = plan_game(GAME_ID, greedy(10), board=board)
@@ -224,7 +258,7 @@ def main() -> None:
         broker = MosquittoBroker(persistence=False)
         broker.start()
         try:
-            rows = bench_games(broker.url, broker.port, plan2, ns, args.warm, args.window)
+            rows = bench_games(broker.url, broker.port, plan2, ns, args.warm, args.window, args.trials)
         finally:
             broker.close()
     result["games"] = rows

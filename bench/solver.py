@@ -3,8 +3,9 @@
 Prints one JSON object:
 - census: the full cold census of the English board (empty cache dir, warm JIT) in a subprocess of its own,
   so its peak RSS is its own: wall and CPU seconds of the census (forward enumeration with every figure) and
-  of the score table (the backward fold), both passes on two threads, peak RSS in MB, time per canonical and distinct position
-  (the machine is shared: ``load_avg_*`` says how busy it was, and CPU seconds are the steadier figure);
+  of the score table (the backward fold), both passes on two threads, peak RSS in MB, time per canonical and
+  distinct position (the machine is shared: ``load_avg_*`` says how busy it was, and CPU seconds are the steadier
+  figure);
 - naive: a pure-Python breadth-first search without symmetry or bits over the first levels, in this run,
   with its time per distinct position (the baseline the census's per-position time is set beside);
 - jit: seconds to compile the kernels with an empty numba cache, and to load them from a warm one;

@@ -129,6 +129,65 @@ def test_tcp_nodelay_is_set(broker_url: str) -> None:
     bus.close()
 
 
+@pytest.mark.parametrize("which", ["mosquitto", "amqtt"])
+def test_bursts_arrive_whole_and_in_order(which: str, broker_url: str, amqtt_url: str, game_id: str) -> None:
+    """Packets the bus builds itself (QoS 0 bursts) beside paho's own, on MQTT 5 and 3.1.1, at every length size."""
+    url = broker_url if which == "mosquitto" else amqtt_url
+    sink = Collector(url, f"{t.ROOT}/games/{game_id}/#", raw=True)
+    pub = Bus(url, "animator", f"burst-{game_id}", announce=False)
+    pub.start()
+    sizes = [0, 1, 100, 127, 128, 16_000, 16_384, 70_000]  # remaining lengths of one, two and three bytes
+    topics = [t.game(game_id, "pose"), f"{t.ROOT}/games/{game_id}/naïve/x"]  # a multi-byte UTF-8 topic too
+    sent = [(topics[i % 2], bytes([i]) * n) for i, n in enumerate(sizes)]
+    pub.publish_burst(sent[:4])
+    pub.publish_raw(topics[0], b"between", qos=1)  # paho's own packet between two bursts keeps its place
+    pub.publish_burst(sent[4:])
+    want = [*sent[:4], (topics[0], b"between"), *sent[4:]]
+    assert sink.wait_for(lambda items: len(items) >= len(want), 10)
+    assert sink.items == want
+    client = pub._client
+    assert client is not None and client.direct_writes >= 3 and client.handed_over == 0
+    pub.close()
+    sink.close()
+
+
+def test_publishes_leave_from_the_sending_thread(broker_url: str, game_id: str) -> None:
+    """No hand-over to paho's network thread while the socket takes the bytes: the sender writes them."""
+    sink = Collector(broker_url, t.game(game_id, "moves"))
+    pub = Bus(broker_url, "solver", f"direct-{game_id}", announce=False)
+    pub.start()
+    client = pub._client
+    assert client is not None
+    before = client.direct_writes
+    for seq in range(1, 41):
+        pub.publish(t.game(game_id, "moves"), Move(game_id=game_id, seq=seq, from_cell=10, over_cell=17, to_cell=24,
+                                                   pegs_left=31, total=31))
+    assert sink.wait_for(lambda items: len(items) >= 40, 10)
+    assert [m.seq for _, m in sink.items] == list(range(1, 41))
+    assert client.direct_writes - before >= 40 and client.handed_over == 0
+    pub.close()
+    sink.close()
+
+
+def test_burst_while_the_broker_is_away_is_counted_not_sent(fresh_mosquitto: MosquittoBroker, game_id: str) -> None:
+    pub = Bus(fresh_mosquitto.url, "animator", f"away-{game_id}", announce=False)
+    pub.start()
+    fresh_mosquitto.stop()
+    assert _wait(lambda: pub._client is not None and pub._client._sock is None, 10)
+    pub.publish_burst([(t.game(game_id, "pose"), b"x")] * 3)
+    assert pub.stats.unsent == 3
+    pub.close()
+
+
+def _wait(pred: Any, timeout: float) -> bool:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if pred():
+            return True
+        time.sleep(0.02)
+    return False
+
+
 def test_shared_subscription_splits_requests(broker_url: str) -> None:
     topic = f"{t.REQUESTS_GAME}"
     counts: dict[str, list[str]] = {"a": [], "b": []}

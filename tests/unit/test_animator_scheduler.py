@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import threading
 import time
 
@@ -21,9 +22,10 @@ class Sink:
         self.done: list[str] = []
         self.cv = threading.Condition()
 
-    def publish(self, game_id: str, payload: bytes) -> None:
+    def publish(self, poses: list[tuple[str, bytes]]) -> None:
         with self.cv:
-            self.got.setdefault(game_id, []).append((time.monotonic(), decode(payload, Pose)))
+            for game_id, payload in poses:
+                self.got.setdefault(game_id, []).append((time.monotonic(), decode(payload, Pose)))
             self.cv.notify_all()
 
     def finished(self, game_id: str) -> None:
@@ -113,3 +115,39 @@ def test_a_fast_game_and_a_realtime_game_share_the_thread() -> None:
     assert fast_done < plan_s / 4  # not paced
     rt = [t for t, _ in sink.got["rt"]]
     assert len(rt) == 42 and rt[-1] - rt[0] >= 41 / 60 * 0.8  # paced
+
+
+def test_realtime_games_of_a_tick_go_out_in_one_burst_and_report_progress_between_bursts() -> None:
+    sink = Sink()
+    calls: list[tuple[float, list[str]]] = []
+    reports: list[tuple[float, str, int]] = []
+
+    def publish(poses: list[tuple[str, bytes]]) -> None:
+        calls.append((time.monotonic(), [gid for gid, _ in poses]))
+        sink.publish(poses)
+
+    def progress(gid: str, frame: int, realtime: bool, fps: int) -> None:
+        reports.append((time.monotonic(), gid, frame))
+
+    sch = Scheduler(lambda gid, fps: evaluator(gid, fps), publish, on_done=sink.finished, on_progress=progress)
+    games = [f"rt{i}" for i in range(5)]
+    plan = tiny_plan("x", load_board())
+    with sch._cond:  # every game is added before the thread looks: they start on the same tick
+        for gid in games:
+            for seg in plan:
+                sch.add(seg.model_copy(update={"game_id": gid}), realtime=True, fps=60)
+    sch.start()
+    try:
+        assert sink.wait(lambda: sorted(sink.done) == games)
+    finally:
+        sch.close()
+    frames = len(sink.got[games[0]])
+    assert all(len(sink.got[g]) == frames for g in games)
+    assert [sorted(ids) for _, ids in calls] == [games] * frames  # one call a tick, every game in it
+    bursts = [t for t, _ in calls]
+    assert reports and {gid for _, gid, _ in reports} == set(games)
+    for t, _, _ in reports:
+        last_burst = max(b for b in bursts if b <= t)
+        assert t - last_burst >= 0.005  # reported in the quiet time after a burst, not in it
+    per_game = {g: [t for t, gid, _ in reports if gid == g] for g in games}
+    assert all(b - a >= 0.45 for ts in per_game.values() for a, b in itertools.pairwise(ts))

@@ -1,9 +1,9 @@
 """One thread paces every game: a monotonic deadline heap, with evaluation done in the gaps.
 
-Realtime games at the same frame rate share one tick grid, so every tick is a
-short burst of ready-made poses published in a stable order (each game's frame
-spacing stays even), and batches are evaluated ahead in the time left before
-the next deadline.  Games that asked for no pacing are played as fast as the
+Realtime games at the same frame rate share one tick grid, so every tick is one
+burst of ready-made poses, handed to the bus together and in a stable order
+(each game's frame spacing stays even), and batches are evaluated ahead in the
+time left before the next deadline.  Games that asked for no pacing are played as fast as the
 gaps allow.  The scheduler knows nothing of MQTT: it hands poses to a callback.
 """
 
@@ -29,13 +29,17 @@ from .wire import Outgoing, pack_frames
 
 log = logging.getLogger("pegtwin.animator")
 
-Publish = Callable[[str, bytes], None]  # (game id, pose payload)
+Publish = Callable[[list[tuple[str, bytes]]], None]  # (game id, pose payload) pairs, sent back to back
 Progress = Callable[[str, int, bool, int], None]  # (game id, last frame published, realtime, fps)
 PROGRESS_EVERY_S = 0.5  # how often a game's progress is reported (for a restart to resume from)
 LEAD_S = 0.05  # first frame of a realtime game this long after its first segment
 REFILL_BELOW = 40  # frames left in a realtime game's buffer that trigger evaluating the next batch
 FAST_CHUNK = 16  # frames a fast game publishes per turn, so it never holds a realtime deadline up for long
 EVAL_BUDGET_S = 0.004  # slack needed before a deadline to evaluate a batch there
+# After a realtime burst, the broker and the subscribers have that burst to deliver: work that could wait (evaluating
+# ahead, fast games, progress reports) waits this long, so it does not take their CPU in the moment that sets jitter.
+QUIET_S = 0.006
+PROGRESS_PER_TURN = 8  # progress reports sent per unit of background work
 HOLD_LIMIT_S = 120.0  # a realtime game whose plan stops coming for this long is given up
 
 
@@ -131,6 +135,9 @@ class Scheduler:
         self._fast: deque[str] = deque()
         self._order = itertools.count()
         self._stop = False
+        self._burst_at = -math.inf  # monotonic time of the last realtime burst
+        # game -> (frame, realtime, fps) to report, sent as background work rather than in the burst's wake
+        self._progress_due: dict[str, tuple[int, bool, int]] = {}
         self._thread = threading.Thread(target=self._run, name="animator-scheduler", daemon=True)
         self.errors = 0
 
@@ -187,15 +194,22 @@ class Scheduler:
                     return
                 now = self._clock()
                 due = self._heap[0][0] if self._heap else math.inf
-                if due <= now:
-                    _, _, gid = heapq.heappop(self._heap)
-                    run = self._games.get(gid)
-                else:
-                    run = None
-                    gid = ""
+                runs = []
+                while self._heap and self._heap[0][0] <= now:  # every game of this tick, sent as one burst
+                    run = self._games.get(heapq.heappop(self._heap)[2])
+                    if run is not None:
+                        runs.append(run)
             try:
-                if run is not None:
-                    self._tick(run, due)
+                if due <= now:
+                    self._tick(runs)
+                    if runs:
+                        self._burst_at = self._clock()
+                    continue
+                quiet = self._burst_at + QUIET_S - now
+                if quiet > 0:  # the burst is still on its way to the subscribers
+                    with self._cond:
+                        if not self._stop:
+                            self._cond.wait(timeout=min(quiet, due - now))
                     continue
                 if not self._background(due - now):
                     with self._cond:
@@ -205,28 +219,35 @@ class Scheduler:
                             self._cond.wait(timeout=None if wait == math.inf else max(0.0, wait))
             except Exception:
                 self.errors += 1
-                log.exception("animator scheduler: game %s failed", gid or "?")
-                if run is not None:
-                    self._finish(run)
+                log.exception("animator scheduler: games %s failed", ", ".join(r.game_id for r in runs) or "?")
+                for run in runs:
+                    if not run.finished:
+                        self._finish(run)
 
     def _fast_ready(self) -> bool:
         return any(self._games[g].inbox or self._games[g].ev.ready() for g in self._fast if g in self._games)
 
-    def _tick(self, run: GameRun, due: float) -> None:
-        """Publish a realtime game's frame that is due now, and schedule the next."""
-        if not run.buffer:
-            run.refill(allow_hold=True)
-            if run.holding > HOLD_LIMIT_S * run.fps:
-                log.warning("game %s: no plan for %.0f s, giving it up at frame %d", run.game_id, HOLD_LIMIT_S,
-                            run.published)
-                self._finish(run)
-                return
-        if run.buffer:
-            pose = run.buffer.popleft()
-            self._send(run, pose)
-            if pose.last:
-                self._finish(run)
-                return
+    def _tick(self, runs: list[GameRun]) -> None:
+        """Publish the frame due now of each of these realtime games, together, and schedule their next."""
+        out: list[tuple[GameRun, Outgoing]] = []
+        for run in runs:
+            if not run.buffer:
+                run.refill(allow_hold=True)
+                if run.holding > HOLD_LIMIT_S * run.fps:
+                    log.warning("game %s: no plan for %.0f s, giving it up at frame %d", run.game_id, HOLD_LIMIT_S,
+                                run.published)
+                    self._finish(run)
+                    continue
+            if run.buffer:
+                out.append((run, run.buffer.popleft()))
+            else:
+                self._reschedule(run)
+        self._send(out)
+        for run, pose in out:
+            if not pose.last:
+                self._reschedule(run)
+
+    def _reschedule(self, run: GameRun) -> None:
         assert run.start is not None
         with self._cond:
             heapq.heappush(self._heap, (run.start + run.published / run.fps, next(self._order), run.game_id))
@@ -235,6 +256,9 @@ class Scheduler:
         """One unit of work that fits before the next deadline; False when there is none."""
         if slack < EVAL_BUDGET_S:
             return False
+        if self._progress_due:
+            self._report_progress()
+            return True
         with self._cond:
             low = [r for r in self._games.values() if r.realtime and len(r.buffer) < REFILL_BELOW
                    and (r.inbox or r.ev.ready())]
@@ -261,12 +285,12 @@ class Scheduler:
                 if fast in self._fast and not (run.inbox or run.ev.ready()):
                     self._fast.remove(fast)  # nothing to play until the next segment arrives
             return bool(run.inbox)
-        for _ in range(min(FAST_CHUNK, len(run.buffer))):
-            pose = run.buffer.popleft()
-            self._send(run, pose)
-            if pose.last:
-                self._finish(run)
+        chunk: list[tuple[GameRun, Outgoing]] = []
+        while run.buffer and len(chunk) < FAST_CHUNK:
+            chunk.append((run, run.buffer.popleft()))
+            if chunk[-1][1].last:
                 break
+        self._send(chunk)
         return True
 
     def _due_frame(self, run: GameRun) -> int:
@@ -277,22 +301,33 @@ class Scheduler:
     def _schedule_resumed(self, run: GameRun) -> None:
         run.catching = False
         run.published = run.buffer[0].frame  # frame-numbered from here on, as if never interrupted
-        assert run.start is not None
         log.info("game %s resumed at frame %d (%d frames not sent again)", run.game_id, run.published,
                  run.skipped)
-        with self._cond:
-            heapq.heappush(self._heap, (run.start + run.published / run.fps, next(self._order), run.game_id))
+        self._reschedule(run)
 
-    def _send(self, run: GameRun, pose: Outgoing) -> None:
-        run.published += 1
-        self._publish(run.game_id, pose.stamped(self._wall()))
-        if self._on_progress is not None and not pose.last:
-            now = self._clock()
-            if now - run.reported >= PROGRESS_EVERY_S:
+    def _send(self, poses: list[tuple[GameRun, Outgoing]]) -> None:
+        """Stamp and publish these poses in one call; then count them, report progress, finish last frames."""
+        if not poses:
+            return
+        wall = self._wall()
+        self._publish([(run.game_id, pose.stamped(wall)) for run, pose in poses])
+        now = self._clock()
+        for run, pose in poses:
+            run.published += 1
+            if pose.last:
+                self._finish(run)
+            elif self._on_progress is not None and now - run.reported >= PROGRESS_EVERY_S:
                 run.reported = now
-                self._on_progress(run.game_id, pose.frame, run.realtime, run.fps)
+                self._progress_due[run.game_id] = (pose.frame, run.realtime, run.fps)
+
+    def _report_progress(self) -> None:
+        assert self._on_progress is not None
+        for gid in list(itertools.islice(self._progress_due, PROGRESS_PER_TURN)):
+            frame, realtime, fps = self._progress_due.pop(gid)
+            self._on_progress(gid, frame, realtime, fps)
 
     def _finish(self, run: GameRun) -> None:
+        self._progress_due.pop(run.game_id, None)  # a report after the release would claim the game again
         with self._cond:
             run.finished = True
             self._games.pop(run.game_id, None)

@@ -9,6 +9,7 @@ resumes them where the earlier process left off (see ``scheduler.Resume``).
 from __future__ import annotations
 
 import logging
+import sys
 import time
 from collections import OrderedDict
 
@@ -27,7 +28,10 @@ from .skeleton import SkeletonData, load_skeleton
 log = logging.getLogger("pegtwin.animator")
 REQUESTS_KEPT = 4096
 POSE_QOS = next(c.qos for c in tp.CHANNELS if c.name == "pose")
-RESUME_WINDOW_S = 120.0  # a claim whose progress is older than this is a game given up, not one to resume
+RESUME_WINDOW_S = 120.0
+# A thread waiting for the GIL forces a switch after this long (Python's default: 5 ms); the pacing thread must
+# not wait behind the bus threads decoding plans for longer than a small part of a 16.7 ms frame.
+SWITCH_INTERVAL_S = 0.0005  # a claim whose progress is older than this is a game given up, not one to resume
 
 
 class AnimatorService:
@@ -53,9 +57,9 @@ class AnimatorService:
     def _publish_scene(self) -> None:
         self.bus.publish(tp.SCENE, self.scene)
 
-    def _publish(self, game_id: str, payload: bytes) -> None:
-        # Raw: the payload is already the codec's bytes (see wire.py); QoS as the channel table says.
-        self.bus.publish_raw(tp.game(game_id, "pose"), payload, qos=POSE_QOS)
+    def _publish(self, poses: list[tuple[str, bytes]]) -> None:
+        # Raw: the payloads are already the codec's bytes (see wire.py); QoS as the channel table says.
+        self.bus.publish_burst([(tp.game(gid, "pose"), payload) for gid, payload in poses], qos=POSE_QOS)
 
     def _on_request(self, topic: str, req: GameRequest) -> None:
         if req.game_id is not None:
@@ -120,5 +124,6 @@ class AnimatorService:
 
 
 def attach(bus: Bus) -> AnimatorService:
+    sys.setswitchinterval(SWITCH_INTERVAL_S)
     skel = load_skeleton()
     return AnimatorService(bus, skel, load_clips(skel), load_states(), load_board())

@@ -3,7 +3,8 @@
 Services hand typed messages to :class:`Bus` and get typed messages back; the
 bus owns the connection (MQTT 5 first, 3.1.1 when the broker refuses it),
 reconnects with backoff and resubscribes, publishes a retained birth status and
-leaves a retained last will, sets TCP_NODELAY (paho never does, and Nagle plus
+leaves a retained last will, writes each packet from the thread that sends it
+(:mod:`.direct`), sets TCP_NODELAY (paho never does, and Nagle plus
 delayed ACKs add up to 40 ms a message), and sends every payload it cannot
 decode, and every one a handler rejects, to the service's dead-letter topic.
 """
@@ -33,6 +34,7 @@ from .. import __version__
 from ..contracts import DeadLetter, DecodeError, Message, ServiceStatus, decode
 from ..contracts import encode as _encode
 from ..contracts import topics as t
+from .direct import DirectClient
 from .url import BrokerURL, parse_broker_url
 
 log = logging.getLogger("pegtwin.bus")
@@ -77,6 +79,7 @@ class BusStats:
     published: int = 0
     dead_letters: int = 0
     dropped: int = 0  # QoS 0 messages dropped because the dispatch queue was full
+    unsent: int = 0  # QoS 0 bursts not sent because the broker was away at the time
     connects: int = 0
     per_channel_in: dict[str, int] = field(default_factory=dict)
     per_channel_out: dict[str, int] = field(default_factory=dict)
@@ -123,7 +126,7 @@ class Bus:
         self._shared_pref = shared_subscriptions
         self._subs: list[_Subscription] = []
         self._queue: queue.Queue[tuple[str, bytes, int] | None] = queue.Queue(maxsize=queue_size)
-        self._client: mqtt.Client | None = None
+        self._client: DirectClient | None = None
         self._connected = threading.Event()
         self._subscribed = threading.Event()
         self._current = threading.local()
@@ -228,9 +231,9 @@ class Bus:
                 break
         raise BusError(f"cannot connect to broker {self.url} as {self.service}/{self.instance}: {last_error}")
 
-    def _make_client(self, proto: MQTTProtocolVersion) -> mqtt.Client:
+    def _make_client(self, proto: MQTTProtocolVersion) -> DirectClient:
         v5 = proto == MQTTProtocolVersion.MQTTv5
-        client = mqtt.Client(
+        client = DirectClient(
             callback_api_version=CallbackAPIVersion.VERSION2,
             client_id=self.client_id,
             protocol=proto,
@@ -310,6 +313,23 @@ class Bus:
     def publish_raw(self, topic: str, payload: bytes, *, qos: int = 0, retain: bool = False) -> None:
         """Publish bytes as they are (replay, benches)."""
         self._publish_bytes(topic, payload, qos, retain, None)
+
+    def publish_burst(self, items: list[tuple[str, bytes]], *, qos: int = 0) -> None:
+        """Publish payloads as they are, back to back (a realtime tick's poses, say); QoS 0 leaves in one write."""
+        client = self._client
+        if client is None:
+            raise BusError("publish before start()")
+        if qos == 0:
+            if not client.publish_burst(items):
+                self.stats.unsent += len(items)  # not connected: QoS 0 telemetry is not kept for later
+                return
+        else:
+            for topic, payload in items:
+                client.publish(topic, payload, qos=qos)
+        self.stats.published += len(items)
+        for topic, _ in items:
+            name = _channel_name(topic)
+            self.stats.per_channel_out[name] = self.stats.per_channel_out.get(name, 0) + 1
 
     def publish_encoded(self, topic: str, payload: bytes, model: type[Message], *, qos: int | None = None,
                         retain: bool | None = None) -> None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import gc
 import logging
 import os
 import signal
@@ -47,6 +48,18 @@ def bus_from_args(service: str, args: argparse.Namespace, **kwargs: object) -> B
                **kwargs)  # type: ignore[arg-type]
 
 
+def settle_heap() -> None:
+    """Move everything start-up made (modules, schemas, compiled kernels) out of the collector's sight.
+
+    A full collection walks every tracked object: about 130,000 of them once a service is up,
+    18 ms with the GIL held on this machine.  That pause landed in the middle of realtime pose
+    streams and request answers; frozen, the start-up objects are never walked again, and
+    what the service makes later is collected as usual.
+    """
+    gc.collect()
+    gc.freeze()
+
+
 def serve(service: str, args: argparse.Namespace, attach: Callable[[Bus], Closeable],
           stop: threading.Event | None = None) -> int:
     """Run one service until SIGINT/SIGTERM (or ``stop``); exit 0 on a clean stop, 1 if the broker is unreachable."""
@@ -65,6 +78,7 @@ def serve(service: str, args: argparse.Namespace, attach: Callable[[Bus], Closea
         raise CliError(str(exc), code=1) from None
     logging.getLogger(f"pegtwin.{service}").info("%s %s serving on %s (MQTT %s)", service, bus.instance,
                                                  bus.url, bus.protocol)
+    settle_heap()
     stop.wait()
     core.close()
     bus.close()

@@ -1,0 +1,88 @@
+"""paho's client, with every packet written by the thread that sends it.
+
+With ``loop_start`` paho queues each packet for its network thread: a wake-up byte
+on a socket pair, then the write once that thread holds the GIL.  A publisher that
+keeps the GIL (the animator packing its next frames, the solver streaming a game)
+so holds its own packets back by up to the interpreter's switch interval.
+
+Here the thread that queues a packet also writes it, under one lock that orders
+every writer (publishers and the network thread's acks and pings alike, so
+packets never interleave on the wire).  The network thread is woken only for what
+the socket did not take at once (a full send buffer, a lost connection), and
+goes on doing the reads, keep-alives and reconnects as before.
+
+:meth:`DirectClient.publish_burst` builds QoS 0 PUBLISH packets itself and writes a
+whole burst (a realtime tick's poses for every game) with one send: paho spends
+about 15 us of Python on each message, so a 100-game tick built through it left
+the first pose waiting 1.5 ms for the last, by an amount that varied tick to tick.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import threading
+from typing import Any
+
+import paho.mqtt.client as mqtt
+from paho.mqtt.enums import MQTTErrorCode, MQTTProtocolVersion
+
+_BURST = 0x00  # command of a queued burst: not PUBLISH, so paho looks for no message info when it is written
+_PUBLISH_QOS0 = 0x30
+
+
+class DirectClient(mqtt.Client):  # type: ignore[misc]
+    """A paho ``Client`` whose packets go out from the sending thread (paho 2.x internals, pinned below 3)."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self._write_lock = threading.RLock()  # re-entered when a paho callback run by a write sends again
+        self.direct_writes = 0  # packets that left from the sending thread (tests read it)
+        self.handed_over = 0  # packets left for the network thread
+
+    def publish_burst(self, items: list[tuple[str, bytes]]) -> bool:
+        """QoS 0, no retain: every (topic, payload) in one write; False (nothing sent) while disconnected."""
+        if self._sock is None:
+            return False
+        props = b"\x00" if self._protocol == MQTTProtocolVersion.MQTTv5 else b""  # v5: no properties
+        out = bytearray()
+        for topic, payload in items:
+            name = topic.encode()
+            if not 0 < len(name) <= 65535 or b"+" in name or b"#" in name:
+                raise ValueError(f"cannot publish to {topic!r}")
+            rest = 2 + len(name) + len(props) + len(payload)
+            out.append(_PUBLISH_QOS0)
+            while True:  # the remaining length: 7 bits a byte, high bit set while more follow
+                byte, rest = rest & 0x7F, rest >> 7
+                out.append(byte | 0x80 if rest else byte)
+                if not rest:
+                    break
+            out += len(name).to_bytes(2, "big")
+            out += name
+            out += props
+            out += payload
+        self._packet_queue(_BURST, out, 0, 0)
+        return True
+
+    def _packet_queue(self, command: int, packet: bytes | bytearray, mid: int, qos: int,
+                      info: mqtt.MQTTMessageInfo | None = None) -> MQTTErrorCode:
+        out: Any = {"command": command, "mid": mid, "qos": qos, "pos": 0, "to_process": len(packet),  # paho _OutPacket
+                    "packet": packet, "info": info}
+        with self._write_lock:
+            self._out_packet.append(out)
+            rc = super()._packet_write()
+            left = bool(self._out_packet)
+        if left or rc != MQTTErrorCode.MQTT_ERR_SUCCESS:
+            self.handed_over += 1
+            wake = self._sockpairW
+            if wake is not None:
+                with contextlib.suppress(OSError):  # full (it is awake already) or closed (stopping)
+                    wake.send(b"0")  # the network thread writes the rest once the socket takes it
+            self._call_socket_register_write()
+        else:
+            self.direct_writes += 1
+        return MQTTErrorCode.MQTT_ERR_SUCCESS
+
+    def _packet_write(self) -> MQTTErrorCode:
+        with self._write_lock:
+            rc: MQTTErrorCode = super()._packet_write()
+            return rc
