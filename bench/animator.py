@@ -118,7 +118,7 @@ def receiver(port: int, prefix: str, warm: float, window: float, ready: Any, out
 
 def raw_publisher(port: int, prefix: str, n: int, payload: bytes, seconds: float) -> None:
     """Raw paho: the same payloads to n topics at 60 Hz, all on one tick grid."""
-    gc.freeze()  # as the services do once started (runtime.serve.settle_heap)
+    gc.freeze()  # as the services do once started (runtime.serve.tune_for_latency)
     c = _client(port)
     c.loop_start()
     topics = [f"{prefix}/{GAME_ID}-{i}/pose" for i in range(n)]

@@ -10,7 +10,9 @@ Prints one JSON object:
   with its time per distinct position (the baseline the census's per-position time is set beside);
 - jit: seconds to compile the kernels with an empty numba cache, and to load them from a warm one;
 - warm: request-to-first-move latency p50/p99 in ms with the table cached, for the core (lookup walk) and end to
-  end over a private mosquitto (client publish -> solver service -> first Move received by the client);
+  end over a private mosquitto (client publish -> the solver service in its own process -> first Move received by
+  the client), beside raw paho echoing each request once from a process of its own (the two hops alone), and in
+  the service (request handed to its handler -> first move handed to the socket);
 - cold: for every achievable score, seconds to the first move by search from the start with no table.
 """
 
@@ -19,6 +21,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import socket
 import subprocess
 import sys
 import tempfile
@@ -120,21 +123,66 @@ def warm_core(n: int) -> dict[str, Any]:
             "whole_game_p99_ms": round(_pct(whole, 0.99) * 1e3, 3)}
 
 
+def _echo(url: str, request_topic: str, ready: Any) -> None:
+    """Raw paho in a process of its own: answer every request with one message at once (the baseline)."""
+    import gc
+
+    import paho.mqtt.client as mqtt
+    from paho.mqtt.enums import CallbackAPIVersion, MQTTProtocolVersion
+
+    from pegtwin.bus import parse_broker_url
+
+    gc.freeze()
+    u = parse_broker_url(url)
+    c = mqtt.Client(callback_api_version=CallbackAPIVersion.VERSION2, protocol=MQTTProtocolVersion.MQTTv5)
+    c.on_socket_open = lambda cl, ud, sock: sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+    c.on_message = lambda cl, ud, msg: cl.publish(msg.topic + "/reply", msg.payload, qos=1)
+    c.connect(u.host, u.port)
+    c.subscribe(request_topic, qos=1)
+    c.loop_start()
+    time.sleep(0.3)
+    ready.set()
+    time.sleep(3600)
+
+
+def _solver_process(url: str, stop: Any, out: Any) -> None:
+    """The solver service as ``pegtwin solver`` runs it, in a process of its own; hands back its own timings."""
+    from pegtwin.bus import Bus
+    from pegtwin.runtime.serve import tune_for_latency
+    from pegtwin.solver.service import SolverService
+
+    bus = Bus(url, "solver", f"bench-{os.getpid()}")
+    service = SolverService(bus)
+    bus.start()
+    tune_for_latency()
+    stop.wait()
+    out.put(list(service.first_move_s))
+    service.close()
+    bus.close()
+
+
 def warm_bus(n: int) -> dict[str, Any]:
+    """Request to first move over a private mosquitto, the solver in a process of its own, beside raw paho echo."""
+    import gc
+    import multiprocessing as mp
+
     from pegtwin.bus import Bus
     from pegtwin.contracts import topics
     from pegtwin.contracts.game import GameRequest, Move
     from pegtwin.runtime.broker import MosquittoBroker
-    from pegtwin.solver.service import SolverService
 
     broker = MosquittoBroker(persistence=False)
     broker.start()
-    solver_bus = Bus(broker.url, "solver", "bench")
-    service = SolverService(solver_bus)
-    solver_bus.start()
+    spawn = mp.get_context("spawn")
+    stop, out = spawn.Event(), spawn.Queue()
+    proc = spawn.Process(target=_solver_process, args=(broker.url, stop, out))
+    proc.start()
+    echo_topic = f"bench/{uuid.uuid4().hex[:8]}/echo"
+    ready = spawn.Event()
+    echo = spawn.Process(target=_echo, args=(broker.url, echo_topic, ready), daemon=True)
+    echo.start()
     client = Bus(broker.url, "gateway", announce=False)
     first: dict[str, float] = {}
-    sent: dict[str, float] = {}
     got = threading.Condition()
 
     def on_move(topic: str, m: Move) -> None:
@@ -143,27 +191,58 @@ def warm_bus(n: int) -> dict[str, Any]:
                 first[m.game_id] = time.perf_counter()
                 got.notify_all()
 
+    def on_echo(topic: str, payload: bytes) -> None:
+        with got:
+            first[payload.decode()] = time.perf_counter()
+            got.notify_all()
+
     client.subscribe(topics.game_filter("moves"), on_move, Move)
+    client.subscribe_raw(echo_topic + "/reply", on_echo)
     client.start()
-    time.sleep(0.5)
+    gc.collect()
+    gc.freeze()
+
+    def timed(key: str, send: Any) -> float | None:
+        t = time.perf_counter()
+        send()
+        with got:
+            if not got.wait_for(lambda: key in first, 5):
+                return None
+        return first[key] - t
+
     try:
+        ready.wait(20)
+        online = timed("warm-up", lambda: client.publish(topics.REQUESTS_GAME, GameRequest(game_id="warm-up", score=1)))
+        if online is None:  # the service process is still loading: give it its time once
+            with got:
+                got.wait_for(lambda: "warm-up" in first, 60)
+        lat: list[float] = []
+        raw: list[float] = []
         for i in range(n):
             gid = f"b-{uuid.uuid4().hex[:10]}"
-            sent[gid] = time.perf_counter()
-            client.publish(topics.REQUESTS_GAME, GameRequest(game_id=gid, score=1 + i % 15, seed=i))
-            with got:
-                got.wait_for(lambda gid=gid: gid in first, 5)
+            x = timed(gid, lambda gid=gid, i=i: client.publish(
+                topics.REQUESTS_GAME, GameRequest(game_id=gid, score=1 + i % 15, seed=i)))
+            if x is not None:
+                lat.append(x)
+            key = f"e-{i}"
+            y = timed(key, lambda key=key: client.publish_raw(echo_topic, key.encode(), qos=1))
+            if y is not None:
+                raw.append(y)
             time.sleep(0.005)
-        lat = [first[g] - sent[g] for g in sent if g in first]
-        service_side = list(service.first_move_s)
+        stop.set()
+        in_service: list[float] = out.get(timeout=30)[1:]  # the warm-up request is not one of the n
     finally:
         client.close()
-        service.close()
-        solver_bus.close()
+        stop.set()
+        proc.join(10)
+        echo.kill()
         broker.close()
     return {"requests": n, "answered": len(lat), "first_move_p50_ms": round(_pct(lat, 0.5) * 1e3, 3),
             "first_move_p99_ms": round(_pct(lat, 0.99) * 1e3, 3),
-            "in_service_p99_ms": round(_pct(service_side, 0.99) * 1e3, 3)}
+            "in_service_p50_ms": round(_pct(in_service, 0.5) * 1e3, 3),
+            "in_service_p99_ms": round(_pct(in_service, 0.99) * 1e3, 3),
+            "raw_paho_echo_p50_ms": round(_pct(raw, 0.5) * 1e3, 3),
+            "raw_paho_echo_p99_ms": round(_pct(raw, 0.99) * 1e3, 3)}
 
 
 def cold(limit: float) -> dict[str, Any]:

@@ -9,7 +9,6 @@ resumes them where the earlier process left off (see ``scheduler.Resume``).
 from __future__ import annotations
 
 import logging
-import sys
 import time
 from collections import OrderedDict
 
@@ -28,10 +27,7 @@ from .skeleton import SkeletonData, load_skeleton
 log = logging.getLogger("pegtwin.animator")
 REQUESTS_KEPT = 4096
 POSE_QOS = next(c.qos for c in tp.CHANNELS if c.name == "pose")
-RESUME_WINDOW_S = 120.0
-# A thread waiting for the GIL forces a switch after this long (Python's default: 5 ms); the pacing thread must
-# not wait behind the bus threads decoding plans for longer than a small part of a 16.7 ms frame.
-SWITCH_INTERVAL_S = 0.0005  # a claim whose progress is older than this is a game given up, not one to resume
+RESUME_WINDOW_S = 120.0  # a claim whose progress is older than this is a game given up, not one to resume
 
 
 class AnimatorService:
@@ -124,6 +120,5 @@ class AnimatorService:
 
 
 def attach(bus: Bus) -> AnimatorService:
-    sys.setswitchinterval(SWITCH_INTERVAL_S)
     skel = load_skeleton()
     return AnimatorService(bus, skel, load_clips(skel), load_states(), load_board())

@@ -7,6 +7,7 @@ import gc
 import logging
 import os
 import signal
+import sys
 import threading
 from collections.abc import Callable
 from typing import Protocol
@@ -15,6 +16,9 @@ from ..bus import Bus, BusError, parse_broker_url
 from ..cli import CliError
 
 DEFAULT_BROKER = "mqtt://127.0.0.1:1883"
+# A thread waiting for the GIL forces a switch after this long (Python's default is 5 ms): the animator's pacing
+# thread and a handler answering a request must not wait behind another thread for a third of a 60 FPS frame.
+SWITCH_INTERVAL_S = 0.0005
 
 
 class Closeable(Protocol):
@@ -48,8 +52,9 @@ def bus_from_args(service: str, args: argparse.Namespace, **kwargs: object) -> B
                **kwargs)  # type: ignore[arg-type]
 
 
-def settle_heap() -> None:
-    """Move everything start-up made (modules, schemas, compiled kernels) out of the collector's sight.
+def tune_for_latency() -> None:
+    """Move everything start-up made (modules, schemas, compiled kernels) out of the collector's sight,
+    and make threads waiting for the GIL get it within half a millisecond.
 
     A full collection walks every tracked object: about 130,000 of them once a service is up,
     18 ms with the GIL held on this machine.  That pause landed in the middle of realtime pose
@@ -58,6 +63,7 @@ def settle_heap() -> None:
     """
     gc.collect()
     gc.freeze()
+    sys.setswitchinterval(SWITCH_INTERVAL_S)
 
 
 def serve(service: str, args: argparse.Namespace, attach: Callable[[Bus], Closeable],
@@ -78,7 +84,7 @@ def serve(service: str, args: argparse.Namespace, attach: Callable[[Bus], Closea
         raise CliError(str(exc), code=1) from None
     logging.getLogger(f"pegtwin.{service}").info("%s %s serving on %s (MQTT %s)", service, bus.instance,
                                                  bus.url, bus.protocol)
-    settle_heap()
+    tune_for_latency()
     stop.wait()
     core.close()
     bus.close()

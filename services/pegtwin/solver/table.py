@@ -107,10 +107,20 @@ def _mask_dtype(geom: Geometry) -> type[np.unsignedinteger[Any]]:
 
 
 def _map(path: Path, dtype: type[np.generic]) -> npt.NDArray[Any]:
+    """The file mapped read-only, its pages mapped in up front where the platform can (``MAP_POPULATE``).
+
+    A request's walk binary-searches every level: on pages not yet mapped, each probe is a
+    page fault, and the first move's p99 was 1.1 ms instead of 0.2 ms.  The pages are the
+    page cache's, shared by every process that maps the table.
+    """
     if path.stat().st_size == 0:
         return np.zeros(0, dtype)
+    populate = getattr(mmap, "MAP_POPULATE", 0)
     with open(path, "rb") as f:
-        mm = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)
+        if populate and hasattr(mmap, "MAP_SHARED"):
+            mm = mmap.mmap(f.fileno(), 0, flags=mmap.MAP_SHARED | populate, prot=mmap.PROT_READ)
+        else:
+            mm = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)
     return np.frombuffer(mm, dtype=dtype)
 
 
