@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -78,3 +80,14 @@ def test_verify_the_papers_game_and_a_broken_one(capsys: pytest.CaptureFixture[s
     assert code == 1 and "row 4 (line 5)" in err and err.count("\n") == 1
     code, _, err = _run(capsys, "verify", str(tmp_path / "missing.csv"))
     assert code == 1 and "cannot read" in err
+
+
+def test_census_into_a_closed_pipe_exits_quietly() -> None:
+    """``pegtwin census --json | head -c 0``: no traceback when the reader has gone before the output comes."""
+    proc = subprocess.Popen([sys.executable, "-m", "pegtwin", "census", "--json"], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE)
+    assert proc.stdout is not None and proc.stderr is not None
+    proc.stdout.close()  # long before the interpreter has even started
+    err = proc.stderr.read().decode()
+    assert proc.wait(60) == 141
+    assert "Traceback" not in err and "BrokenPipe" not in err

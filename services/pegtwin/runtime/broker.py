@@ -44,6 +44,10 @@ def free_port(host: str = "127.0.0.1") -> int:
         return port
 
 
+def _not_a_probe(record: logging.LogRecord) -> bool:
+    return not record.getMessage().startswith("No data from")
+
+
 def wait_port(host: str, port: int, timeout: float) -> bool:
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
@@ -139,8 +143,10 @@ class AmqttBroker:
     def start(self, timeout: float = 10.0) -> str:
         from amqtt.broker import Broker
 
-        # amqtt logs every probe and refused v5 CONNECT as a warning; only its errors matter here.
+        # amqtt logs every probe and refused v5 CONNECT as a warning; only its errors matter here, and a
+        # connection that sends nothing (the port probe below, a health check) is logged as an error too.
         logging.getLogger("amqtt").setLevel(logging.ERROR)
+        logging.getLogger("amqtt.broker").addFilter(_not_a_probe)  # the same function: added once however often
         logging.getLogger("transitions").setLevel(logging.ERROR)
 
         config = {

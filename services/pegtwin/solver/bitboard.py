@@ -148,13 +148,16 @@ def popcount(x: np.uint64) -> Word:
 
 
 @jit(inline="always")
-def children(x: np.uint64, holes: np.uint64, shifts: I64s, out: U64s) -> int:
-    """Write every position one jump from ``x`` into ``out``; returns how many (0: a dead end).
+def _jumps(x: np.uint64, holes: np.uint64, shifts: I64s, moved: U64s, group: int, width: int, height: int,
+           out: U64s, canon: bool) -> int:
+    """Every position one jump from ``x`` into ``out``, canonical when ``canon``; returns how many (0: a dead end).
 
     For a direction of bit offset s, the pegs that can jump are those with a peg at +s and
     an empty hole at +2s: ``x & (x >> s) & (empty >> 2s)``, all at once.  The padding column
-    (and rows beyond the board) hold no peg, so no jump wraps around an edge.
+    (and rows beyond the board) hold no peg, so no jump wraps around an edge.  (``canon`` is
+    a constant at every call, so the compiler keeps one branch.)
     """
+    imgs = images(x, width, height)  # unused (and dropped by the compiler) when not canon
     empty = holes & ~x
     n = 0
     for d in range(shifts.shape[0]):
@@ -163,9 +166,28 @@ def children(x: np.uint64, holes: np.uint64, shifts: I64s, out: U64s) -> int:
         while movers:
             b = movers & (~movers + U64(1))
             movers ^= b
-            out[n] = x ^ b ^ _shl(b, s) ^ _shl(b, 2 * s)
+            if canon:
+                at = popcount(b - U64(1))
+                best = imgs[0] ^ moved[d, at, 0]
+                for k in range(1, 8):
+                    if group >> k & 1:
+                        c = imgs[k] ^ moved[d, at, k]
+                        if c < best:
+                            best = c
+                out[n] = best
+            else:
+                out[n] = x ^ b ^ _shl(b, s) ^ _shl(b, 2 * s)
             n += 1
     return n
+
+
+_NOT_MOVED = np.zeros((1, 64, 8), np.uint64)  # :func:`children` reads no move images
+
+
+@jit(inline="always")
+def children(x: np.uint64, holes: np.uint64, shifts: I64s, out: U64s) -> int:
+    """Write every position one jump from ``x`` into ``out``; returns how many (0: a dead end)."""
+    return _jumps(x, holes, shifts, _NOT_MOVED, 1, 1, 1, out, False)
 
 
 @jit()
@@ -193,25 +215,7 @@ def move_images(holes: np.uint64, shifts: I64s, width: int, height: int) -> U64s
 def canonical_children(x: np.uint64, holes: np.uint64, shifts: I64s, moved: U64s, group: int, width: int,
                        height: int, out: U64s) -> int:
     """:func:`children` of ``x``, each already :func:`canonical`; ``moved`` is :func:`move_images`' table."""
-    imgs = images(x, width, height)
-    empty = holes & ~x
-    n = 0
-    for d in range(shifts.shape[0]):
-        s = shifts[d]
-        movers = x & _shr(x, s) & _shr(empty, 2 * s)
-        while movers:
-            b = movers & (~movers + U64(1))
-            movers ^= b
-            at = popcount(b - U64(1))
-            best = imgs[0] ^ moved[d, at, 0]
-            for k in range(1, 8):
-                if group >> k & 1:
-                    c = imgs[k] ^ moved[d, at, k]
-                    if c < best:
-                        best = c
-            out[n] = best
-            n += 1
-    return n
+    return _jumps(x, holes, shifts, moved, group, width, height, out, True)
 
 
 @jit()

@@ -107,21 +107,17 @@ def _mask_dtype(geom: Geometry) -> type[np.unsignedinteger[Any]]:
 
 
 def _map(path: Path, dtype: type[np.generic]) -> npt.NDArray[Any]:
-    """The file mapped read-only, its pages mapped in up front where the platform can (``MAP_POPULATE``).
-
-    A request's walk binary-searches every level: on pages not yet mapped, each probe is a
-    page fault, and the first move's p99 was 1.1 ms instead of 0.2 ms.  The pages are the
-    page cache's, shared by every process that maps the table.
-    """
     if path.stat().st_size == 0:
         return np.zeros(0, dtype)
-    populate = getattr(mmap, "MAP_POPULATE", 0)
     with open(path, "rb") as f:
-        if populate and hasattr(mmap, "MAP_SHARED"):
-            mm = mmap.mmap(f.fileno(), 0, flags=mmap.MAP_SHARED | populate, prot=mmap.PROT_READ)
-        else:
-            mm = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)
+        mm = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)
     return np.frombuffer(mm, dtype=dtype)
+
+
+def _touch_pages(a: npt.NDArray[Any]) -> None:
+    """Read one element of every page, so that the mapping has them all before the first request does."""
+    step = max(1, mmap.PAGESIZE // a.itemsize)
+    int(a[::step].sum())
 
 
 class Table:
@@ -174,7 +170,14 @@ class Table:
         return None if idx < 0 else int(self.masks[idx])
 
     def warm(self) -> Table:
-        """Load the walk's compiled code now, not on the first request."""
+        """Load the walk's compiled code and map the table's pages in now, not on the first requests.
+
+        A walk binary-searches every level: on pages not yet mapped, each probe is a page fault,
+        and the first move's p99 was 1.1 ms instead of 0.2 ms.  The pages are the page cache's,
+        shared by every process that maps the table.
+        """
+        _touch_pages(self.keys)
+        _touch_pages(self.masks)
         if self.scores:
             self.walk(self.geom.start, self.scores[0], [0.5] * self.pegs0)
         return self
