@@ -45,6 +45,7 @@ paho_log.addFilter(lambda record: "Client is not connected" not in record.getMes
 
 Handler = Callable[[str, Any], None]
 RawHandler = Callable[[str, bytes], None]
+Rejected = Callable[[str, bytes, str], None]  # (topic, payload, reason) of an input the bus dead-lettered
 DEAD_LETTER_PAYLOAD_LIMIT = 64 * 1024
 SESSION_EXPIRY_S = 3600
 # A broker restart must cost a live stream well under 2 s: retry soon, and never wait long between tries.
@@ -64,6 +65,7 @@ class _Subscription:
     shared: bool
     raw: bool
     qos: int
+    on_reject: Rejected | None = None
 
     def wire_filter(self, group: str, shared_ok: bool) -> str:
         if self.shared and shared_ok:
@@ -143,14 +145,16 @@ class Bus:
 
     # ----------------------------------------------------------------- setup
     def subscribe(
-        self, topic_filter: str, handler: Handler, *accept: type[Message], shared: bool = False, qos: int = 1
+        self, topic_filter: str, handler: Handler, *accept: type[Message], shared: bool = False, qos: int = 1,
+        on_reject: Rejected | None = None,
     ) -> None:
         """Deliver decoded messages matching ``topic_filter`` to ``handler(topic, message)``.
 
-        ``accept`` limits the message types welcome here; anything else is dead-lettered.
+        ``accept`` limits the message types welcome here; anything else is dead-lettered, and then
+        handed to ``on_reject(topic, payload, reason)`` (a solver tells the game its request failed).
         ``shared`` makes instances of this service split the messages (MQTT shared subscription).
         """
-        sub = _Subscription(topic_filter, handler, tuple(accept), shared, False, qos)
+        sub = _Subscription(topic_filter, handler, tuple(accept), shared, False, qos, on_reject)
         self._add(sub)
 
     def subscribe_raw(self, topic_filter: str, handler: RawHandler, qos: int = 1) -> None:
@@ -482,6 +486,11 @@ class Bus:
             message = decode(payload, *sub.accept)
         except DecodeError as exc:
             self.reject(topic, payload, str(exc))
+            if sub.on_reject is not None:
+                try:
+                    sub.on_reject(topic, payload, str(exc))
+                except Exception:
+                    log.exception("reject hook for %s failed", topic)
             return
         self._current.payload = payload
         try:

@@ -22,7 +22,7 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 
 from ..bus import Bus
-from ..contracts import DeadLetter, codec, topics
+from ..contracts import codec, topics
 from ..contracts.base import GAME_ID_PATTERN
 from ..contracts.game import GameRequest, GameStatus, Move, MoveStep, Phase, Solution
 from .bitboard import Geometry, load_geometry
@@ -67,8 +67,7 @@ class SolverService:
         self._failed: collections.deque[str] = collections.deque(maxlen=256)
         self._existing: collections.OrderedDict[str, None] = collections.OrderedDict()  # games with a status
         self.first_move_s: collections.deque[float] = collections.deque(maxlen=10_000)
-        bus.subscribe(topics.REQUESTS_GAME, self._on_request, GameRequest, shared=True)
-        bus.subscribe(topics.dead_letter(bus.service), self._on_dead_letter, DeadLetter)
+        bus.subscribe(topics.REQUESTS_GAME, self._on_request, GameRequest, shared=True, on_reject=self._on_bad_request)
         bus.subscribe(topics.game_filter("status"), self._on_status, GameStatus)
         self.tables.start()
         self._worker = threading.Thread(target=self._work, name="solver-worker", daemon=True)
@@ -97,18 +96,16 @@ class SolverService:
         else:
             self._jobs.put(job)  # searches and waits for the table must not hold up the dispatch thread
 
-    def _on_dead_letter(self, topic: str, letter: DeadLetter) -> None:
+    def _on_bad_request(self, topic: str, payload: bytes, reason: str) -> None:
         """A request the bus could not decode (a score out of range, say): tell its game, when it names one."""
-        if letter.instance != self.bus.instance or letter.topic != topics.REQUESTS_GAME:
-            return
         try:
-            game_id = codec.unpack(letter.payload).get("game_id")
+            game_id = codec.unpack(payload).get("game_id")
         except codec.DecodeError:
             return
         if isinstance(game_id, str) and _valid_id(game_id) and game_id not in self._failed \
                 and game_id not in self._existing:
             self._failed.append(game_id)
-            self._status(game_id, "failed", error=f"bad request: {letter.reason}"[:2000])
+            self._status(game_id, "failed", error=f"bad request: {reason}"[:2000])
 
     def _on_status(self, topic: str, status: GameStatus) -> None:
         """Remember which games exist (any status, retained ones included), so bad input cannot fail them."""
