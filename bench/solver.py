@@ -106,7 +106,7 @@ def warm_core(n: int) -> dict[str, Any]:
     from pegtwin.solver.games import seeded_rng, table_steps
 
     geom = load_geometry()
-    tb = table.load(geom, show_progress=False)
+    tb = table.load(geom, show_progress=False).warm()  # as the service has it: compiled walk, pages mapped in
     scores = tb.scores
     times = []
     for i in range(n):
