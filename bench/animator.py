@@ -9,7 +9,9 @@ Prints one JSON object:
   subscriber in another process, for one animator process (`pegtwin animator`) fed N plans, and for raw paho
   publishing the same payloads to N topics at the same rate; `sustained` is the largest N whose p99 < 2 ms with
   at least 99% of the frames delivered in the window, for each side (raw paho's says what the machine allows);
-  each side runs ``--trials`` rounds, interleaved, and its best round counts (all rounds are listed).
+  each side runs ``--trials`` rounds, interleaved, and its best round counts (all rounds are listed, each with
+  ``machine``: how often a process that only sleeps woke more than 5 ms late in that window, and its worst wait:
+  this machine is a VM whose stalls of 15 to 200 ms hit every process, the publishers' and the subscriber's).
 """
 
 from __future__ import annotations
@@ -135,15 +137,35 @@ def raw_publisher(port: int, prefix: str, n: int, payload: bytes, seconds: float
     c.disconnect()
 
 
+def stall_probe(warm: float, window: float, out: Any) -> None:
+    """A process that only sleeps 1 ms at a time: how late it wakes says how much the machine itself stalled."""
+    gc.freeze()
+    time.sleep(warm)
+    late: list[float] = []
+    end = time.monotonic() + window
+    last = time.monotonic()
+    while last < end:
+        time.sleep(0.001)
+        now = time.monotonic()
+        if now - last > 0.005:
+            late.append((now - last) * 1000)
+        last = now
+    out.put({"stalls_over_5ms": len(late), "worst_stall_ms": round(max(late, default=0.0), 1)})
+
+
 def measure(port: int, prefix: str, warm: float, window: float, start_load: Any) -> dict[str, Any]:
     ctx = mp.get_context("fork")
-    ready, out = ctx.Event(), ctx.Queue()
+    ready, out, probe_out = ctx.Event(), ctx.Queue(), ctx.Queue()
     rec = ctx.Process(target=receiver, args=(port, prefix, warm, window, ready, out))
     rec.start()
     ready.wait(10)
+    probe = ctx.Process(target=stall_probe, args=(warm, window, probe_out))
+    probe.start()
     start_load()
     res: dict[str, Any] = out.get(timeout=warm + window + 30)
+    res["machine"] = probe_out.get(timeout=30)
     rec.join(10)
+    probe.join(10)
     return res
 
 
@@ -226,10 +248,14 @@ def bench_games(url: str, port: int, plan: list[PlanSegment], ns: list[int], war
             anim.append(run_animator(url, port, plan, n, f"{n}-{k}", warm, window))
         row: dict[str, Any] = {"games": n, "expected_frames": expected, "animator": _best(anim, expected),
                                "raw_paho": _best(raw, expected), "animator_p99_trials": [r["p99_ms"] for r in anim],
-                               "raw_paho_p99_trials": [r["p99_ms"] for r in raw]}
+                               "raw_paho_p99_trials": [r["p99_ms"] for r in raw],
+                               "animator_trial_stalls": [r["machine"] for r in anim],
+                               "raw_paho_trial_stalls": [r["machine"] for r in raw]}
         rows.append(row)
         print(f"# {n} games: animator p99 {row['animator_p99_trials']} ms, "
-              f"raw paho p99 {row['raw_paho_p99_trials']} ms", file=sys.stderr)
+              f"raw paho p99 {row['raw_paho_p99_trials']} ms; machine stalls (animator, raw) "
+              f"{[m['worst_stall_ms'] for m in row['animator_trial_stalls']]} "
+              f"{[m['worst_stall_ms'] for m in row['raw_paho_trial_stalls']]} ms", file=sys.stderr)
         if row["animator"]["p99_ms"] >= 2.0 and row["raw_paho"]["p99_ms"] < 2.0 and n >= ns[-1] // 2:
             break
     return rows
