@@ -39,9 +39,10 @@ from .url import BrokerURL, parse_broker_url
 
 log = logging.getLogger("pegtwin.bus")
 paho_log = logging.getLogger("pegtwin.paho")
-# paho's loop thread logs this as an error when it wakes once more after a clean disconnect;
-# the bus reports real connection losses itself.
-paho_log.addFilter(lambda record: "Client is not connected" not in record.getMessage())
+# paho logs these as errors when its loop thread wakes once more after a clean disconnect, and when a
+# publisher's write (see direct.py) meets the socket closed under it; the bus reports real losses itself.
+_QUIET_PAHO = ("Client is not connected", "[Errno 9] Bad file descriptor")
+paho_log.addFilter(lambda record: not any(text in record.getMessage() for text in _QUIET_PAHO))
 
 Handler = Callable[[str, Any], None]
 RawHandler = Callable[[str, bytes], None]
