@@ -153,6 +153,8 @@ def test_tls_with_test_ca(secured: Secured) -> None:
     while not got and time.monotonic() < deadline:
         time.sleep(0.05)
     assert [m.seq for m in got] == [3]
+    client = pub._client
+    assert client is not None and client.direct_writes == 0 and client.handed_over > 0  # TLS: one thread per socket
     sub.close()
     pub.close()
 

@@ -9,7 +9,9 @@ Here the thread that queues a packet also writes it, under one lock that orders
 every writer (publishers and the network thread's acks and pings alike, so
 packets never interleave on the wire).  The network thread is woken only for what
 the socket did not take at once (a full send buffer, a lost connection), and
-goes on doing the reads, keep-alives and reconnects as before.
+goes on doing the reads, keep-alives and reconnects as before.  Only a plain TCP
+socket is written this way: a TLS (or WebSocket) connection must not be written by
+one thread while another reads it, so there paho's own hand-over stays.
 
 :meth:`DirectClient.publish_burst` builds QoS 0 PUBLISH packets itself and writes a
 whole burst (a realtime tick's poses for every game) with one send: paho spends
@@ -20,6 +22,7 @@ the first pose waiting 1.5 ms for the last, by an amount that varied tick to tic
 from __future__ import annotations
 
 import contextlib
+import socket
 import threading
 from typing import Any
 
@@ -65,6 +68,11 @@ class DirectClient(mqtt.Client):  # type: ignore[misc]
 
     def _packet_queue(self, command: int, packet: bytes | bytearray, mid: int, qos: int,
                       info: mqtt.MQTTMessageInfo | None = None) -> MQTTErrorCode:
+        if type(self._sock) is not socket.socket:  # TLS, WebSocket, or none yet: the network thread writes
+            with self._write_lock:
+                rc: MQTTErrorCode = super()._packet_queue(command, packet, mid, qos, info)
+            self.handed_over += 1
+            return rc
         out: Any = {"command": command, "mid": mid, "qos": qos, "pos": 0, "to_process": len(packet),  # paho _OutPacket
                     "packet": packet, "info": info}
         with self._write_lock:
