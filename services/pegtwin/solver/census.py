@@ -292,13 +292,21 @@ def _forward(geom: Geometry, store: LevelStore, progress: Progress | None, run_p
     return _Forward(layers, dead_ends, counts)
 
 
+def _index(keys: U64s, masks: U64s, run_parts: Pool) -> U64s:
+    """The level's (key, mask) rows hashed into two halves, each built by its own thread."""
+    cap = max(16, int(len(keys) / LOAD / HALVES))  # slots per half
+    table = np.zeros(2 * HALVES * cap, np.uint64)
+    run_parts(lambda h: k.index_half(keys, masks, h, table), HALVES)
+    return table
+
+
 def _fold_all(geom: Geometry, store: LevelStore, last: int, progress: Progress | None, run_parts: Pool,
               threads: int) -> None:
     """Masks level by level from the last up, each from the level below it (hashed for the lookups)."""
     bad = 0
     below = (np.zeros(0, np.uint64), np.zeros(0, np.uint64))  # (keys, masks) of the level under this one
     for lev in range(last, -1, -1):
-        index = k.index_table(below[0], below[1], max(16, int(len(below[0]) / LOAD)))
+        index = _index(below[0], below[1], run_parts)
         keys_here = store.keys(lev)
         masks_here = np.empty(len(keys_here), np.uint64)
         bad += _fold_level(geom, keys_here, index, masks_here, run_parts, threads)

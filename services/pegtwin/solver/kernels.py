@@ -85,6 +85,25 @@ def slot_of(key: np.uint64, cap: int) -> Word:
 
 
 @jit(inline="always")
+def half_slot(key: np.uint64, cap: int) -> tuple[Word, Word]:
+    """(half, home slot in a half of ``cap`` slots): the hash's low bit picks the half, its high bits the slot."""
+    z = mix(key)
+    return np.int64(z & U64(1)), np.int64(((z >> U64(32)) * U64(cap)) >> U64(32))
+
+
+@jit(inline="always")
+def find_slot_in(table: U64s, key: np.uint64, s: Word, base: Word, cap: Word) -> Word:
+    """:func:`find_slot` within the ``cap`` rows from row ``base`` (one half of a halved table), wrapping there."""
+    while True:
+        k = table[2 * (base + s)]
+        if k == key or k == EMPTY:  # noqa: SIM109 - plain compares compile to two branches in numba
+            return base + s
+        s += 1
+        if s == cap:
+            s = 0
+
+
+@jit(inline="always")
 def find_slot(table: U64s, key: np.uint64, s: Word) -> Word:
     """From home slot ``s``, the slot of a table of (key, value) rows holding ``key``, or the free one it would take."""
     cap = table.shape[0] // 2
@@ -141,22 +160,23 @@ def _hash_batch(
     keys: U64s, i: int, e: int, holes: np.uint64, shifts: I64s, moved: U64s, group: int, width: int, height: int,
     table: U64s, moves: I64s, buf: U64s, ck: U64s, cs: I64s, cp: I64s,
 ) -> int:
-    """Canonical children of parents ``i..e`` with their home slots, each slot's row prefetched.
+    """Canonical children of parents ``i..e`` with their home rows in a halved ``table``, each row prefetched.
 
     Hashing a batch before probing any of it lets the cache misses of the probes overlap
     instead of queueing.  ``moves[p - i]`` gets each parent's move count; returns the child count.
     """
-    cap = table.shape[0] // 2
+    cap = table.shape[0] // 4  # slots per half
     q = 0
     for p in range(i, e):
         m = canonical_children(keys[p], holes, shifts, moved, group, width, height, buf)
         moves[p - i] = m
         for j in range(m):
             c = buf[j]
-            s = slot_of(c, cap)
-            prefetch(table, 2 * s)
+            h, home = half_slot(c, cap)
+            row = h * cap + home
+            prefetch(table, 2 * row)
             ck[q] = c
-            cs[q] = s
+            cs[q] = row
             cp[q] = p
             q += 1
     return q
@@ -186,11 +206,10 @@ def spawn(
         _level_stats(keys[p], flo[p], fhi[p], m, group, width, height, stats, seq, dead, dead_f, overflow)
         for j in range(m):
             c = buf[j]
-            z = mix(c)
-            h = np.int64(z & U64(1))
+            h, home = half_slot(c, cap)
             r = filled[h]
             ck[h, r] = c
-            cs[h, r] = np.int32(((z >> U64(32)) * U64(cap)) >> U64(32))
+            cs[h, r] = np.int32(home)
             cp[h, r] = np.int32(p)
             filled[h] = r + 1
         p += 1
@@ -273,6 +292,23 @@ def index_table(keys: U64s, masks: U64s, cap: int) -> U64s:
 
 
 @jit(nogil=True)
+def index_half(keys: U64s, masks: U64s, half: int, table: U64s) -> None:
+    """Rows (key, score mask) of the keys whose hash picks ``half``, into that half of ``table``.
+
+    The children's side of the fold: the two halves share no row, so two threads build them at once.
+    """
+    cap = table.shape[0] // 4
+    base = half * cap
+    for i in range(keys.shape[0]):
+        k = keys[i]
+        h, home = half_slot(k, cap)
+        if h == half:
+            t = find_slot_in(table, k, home, base, cap)
+            table[2 * t] = k
+            table[2 * t + 1] = masks[i]
+
+
+@jit(nogil=True)
 def fold(
     keys: U64s, lo: int, hi: int, holes: np.uint64, shifts: I64s, moved: U64s, group: int, width: int,
     height: int, table: U64s, out: U64s,
@@ -280,8 +316,9 @@ def fold(
     """Dead-end scores reachable from positions ``lo..hi``: a dead end's own peg count, else its children's union.
 
     Bit ``p - 1`` of ``out[i]`` stands for ending with ``p`` pegs; ``table`` maps the next
-    level's keys to their masks.  Returns how many children were missing from it (0, unless
-    the census and the fold disagree).  Releases the GIL, so blocks can run on threads.
+    level's keys to their masks, in two halves (:func:`index_half`).  Returns how many children
+    were missing from it (0, unless the census and the fold disagree).  Releases the GIL, so
+    blocks can run on threads.
     """
     buf, moves, ck, cs, cp = _batch_buffers()
     missing = 0
@@ -290,8 +327,10 @@ def fold(
         q = _hash_batch(keys, i, e, holes, shifts, moved, group, width, height, table, moves, buf, ck, cs, cp)
         for p in range(i, e):
             out[p] = (U64(1) << U64(popcount(keys[p]) - 1)) if moves[p - i] == 0 else U64(0)
+        cap = table.shape[0] // 4
         for r in range(q):
-            s = find_slot(table, ck[r], cs[r])
+            base = cap if cs[r] >= cap else 0
+            s = find_slot_in(table, ck[r], cs[r] - base, base, cap)
             if table[2 * s] == EMPTY:
                 missing += 1
             else:
