@@ -321,20 +321,18 @@ class Bus:
 
     def publish_burst(self, items: list[tuple[str, bytes]], *, qos: int = 0) -> None:
         """Publish payloads as they are, back to back (a realtime tick's poses, say); QoS 0 leaves in one write."""
+        if qos != 0:
+            for topic, payload in items:
+                self._publish_bytes(topic, payload, qos, False, None)
+            return
         client = self._client
         if client is None:
             raise BusError("publish before start()")
-        if qos == 0:
-            if not client.publish_burst(items):
-                self.stats.unsent += len(items)  # not connected: QoS 0 telemetry is not kept for later
-                return
-        else:
-            for topic, payload in items:
-                client.publish(topic, payload, qos=qos)
-        self.stats.published += len(items)
+        if not client.publish_burst(items):
+            self.stats.unsent += len(items)  # not connected: QoS 0 telemetry is not kept for later
+            return
         for topic, _ in items:
-            name = _channel_name(topic)
-            self.stats.per_channel_out[name] = self.stats.per_channel_out.get(name, 0) + 1
+            self._count_out(_channel_name(topic))
 
     def publish_encoded(self, topic: str, payload: bytes, model: type[Message], *, qos: int | None = None,
                         retain: bool | None = None) -> None:
@@ -352,9 +350,7 @@ class Bus:
             raise BusError("publish before start()")
         props = self._props_for(model.TYPE, model.content_type()) if self.protocol == "5" else None
         client.publish(topic, payload, qos=qos, retain=retain, properties=props)
-        self.stats.published += 1
-        name = ch.name if ch else "other"
-        self.stats.per_channel_out[name] = self.stats.per_channel_out.get(name, 0) + 1
+        self._count_out(ch.name if ch else "other")
 
     def clear_retained(self, topic: str) -> None:
         self._publish_bytes(topic, b"", 1, True, None)
@@ -367,10 +363,12 @@ class Bus:
         props = self._props(message) if (message is not None and self.protocol == "5") else None
         info = client.publish(topic, payload, qos=qos, retain=retain, properties=props)
         self._last_publish = info
-        self.stats.published += 1
-        name = _channel_name(topic)
-        self.stats.per_channel_out[name] = self.stats.per_channel_out.get(name, 0) + 1
+        self._count_out(_channel_name(topic))
         return info
+
+    def _count_out(self, channel: str) -> None:
+        self.stats.published += 1
+        self.stats.per_channel_out[channel] = self.stats.per_channel_out.get(channel, 0) + 1
 
     def reject(self, topic: str, payload: bytes, reason: str) -> None:
         """Send an input this service will not act on to its dead-letter topic, with the reason."""

@@ -79,16 +79,22 @@ def mix(key: np.uint64) -> np.uint64:
 
 
 @jit(inline="always")
+def _home(z: np.uint64, cap: int) -> Word:
+    """Home slot of a hash in a table of ``cap`` slots (high hash bits, multiply-shift range cut)."""
+    return np.int64(((z >> U64(32)) * U64(cap)) >> U64(32))
+
+
+@jit(inline="always")
 def slot_of(key: np.uint64, cap: int) -> Word:
-    """Home slot of a key in a table of ``cap`` slots (high hash bits, multiply-shift range cut)."""
-    return np.int64(((mix(key) >> U64(32)) * U64(cap)) >> U64(32))
+    """Home slot of a key in a table of ``cap`` slots."""
+    return _home(mix(key), cap)
 
 
 @jit(inline="always")
 def half_slot(key: np.uint64, cap: int) -> tuple[Word, Word]:
     """(half, home slot in a half of ``cap`` slots): the hash's low bit picks the half, its high bits the slot."""
     z = mix(key)
-    return np.int64(z & U64(1)), np.int64(((z >> U64(32)) * U64(cap)) >> U64(32))
+    return np.int64(z & U64(1)), _home(z, cap)
 
 
 @jit(inline="always")
@@ -106,14 +112,7 @@ def find_slot_in(table: U64s, key: np.uint64, s: Word, base: Word, cap: Word) ->
 @jit(inline="always")
 def find_slot(table: U64s, key: np.uint64, s: Word) -> Word:
     """From home slot ``s``, the slot of a table of (key, value) rows holding ``key``, or the free one it would take."""
-    cap = table.shape[0] // 2
-    while True:
-        k = table[2 * s]
-        if k == key or k == EMPTY:  # noqa: SIM109 - plain compares compile to two branches in numba
-            return s
-        s += 1
-        if s == cap:
-            s = 0
+    return find_slot_in(table, key, s, 0, table.shape[0] // 2)
 
 
 @jit(inline="always")
@@ -322,12 +321,12 @@ def fold(
     """
     buf, moves, ck, cs, cp = _batch_buffers()
     missing = 0
+    cap = table.shape[0] // 4  # slots per half
     for i in range(lo, hi, BATCH):
         e = min(hi, i + BATCH)
         q = _hash_batch(keys, i, e, holes, shifts, moved, group, width, height, table, moves, buf, ck, cs, cp)
         for p in range(i, e):
             out[p] = (U64(1) << U64(popcount(keys[p]) - 1)) if moves[p - i] == 0 else U64(0)
-        cap = table.shape[0] // 4
         for r in range(q):
             base = cap if cs[r] >= cap else 0
             s = find_slot_in(table, ck[r], cs[r] - base, base, cap)
