@@ -10,10 +10,14 @@ import shutil
 import uuid
 from collections.abc import Iterator
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import pytest
 
 from pegtwin.runtime.broker import AmqttBroker, MosquittoBroker
+
+if TYPE_CHECKING:
+    from .export_game import RecordedGame
 
 ARTIFACTS = Path(__file__).parent / "artifacts"
 
@@ -71,3 +75,11 @@ def artifacts() -> Path:
 def _isolated_cache(tmp_path_factory: pytest.TempPathFactory) -> None:
     """Keep the solver's on-disk table out of the user's cache unless the caller chose one."""
     os.environ.setdefault("PEGTWIN_CACHE_DIR", str(tmp_path_factory.mktemp("pegtwin-cache")))
+
+
+@pytest.fixture(scope="session")
+def recorded_game(tmp_path_factory: pytest.TempPathFactory) -> RecordedGame:
+    """A short real game (planner and animator cores, no broker) recorded to MCAP, shared by the export tests."""
+    from .export_game import record_game  # the animator's compiled kernels load only for tests that need them
+
+    return record_game(tmp_path_factory.mktemp("recorded-game") / "game.mcap")

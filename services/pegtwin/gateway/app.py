@@ -2,7 +2,7 @@
 
 Routes: the viewer (``/``, ``/static/``), ``POST /api/games``, ``GET /api/games[/{id}]``,
 ``GET /api/census``, ``GET /api/board``, ``GET /api/services``, ``/ws/games/{id}``,
-``/api/games/{id}/video.mjpeg``, ``/api/games/{id}/frame.jpg``, ``/healthz`` and ``/metrics``.
+``/api/games/{id}/video.mjpeg``, ``/api/games/{id}/frame.jpg``, ``/avatar.glb``, ``/healthz`` and ``/metrics``.
 
 ``POST /api/games`` is guarded in order of cost: a per-client token bucket (429 with ``Retry-After``),
 the body size (413, from Content-Length or while reading a chunked body), the content type (415),
@@ -147,6 +147,16 @@ async def services(request: web.Request) -> web.Response:
     return web.json_response(request.app[HUB].services_json())
 
 
+async def avatar(request: web.Request) -> web.Response:
+    """The renderer's avatar as glTF binary, rest pose, one node per joint: the viewer poses it from the stream."""
+    from ..animator.skeleton import load_skeleton
+    from ..export.gltf import MEDIA_TYPE, avatar_glb
+
+    scene = request.app[HUB].games.scene  # the animator's skeleton once its scene arrived, else the shipped one
+    glb = avatar_glb(scene.skeleton if scene is not None else load_skeleton().skeleton)
+    return web.Response(body=glb, content_type=MEDIA_TYPE, headers={"Cache-Control": "no-cache"})
+
+
 async def healthz(request: web.Request) -> web.Response:
     ok = request.app[CONNECTED]()
     return web.json_response({"status": "ok" if ok else "degraded", "broker": "connected" if ok else "disconnected"},
@@ -259,6 +269,7 @@ def make_app(hub: Hub, census_table: Census, connected: Callable[[], bool],
     app.router.add_get("/api/board", board)
     app.router.add_get("/api/services", services)
     app.router.add_get("/ws/games/{game_id}", game_socket)
+    app.router.add_get("/avatar.glb", avatar)
     app.router.add_get("/healthz", healthz)
     app.router.add_get("/metrics", metrics)
     return app
