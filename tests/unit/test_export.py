@@ -279,6 +279,29 @@ def test_bad_input_is_one_clear_line(tmp_path: Path, case: str, capsys: pytest.C
     assert not out.exists() and not list(tmp_path.glob(".*.part"))
 
 
+def test_the_pegs_start_where_the_games_solution_says(recorded_game: RecordedGame, tmp_path: Path) -> None:
+    from pegtwin.contracts import MoveStep, Solution
+
+    first = recorded_game.poses[0]
+    grabbed = next(e.peg for p in recorded_game.poses for e in p.events if e.kind == "grab")
+    for start, fails in ((recorded_game.scene.board.start, False), ([c for c in recorded_game.scene.board.start
+                                                                      if c != grabbed], True)):
+        rec = tmp_path / "r.mcap"
+        with RecordingWriter(rec) as w:
+            w.write(topics.SCENE, encode(recorded_game.scene), 1.0)
+            solution = Solution(game_id=GAME_ID, start=start, score=31, source="search",
+                                moves=[MoveStep(from_cell=22, over_cell=23, to_cell=24)])
+            w.write(topics.game(GAME_ID, "solution"), encode(solution), 1.5)
+            for p in recorded_game.poses:
+                w.write(topics.game(GAME_ID, "pose"), encode(p), 2.0 + p.t)
+        if fails:  # the ledger starts from the solution's board, which has no peg for the first grab
+            with pytest.raises(ExportError, match=f"peg {grabbed}, which no starting cell holds"):
+                read_take(rec)
+        else:
+            take = read_take(rec)
+            assert sorted(take.pegs) == sorted(start) and take.frames == len(recorded_game.poses) > first.frame
+
+
 def test_a_bad_pose_in_the_recording_is_named(recorded_game: RecordedGame) -> None:
     bad = recorded_game.poses[3].model_copy(update={"rotations": b"\0" * 16 * len(recorded_game.scene.skeleton.joints)})
     with pytest.raises(ExportError, match="frame 3: rotations are not unit quaternions"):

@@ -5,8 +5,11 @@ ride on that bone (``renderer.meshes.avatar_mesh`` keeps them in bone-local
 coordinates), so a node's world transform places its part exactly as the
 renderer's forward kinematics does.  Joint nodes are named as in the
 skeleton, the board node ``board``, each peg ``peg_{cell}`` by its starting
-cell.  Units and axes are the scene's: metres, +Y up, which is glTF's own
-convention.  pygltflib writes the container; this module only lays out arrays.
+cell.  The root joint's node carries the pose's root translation, and its
+rotation is the root rotation composed with the joint's own (as
+``Rig.forward`` composes them).  Units and axes are the scene's: metres, +Y
+up, which is glTF's own convention.  pygltflib writes the container; this
+module only lays out arrays.
 """
 
 from __future__ import annotations

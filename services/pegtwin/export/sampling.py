@@ -17,6 +17,7 @@ import numpy as np
 import numpy.typing as npt
 
 from ..contracts import DecodeError, decode, topics
+from ..contracts.game import Solution
 from ..contracts.pose import Pose
 from ..contracts.scene import Scene
 from ..kinematics import quat_slerp, unpack_rotations
@@ -67,10 +68,15 @@ class Take:
 
 
 def read_take(recording: str | Path, game_id: str | None = None) -> Take:
-    """The scene and one game's poses of an MCAP recording; ExportError says what is missing."""
+    """The scene and one game's poses of an MCAP recording; ExportError says what is missing.
+
+    The pegs start where the game's solution says (a game may continue a mid-game board), else at the board's
+    standard start.
+    """
     path = Path(recording)
     scene: Scene | None = None
     poses: dict[str, list[Pose]] = {}
+    starts: dict[str, list[int]] = {}
     try:
         for rec in read_recording(path):
             if rec.topic == topics.SCENE and rec.payload:
@@ -78,7 +84,13 @@ def read_take(recording: str | Path, game_id: str | None = None) -> Take:
                     scene = decode(rec.payload, Scene)
                 continue
             gid = topics.game_id_of(rec.topic)
-            if gid is None or rec.topic != topics.game(gid, "pose") or (game_id is not None and gid != game_id):
+            if gid is None or (game_id is not None and gid != game_id):
+                continue
+            if rec.topic == topics.game(gid, "solution") and rec.payload:
+                with contextlib.suppress(DecodeError):
+                    starts[gid] = decode(rec.payload, Solution).start
+                continue
+            if rec.topic != topics.game(gid, "pose"):
                 continue
             try:
                 poses.setdefault(gid, []).append(decode(rec.payload, Pose))
@@ -95,7 +107,7 @@ def read_take(recording: str | Path, game_id: str | None = None) -> Take:
         game_id = next(iter(poses))
     if scene is None:
         raise ExportError(f"{path} holds no scene message ({topics.SCENE}); record from before the game starts")
-    return take_of(scene, game_id, poses[game_id])
+    return take_of(scene, game_id, poses[game_id], starts.get(game_id))
 
 
 def _last_run(poses: Iterable[Pose]) -> list[Pose]:
@@ -133,8 +145,11 @@ def discard_spots(scene: Scene, count: int) -> F64:
     return out
 
 
-def take_of(scene: Scene, game_id: str, poses: list[Pose]) -> Take:
-    """Sample ``poses`` (one game, in arrival order) at every frame from its first to its last."""
+def take_of(scene: Scene, game_id: str, poses: list[Pose], start: Iterable[int] | None = None) -> Take:
+    """Sample ``poses`` (one game, in arrival order) at every frame from its first to its last.
+
+    ``start``: the occupied cells before the first move, by default the board's standard start.
+    """
     run = _last_run(poses)
     if not run:
         raise ExportError(f"game {game_id!r} has no poses")
@@ -146,7 +161,10 @@ def take_of(scene: Scene, game_id: str, poses: list[Pose]) -> Take:
     root_pos = np.empty((n, 3))
     root_rot = np.empty((n, 4))
     local = np.empty((n, joints, 4))
-    board = BoardState.from_scene(scene)
+    try:
+        board = BoardState.from_scene(scene, start)
+    except ValueError as exc:
+        raise ExportError(f"game {game_id!r}: {exc}") from None
     pegs = {peg: np.empty((n, 3)) for peg in sorted(board.start)}
     spots = discard_spots(scene, len(pegs))
     gone: list[int] = []  # pegs off the board, in the order they left it
