@@ -348,7 +348,7 @@ components:
           t: 0.0
           width: 2
           height: 2
-          jpeg: _9j_2Q==
+          jpeg: /9j/2Q==
     game_claim:
       name: pegtwin.game_claim
       title: GameClaim
@@ -534,7 +534,7 @@ components:
           - 0.0
           - 0.0
           - 1.0
-          rotations: AAAAAAAAAAAAAAAAAACAPwAAAAAAAAAAAAAAAAAAgD8AAAAAAAAAAAAAAAAAAIA_AAAAAAAAAAAAAAAAAACAPwAAAAAAAAAAAAAAAAAAgD8=
+          rotations: AAAAAAAAAAAAAAAAAACAPwAAAAAAAAAAAAAAAAAAgD8AAAAAAAAAAAAAAAAAAIA/AAAAAAAAAAAAAAAAAACAPwAAAAAAAAAAAAAAAAAAgD8=
           held_peg: null
           held_pos: null
           events:

@@ -8,14 +8,17 @@ keep ``version`` at 1 until a field changes incompatibly.
 
 from __future__ import annotations
 
+import base64
+import binascii
 import time
 from typing import Annotated, ClassVar, Literal
 
-from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, StringConstraints
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, PlainSerializer, StringConstraints, WithJsonSchema
 
 GAME_ID_PATTERN = r"^[A-Za-z0-9_-]{1,64}$"
 GameId = Annotated[str, StringConstraints(pattern=GAME_ID_PATTERN)]
 Cell = Annotated[int, Field(ge=0, le=48, description="cell index, row-major on the 7x7 grid")]
+TYPE_DOC = "message type: names the schema of this payload; fixed for each message"
 
 
 def _listed_tuple(value: object) -> object:
@@ -25,6 +28,31 @@ def _listed_tuple(value: object) -> object:
 
 Vec3 = Annotated[tuple[float, float, float], BeforeValidator(_listed_tuple)]
 Quat = Annotated[tuple[float, float, float, float], BeforeValidator(_listed_tuple)]
+
+
+def _from_base64(value: object) -> object:
+    # The JSON view carries bytes as standard base64 (RFC 4648 section 4); the wire carries msgpack bin.
+    if isinstance(value, str):
+        try:
+            return base64.b64decode(value, validate=True)
+        except binascii.Error as exc:
+            raise ValueError(f"not standard base64: {exc}") from None
+    return value
+
+
+def _to_base64(value: bytes) -> str:
+    return base64.b64encode(value).decode("ascii")
+
+
+# Raw bytes: msgpack bin on the wire; in any JSON view (schemas, `pegtwin watch`, examples) standard base64 with
+# padding, the alphabet Foxglove and most JSON tools expect (not base64url).  Each field adds base64_schema(n).
+Binary = Annotated[bytes, BeforeValidator(_from_base64), PlainSerializer(_to_base64, return_type=str, when_used="json")]
+
+
+def base64_schema(max_bytes: int) -> WithJsonSchema:
+    """The JSON view of a Binary field of at most ``max_bytes``: a base64 string of at most that many bytes."""
+    return WithJsonSchema({"type": "string", "contentEncoding": "base64", "maxLength": 4 * -(-max_bytes // 3)},
+                          mode="validation")
 
 
 def _now() -> float:
@@ -40,10 +68,11 @@ class Part(BaseModel):
 class Message(BaseModel):
     """Base of every message: unknown fields are ignored so producers may add fields."""
 
-    model_config = ConfigDict(extra="ignore", frozen=True, allow_inf_nan=False, ser_json_bytes="base64")
+    model_config = ConfigDict(extra="ignore", frozen=True, allow_inf_nan=False)
 
     TYPE: ClassVar[str] = ""
-    version: Literal[1] = 1
+    version: Literal[1] = Field(default=1, description="contract major version; bumped only by a breaking change "
+                                "(see docs/contract.md, compatibility policy)")
     ts: float = Field(default_factory=_now, description="sender's unix time in seconds")
 
     @classmethod

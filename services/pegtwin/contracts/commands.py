@@ -9,8 +9,10 @@ from ..cli import CliError
 
 
 def add_commands(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
-    p = sub.add_parser("schemas", help="generate schemas/ (JSON Schema + AsyncAPI 3) from the message models")
+    p = sub.add_parser("schemas", help="generate schemas/ (JSON Schema + AsyncAPI 3) and docs/contract.md from the "
+                                       "message models")
     p.add_argument("--out", default="schemas", help="directory (default: ./schemas)")
+    p.add_argument("--docs", default="docs/contract.md", help="the generated reference (default: ./docs/contract.md)")
     p.add_argument("--check", action="store_true", help="exit 1 when the files are stale instead of writing")
     p.set_defaults(handler=_schemas)
 
@@ -18,14 +20,14 @@ def add_commands(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-
 def _schemas(args: argparse.Namespace) -> int:
     from . import schema_gen
 
-    out = Path(args.out)
+    out, docs = Path(args.out), Path(args.docs)
     if args.check:
-        bad = schema_gen.stale(out)
+        bad = schema_gen.stale(out, docs)
         if bad:
             raise CliError(f"{len(bad)} file(s) in {out} are stale ({', '.join(bad[:5])}); run: pegtwin schemas",
                            code=1)
-        print(f"{out}: up to date")
+        print(f"{out} and {docs}: up to date")
         return 0
-    names = schema_gen.write(out)
+    names = schema_gen.write(out, docs)
     print(f"wrote {len(names)} files to {out}")
     return 0

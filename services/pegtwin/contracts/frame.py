@@ -2,37 +2,38 @@
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Annotated, Literal
 
 from pydantic import Field
 
-from .base import GameId, Message
+from .base import TYPE_DOC, Binary, GameId, Message, base64_schema
 from .pose import MAX_FRAME
 
 
 class Frame(Message):
     """A rendered JPEG of the game at pose ``frame``."""
 
-    type: Literal["pegtwin.frame"] = "pegtwin.frame"
-    game_id: GameId
-    frame: int = Field(ge=0, le=MAX_FRAME)
-    t: float = Field(ge=0)
-    width: int = Field(gt=0, le=16384)
-    height: int = Field(gt=0, le=16384)
-    jpeg: bytes = Field(max_length=16 * 1024 * 1024)
+    type: Literal["pegtwin.frame"] = Field(default="pegtwin.frame", description=TYPE_DOC)
+    game_id: GameId = Field(description="the game; equals the id in the topic")
+    frame: int = Field(ge=0, le=MAX_FRAME, description="the Pose.frame this image shows")
+    t: float = Field(ge=0, description="seconds since the game's first frame (the pose's t)")
+    width: int = Field(gt=0, le=16384, description="image width, pixels")
+    height: int = Field(gt=0, le=16384, description="image height, pixels")
+    jpeg: Annotated[Binary, base64_schema(16 * 1024 * 1024)] = Field(
+        max_length=16 * 1024 * 1024, description="the image as a baseline JPEG file (JFIF), sRGB")
 
 
 class RenderStats(Message):
     """Per-frame profile, like the paper's Tables VI and VII."""
 
-    type: Literal["pegtwin.render_stats"] = "pegtwin.render_stats"
-    game_id: GameId
-    frame: int = Field(ge=0, le=MAX_FRAME)
-    cpu_ms: float = Field(ge=0)
-    encode_ms: float = Field(ge=0)
-    draw_calls: int = Field(ge=0, le=2**31)
-    triangles: int = Field(ge=0, le=2**40)
-    rss_mb: float = Field(ge=0)
-    fps: float = Field(ge=0)
+    type: Literal["pegtwin.render_stats"] = Field(default="pegtwin.render_stats", description=TYPE_DOC)
+    game_id: GameId = Field(description="the game; equals the id in the topic")
+    frame: int = Field(ge=0, le=MAX_FRAME, description="the Pose.frame these figures belong to")
+    cpu_ms: float = Field(ge=0, description="renderer CPU time for this frame (scene update, draw, read-back), ms")
+    encode_ms: float = Field(ge=0, description="JPEG encoding time of this frame, ms")
+    draw_calls: int = Field(ge=0, le=2**31, description="draw calls issued for this frame")
+    triangles: int = Field(ge=0, le=2**40, description="triangles drawn for this frame")
+    rss_mb: float = Field(ge=0, description="resident memory of the renderer process, MiB")
+    fps: float = Field(ge=0, description="frames per second this game is rendered at, over the last second")
     dropped: int = Field(ge=0, le=2**40, description="poses skipped because a newer one had arrived")
-    backend: str = Field(max_length=64)
+    backend: str = Field(max_length=64, description="offscreen GL platform in use: egl or osmesa")

@@ -6,7 +6,7 @@ from typing import Annotated, Literal
 
 from pydantic import Field, model_validator
 
-from .base import Cell, GameId, Message, Part
+from .base import TYPE_DOC, Cell, GameId, Message, Part
 
 Score = Annotated[int, Field(ge=1, le=49, description="pegs left at the end of a game")]
 
@@ -14,15 +14,16 @@ Score = Annotated[int, Field(ge=1, le=49, description="pegs left at the end of a
 class GameRequest(Message):
     """A client asks for a game: a target score from the standard start, or a board to continue."""
 
-    type: Literal["pegtwin.game_request"] = "pegtwin.game_request"
+    type: Literal["pegtwin.game_request"] = Field(default="pegtwin.game_request", description=TYPE_DOC)
     game_id: GameId | None = Field(default=None, description="client-chosen id; generated when absent")
     score: int | None = Field(default=None, ge=1, le=32, description="target number of pegs left")
     board: list[Cell] | None = Field(
         default=None, max_length=49, description="occupied cells of a mid-game board; best continuation"
     )
     realtime: bool = Field(default=True, description="pace poses at wall clock (false: as fast as possible)")
-    fps: int = Field(default=60, ge=1, le=240)
-    seed: int | None = Field(default=None, ge=0, le=2**63 - 1, description="picks among equal games")
+    fps: int = Field(default=60, ge=1, le=240, description="pose frames per second the animator streams")
+    seed: int | None = Field(default=None, ge=0, le=2**63 - 1,
+                             description="picks among equal games; the same seed gives the same game")
 
     @model_validator(mode="after")
     def _score_or_board(self) -> GameRequest:
@@ -36,8 +37,8 @@ class GameRequest(Message):
 class Move(Message):
     """One jump, published as soon as the solver knows it (QoS 1, in ``seq`` order)."""
 
-    type: Literal["pegtwin.move"] = "pegtwin.move"
-    game_id: GameId
+    type: Literal["pegtwin.move"] = Field(default="pegtwin.move", description=TYPE_DOC)
+    game_id: GameId = Field(description="the game this move belongs to; equals the id in the topic")
     seq: int = Field(ge=1, le=48, description="1-based move number")
     from_cell: Cell = Field(description="the peg that moves (the paper's move_index_1)")
     to_cell: Cell = Field(description="the hole it lands in (move_index_2)")
@@ -49,18 +50,18 @@ class Move(Message):
 class MoveStep(Part):
     """A move inside a solution: the same cells as :class:`Move`."""
 
-    from_cell: Cell
-    to_cell: Cell
-    over_cell: Cell
+    from_cell: Cell = Field(description="the peg that moves (the paper's move_index_1)")
+    to_cell: Cell = Field(description="the hole it lands in (move_index_2)")
+    over_cell: Cell = Field(description="the peg jumped over and removed (move_index_3)")
 
 
 class Solution(Message):
     """The whole game (retained): what the paper's CSV file carried."""
 
-    type: Literal["pegtwin.solution"] = "pegtwin.solution"
-    game_id: GameId
+    type: Literal["pegtwin.solution"] = Field(default="pegtwin.solution", description=TYPE_DOC)
+    game_id: GameId = Field(description="the game; equals the id in the topic")
     start: list[Cell] = Field(max_length=49, description="occupied cells before the first move")
-    moves: list[MoveStep] = Field(max_length=48)
+    moves: list[MoveStep] = Field(max_length=48, description="every move in play order; move i has seq i + 1")
     score: int = Field(ge=1, le=49, description="pegs left at the end")
     best: int | None = Field(default=None, ge=1, le=49,
                              description="best score reachable from the start board, when known")
@@ -73,14 +74,17 @@ Phase = Literal["accepted", "solving", "streaming", "done", "failed"]
 class GameStatus(Message):
     """Where a game stands (retained); ``error`` says why when ``phase`` is failed."""
 
-    type: Literal["pegtwin.game_status"] = "pegtwin.game_status"
-    game_id: GameId
-    phase: Phase
+    type: Literal["pegtwin.game_status"] = Field(default="pegtwin.game_status", description=TYPE_DOC)
+    game_id: GameId = Field(description="the game; equals the id in the topic")
+    phase: Phase = Field(description="accepted: request taken; solving: searching; streaming: moves, plan and "
+                         "poses flowing; done: the last pose is out; failed: see error. New phases may be added "
+                         "within v1: treat an unknown phase as still running")
     service: str = Field(default="solver", max_length=32, description="which service set this phase")
     instance: str | None = Field(default=None, max_length=128,
                                  description="the instance of that service handling the game (scale-out)")
-    error: str | None = Field(default=None, max_length=2000)
-    score: int | None = Field(default=None, ge=1, le=49)
-    moves_total: int | None = Field(default=None, ge=0, le=48)
+    error: str | None = Field(default=None, max_length=2000,
+                              description="why the game failed, for a person; set only when phase is failed")
+    score: int | None = Field(default=None, ge=1, le=49, description="pegs left at the end of the chosen game")
+    moves_total: int | None = Field(default=None, ge=0, le=48, description="moves in the chosen game, once known")
     achievable: list[Score] | None = Field(default=None, max_length=48,
                                            description="scores that can be reached, on a score error")

@@ -6,7 +6,7 @@ from typing import Literal
 
 from pydantic import Field
 
-from .base import Cell, GameId, Message, Part, Vec3
+from .base import TYPE_DOC, Cell, GameId, Message, Part, Vec3
 
 Primitive = Literal["idle", "run", "pick", "carry", "place", "dance"]
 AnimState = Literal["Idle", "RunForward", "MiningLoop", "Dance"]
@@ -15,10 +15,11 @@ AnimState = Literal["Idle", "RunForward", "MiningLoop", "Dance"]
 class ParamKey(Part):
     """Animator parameters (Table I) from time ``t`` on, seconds from the segment start."""
 
-    t: float = Field(ge=0)
-    speed: float = Field(ge=0)
-    throw: bool
-    dance: int = Field(ge=0, le=16)
+    t: float = Field(ge=0, description="seconds from the segment start at which these values take effect")
+    speed: float = Field(ge=0, description="Table I Speed: root ground speed divided by the primitives' "
+                         "speed_reference (3 m/s), so 1.0 is a full run; > 0.4 starts RunForward, < 0.2 ends it")
+    throw: bool = Field(description="Table I Throw: true while the avatar picks or places a peg (MiningLoop)")
+    dance: int = Field(ge=0, le=16, description="Table I Dance: 1 starts the closing dance; 0 otherwise")
 
 
 class PathPoint(Part):
@@ -28,40 +29,47 @@ class PathPoint(Part):
     interpolating two neighbouring points linearly turns the shortest way.
     """
 
-    t: float = Field(ge=0)
-    x: float
-    z: float
-    heading: float
+    t: float = Field(ge=0, description="seconds from the segment start")
+    x: float = Field(description="root position on the board plane, world metres along +X")
+    z: float = Field(description="root position on the board plane, world metres along +Z")
+    heading: float = Field(description="facing about +Y, radians: 0 faces +Z, pi/2 faces +X; unwrapped")
 
 
 class BoardEvent(Part):
     """A board event: peg ``peg`` (named by its starting cell) grabbed, released or removed at ``cell``."""
 
-    kind: Literal["grab", "release", "remove"]
-    peg: Cell
-    cell: Cell
+    kind: Literal["grab", "release", "remove"] = Field(
+        description="grab: the hand takes the peg from its hole; release: the hand puts it into cell; "
+        "remove: the jumped peg leaves the board (thrown aside)")
+    peg: Cell = Field(description="the peg, named by the cell it stood on at the game's start (or last resync)")
+    cell: Cell = Field(description="the hole where it happens: grabbed from, released into, removed from")
 
 
 class PlanEvent(BoardEvent):
     """A board event planned at time ``t``, seconds from the segment start."""
 
-    t: float = Field(ge=0)
+    t: float = Field(ge=0, description="seconds from the segment start")
 
 
 class PlanSegment(Message):
     """One primitive of the plan, published as soon as its move is planned (QoS 1)."""
 
-    type: Literal["pegtwin.plan_segment"] = "pegtwin.plan_segment"
-    game_id: GameId
+    type: Literal["pegtwin.plan_segment"] = Field(default="pegtwin.plan_segment", description=TYPE_DOC)
+    game_id: GameId = Field(description="the game; equals the id in the topic")
     index: int = Field(ge=0, le=1_000_000, description="0-based position of the segment in the game's plan")
     seq: int = Field(ge=0, le=48, description="move this segment belongs to; 0 before the first move")
-    primitive: Primitive
+    primitive: Primitive = Field(description="the motion primitive (data/primitives.json): idle, run to a peg, "
+                                 "pick it, carry it, place it, dance at the end")
     state: AnimState = Field(description="animator state the primitive plays in")
     t0: float = Field(ge=0, description="start, seconds since the game's first frame")
-    duration: float = Field(gt=0)
-    params: list[ParamKey] = Field(min_length=1, max_length=4096)
-    path: list[PathPoint] = Field(default_factory=list, max_length=4096)
-    events: list[PlanEvent] = Field(default_factory=list, max_length=16)
+    duration: float = Field(gt=0, description="seconds the segment lasts; the next starts at t0 + duration")
+    params: list[ParamKey] = Field(min_length=1, max_length=4096,
+                                   description="animator parameter keys in time order; each holds until the next")
+    path: list[PathPoint] = Field(default_factory=list, max_length=4096,
+                                  description="root path keys in time order, interpolated linearly; empty: the "
+                                  "root stays where the previous segment left it")
+    events: list[PlanEvent] = Field(default_factory=list, max_length=16,
+                                    description="board events at their planned times, in time order")
     target: Vec3 | None = Field(
         default=None, description="hand target, world metres: the peg top, over its hole when picking or placing"
     )

@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Annotated, Literal
 
 from pydantic import Field
 
-from .base import GameId, Message, Quat, Vec3
+from .base import TYPE_DOC, Binary, GameId, Message, Quat, Vec3, base64_schema
 from .plan import AnimState, BoardEvent
 
 __all__ = ["BoardEvent", "Pose"]  # BoardEvent lives with PlanEvent; poses carry it too
@@ -17,19 +17,28 @@ MAX_FRAME = 10**8  # over 19 days of poses at 60 fps: no game is that long
 class Pose(Message):
     """One frame of the avatar: state, parameters, root, local joint rotations, held peg, events."""
 
-    type: Literal["pegtwin.pose"] = "pegtwin.pose"
-    game_id: GameId
-    frame: int = Field(ge=0, le=MAX_FRAME)
+    type: Literal["pegtwin.pose"] = Field(default="pegtwin.pose", description=TYPE_DOC)
+    game_id: GameId = Field(description="the game; equals the id in the topic")
+    frame: int = Field(ge=0, le=MAX_FRAME, description="0-based frame number; frame k is at t = k / fps")
     t: float = Field(ge=0, description="seconds since the game's first frame")
     seq: int = Field(ge=0, le=48, description="move being played; 0 before the first")
-    state: AnimState
-    speed: float
-    throw: bool
-    dance: int = Field(ge=0, le=16)
-    root_pos: Vec3
-    root_rot: Quat = Field(description="root rotation quaternion x, y, z, w")
-    rotations: bytes = Field(max_length=4 * 4 * 128, description="local joint rotations, see Scene.rotation_layout")
-    held_peg: int | None = Field(default=None, ge=0, le=48)
-    held_pos: Vec3 | None = None
-    events: list[BoardEvent] = Field(default_factory=list, max_length=16)
-    last: bool = False
+    state: AnimState = Field(description="Table I animator state playing at this frame")
+    speed: float = Field(description="Table I Speed at this frame (see ParamKey.speed)")
+    throw: bool = Field(description="Table I Throw at this frame (see ParamKey.throw)")
+    dance: int = Field(ge=0, le=16, description="Table I Dance at this frame (see ParamKey.dance)")
+    root_pos: Vec3 = Field(description="world position of the root joint (joint 0, the pelvis), metres, +Y up; "
+                           "the root's rest offset is ignored")
+    root_rot: Quat = Field(description="world rotation of the root frame, unit quaternion x, y, z, w; joint 0's "
+                           "local rotation composes on top of it: world_rot[0] = root_rot * local[0]")
+    rotations: Annotated[Binary, base64_schema(4 * 4 * 128)] = Field(
+        max_length=4 * 4 * 128,
+        description="local rotation of every joint in skeleton order, each relative to its parent: 16 bytes a joint, "
+        "float32 little-endian x, y, z, w (Scene.rotation_layout). Joint i > 0 has world_rot[i] = "
+        "world_rot[parent] * local[i] and world_pos[i] = world_pos[parent] + rotate(world_rot[parent], offset[i])")
+    held_peg: int | None = Field(default=None, ge=0, le=48,
+                                 description="the peg in the hand (named by its start cell), or null")
+    held_pos: Vec3 | None = Field(default=None, description="world position of the held peg's base, metres: "
+                                  "one peg height (Scene.board.peg_height) below the right hand; null when empty")
+    events: list[BoardEvent] = Field(default_factory=list, max_length=16,
+                                     description="board events that happen at this frame, in order")
+    last: bool = Field(default=False, description="the game's final pose; no more follow")

@@ -1,6 +1,7 @@
-"""Generate ``schemas/``: a JSON Schema (draft 2020-12) per message type, and an AsyncAPI 3.0 document.
+"""Generate ``schemas/`` (a JSON Schema, draft 2020-12, per message type, and an AsyncAPI 3.0 document) and
+``docs/contract.md`` (the reference).
 
-Both come from the pydantic models and the channel table, so the checked-in
+All come from the pydantic models and the channel table, so the checked-in
 files can only be stale, never different by hand; ``pegtwin schemas --check``
 says when they are.
 """
@@ -16,6 +17,7 @@ import yaml
 from .. import __version__
 from .base import Message
 from .examples import examples
+from .reference import reference
 from .registry import MODELS
 from .topics import CHANNELS
 
@@ -23,13 +25,15 @@ DIALECT = "https://json-schema.org/draft/2020-12/schema"
 ENVELOPE = ("type", "version", "ts")
 
 
+DOCS = Path("docs") / "contract.md"
+
+
 def _mark_bytes(node: Any) -> None:
-    """pydantic writes bytes as a binary string; say how they travel (msgpack bin; base64 in JSON views)."""
+    """Say on every binary field how it travels (msgpack bin; standard base64 in JSON views)."""
     if isinstance(node, dict):
-        if node.get("type") == "string" and node.get("format") == "binary":
-            node.pop("format")
-            node["contentEncoding"] = "base64"
-            node["description"] = (node.get("description", "") + " (msgpack bin on the wire; base64 in JSON)").strip()
+        if node.get("type") == "string" and node.get("contentEncoding") == "base64":
+            node["description"] = (node.get("description", "") + " (msgpack bin on the wire; standard base64 "
+                                   "in JSON)").strip()
         for value in node.values():
             _mark_bytes(value)
     elif isinstance(node, list):
@@ -109,7 +113,13 @@ def asyncapi() -> dict[str, Any]:
     }
 
 
-def write(out: Path) -> list[str]:
+def contract_reference() -> str:
+    """The text of docs/contract.md."""
+    return reference(json_schema)
+
+
+def write(out: Path, docs: Path | None = None) -> list[str]:
+    """Write schemas/ into ``out`` and, when given, the reference into ``docs``; returns what was written."""
     out.mkdir(parents=True, exist_ok=True)
     files = schema_files()
     for name, text in files.items():
@@ -117,13 +127,20 @@ def write(out: Path) -> list[str]:
     stale = [p.name for p in out.glob("*.schema.json") if p.name not in files]
     for name in stale:
         (out / name).unlink()
-    return sorted(files)
+    written = sorted(files)
+    if docs is not None:
+        docs.parent.mkdir(parents=True, exist_ok=True)
+        docs.write_text(contract_reference())
+        written.append(str(docs))
+    return written
 
 
-def stale(out: Path) -> list[str]:
-    """Names of files under ``out`` that differ from what the models generate (missing or extra too)."""
+def stale(out: Path, docs: Path | None = None) -> list[str]:
+    """Files under ``out`` (and ``docs``) that differ from what the models generate (missing or extra too)."""
     files = schema_files()
     bad = [name for name, text in files.items()
            if not (out / name).is_file() or (out / name).read_text() != text]
     bad += [p.name for p in out.glob("*.schema.json") if p.name not in files]
+    if docs is not None and (not docs.is_file() or docs.read_text() != contract_reference()):
+        bad.append(str(docs))
     return sorted(bad)
