@@ -136,6 +136,61 @@ channels:
     parameters:
       service:
         description: the service
+  json_game:
+    address: pegtwin/v1/json/games/{game_id}
+    description: 'JSON for dashboards: where one game stands, at most two updates a second.'
+    messages:
+      json.game_summary:
+        $ref: '#/components/messages/json.game_summary'
+    parameters:
+      game_id:
+        description: the game id
+  json_current:
+    address: pegtwin/v1/json/current
+    description: 'JSON for dashboards: the summary of the most recently started game, on one fixed topic.'
+    messages:
+      json.game_summary:
+        $ref: '#/components/messages/json.game_summary'
+  json_moves:
+    address: pegtwin/v1/json/games/{game_id}/moves
+    description: 'JSON for dashboards: each move of a game.'
+    messages:
+      json.move:
+        $ref: '#/components/messages/json.move'
+    parameters:
+      game_id:
+        description: the game id
+  json_availability:
+    address: pegtwin/v1/json/availability/{service}
+    description: 'Plain text online or offline: online while at least one instance of the service is.'
+    messages:
+      json.availability:
+        $ref: '#/components/messages/json.availability'
+    parameters:
+      service:
+        description: the service
+  json_services:
+    address: pegtwin/v1/json/services/{service}/{instance}
+    description: 'JSON for dashboards: one service instance''s state, version, uptime, counters.'
+    messages:
+      json.service_summary:
+        $ref: '#/components/messages/json.service_summary'
+    parameters:
+      service:
+        description: the service
+      instance:
+        description: the instance
+  discovery:
+    address: homeassistant/{component}/pegtwin/{object_id}/config
+    description: Home Assistant MQTT discovery configs (the prefix is the gateway's --discovery-prefix, default homeassistant).
+    messages:
+      json.discovery:
+        $ref: '#/components/messages/json.discovery'
+    parameters:
+      component:
+        description: the component
+      object_id:
+        description: the object id
 operations:
   requestsPublish:
     action: send
@@ -305,6 +360,78 @@ operations:
         qos: 1
         retain: false
         bindingVersion: 0.2.0
+  json_gamePublish:
+    action: send
+    channel:
+      $ref: '#/channels/json_game'
+    summary: published by gateway
+    messages:
+    - $ref: '#/channels/json_game/messages/json.game_summary'
+    bindings:
+      mqtt:
+        qos: 1
+        retain: true
+        bindingVersion: 0.2.0
+  json_currentPublish:
+    action: send
+    channel:
+      $ref: '#/channels/json_current'
+    summary: published by gateway
+    messages:
+    - $ref: '#/channels/json_current/messages/json.game_summary'
+    bindings:
+      mqtt:
+        qos: 1
+        retain: true
+        bindingVersion: 0.2.0
+  json_movesPublish:
+    action: send
+    channel:
+      $ref: '#/channels/json_moves'
+    summary: published by gateway
+    messages:
+    - $ref: '#/channels/json_moves/messages/json.move'
+    bindings:
+      mqtt:
+        qos: 1
+        retain: false
+        bindingVersion: 0.2.0
+  json_availabilityPublish:
+    action: send
+    channel:
+      $ref: '#/channels/json_availability'
+    summary: published by gateway
+    messages:
+    - $ref: '#/channels/json_availability/messages/json.availability'
+    bindings:
+      mqtt:
+        qos: 1
+        retain: true
+        bindingVersion: 0.2.0
+  json_servicesPublish:
+    action: send
+    channel:
+      $ref: '#/channels/json_services'
+    summary: published by gateway
+    messages:
+    - $ref: '#/channels/json_services/messages/json.service_summary'
+    bindings:
+      mqtt:
+        qos: 1
+        retain: true
+        bindingVersion: 0.2.0
+  discoveryPublish:
+    action: send
+    channel:
+      $ref: '#/channels/discovery'
+    summary: published by gateway
+    messages:
+    - $ref: '#/channels/discovery/messages/json.discovery'
+    bindings:
+      mqtt:
+        qos: 1
+        retain: true
+        bindingVersion: 0.2.0
 components:
   messages:
     dead_letter:
@@ -415,6 +542,105 @@ components:
           score: 1
           moves_total: 31
           achievable: null
+    json.availability:
+      name: pegtwin.json.availability
+      title: Availability
+      summary: 'Plain text ``online`` or ``offline``: online while at least one instance of the service is (retained).'
+      contentType: text/plain
+      payload:
+        schemaFormat: application/schema+json;version=draft-2020-12
+        schema:
+          $ref: ./pegtwin.json.availability.schema.json
+      examples:
+      - name: json.availability-example
+        payload: online
+    json.discovery:
+      name: pegtwin.json.discovery
+      title: DiscoveryConfig
+      summary: A Home Assistant MQTT discovery config (retained); the keys follow Home Assistant's documented format.
+      contentType: application/json
+      payload:
+        schemaFormat: application/schema+json;version=draft-2020-12
+        schema:
+          $ref: ./pegtwin.json.discovery.schema.json
+      examples:
+      - name: json.discovery-example
+        payload:
+          name: pegs left
+          unique_id: pegtwin_current_pegs_left
+          state_topic: pegtwin/v1/json/current
+          device:
+            identifiers:
+            - pegtwin
+            name: pegtwin
+    json.game_summary:
+      name: pegtwin.json.game_summary
+      title: GameSummary
+      summary: Where one game stands, at most two updates a second (retained).
+      contentType: application/json
+      payload:
+        schemaFormat: application/schema+json;version=draft-2020-12
+        schema:
+          $ref: ./pegtwin.json.game_summary.schema.json
+      examples:
+      - name: json.game_summary-example
+        payload:
+          game_id: g1
+          phase: streaming
+          pegs_left: 25
+          moves_played: 7
+          moves_total: 31
+          target_score: 1
+          best_score: 1
+          animator_state: RunForward
+          last_move:
+            seq: 7
+            from_cell: 17
+            over_cell: 10
+            to_cell: 3
+          pose_rate_hz: 60.0
+          latency_ms: 0.4
+          updated: 1760000000.0
+    json.move:
+      name: pegtwin.json.move
+      title: MoveView
+      summary: One move of a game as the solver published it.
+      contentType: application/json
+      payload:
+        schemaFormat: application/schema+json;version=draft-2020-12
+        schema:
+          $ref: ./pegtwin.json.move.schema.json
+      examples:
+      - name: json.move-example
+        payload:
+          game_id: g1
+          seq: 1
+          from_cell: 26
+          over_cell: 25
+          to_cell: 24
+          pegs_left: 31
+          total: 31
+    json.service_summary:
+      name: pegtwin.json.service_summary
+      title: ServiceSummary
+      summary: 'One service instance: presence and what it has done (retained).'
+      contentType: application/json
+      payload:
+        schemaFormat: application/schema+json;version=draft-2020-12
+        schema:
+          $ref: ./pegtwin.json.service_summary.schema.json
+      examples:
+      - name: json.service_summary-example
+        payload:
+          service: solver
+          instance: solver-1a2b
+          state: online
+          version: 0.1.0
+          started: 1759999940.0
+          uptime_s: 60.0
+          protocol: '5'
+          dead_letters: 0
+          updated: 1760000000.0
     move:
       name: pegtwin.move
       title: Move

@@ -64,8 +64,8 @@ def input_targets(game_ids: tuple[str, ...]) -> list[Target]:
     """Every topic some service reads, from the contract's channel table, for each game id."""
     out: list[Target] = []
     for ch in t.CHANNELS:
-        if ch.name == "deadletter":
-            continue  # the gateway drops a bad dead letter rather than answer it with another
+        if ch.name == "deadletter" or ch.encoding != "msgpack":
+            continue  # the gateway drops a bad dead letter rather than answer it with another; JSON has no reader
         names = set(re.findall(r"\{(\w+)\}", ch.address))
         if not names:
             out += [Target(ch.address, ch.message, gid) for gid in game_ids]
@@ -143,7 +143,7 @@ def test_fuzz_every_input_topic_while_a_game_runs(broker_url: str) -> None:
         sent = draw_payloads(input_targets(game_ids + odd_ids), game_ids)  # while the services start
         drawn_s = time.monotonic() - t0
         assert len(sent) == N_MALFORMED + N_ILLEGAL
-        channels = {ch.name for ch in t.CHANNELS if ch.name != "deadletter"}
+        channels = {ch.name for ch in t.CHANNELS if ch.name != "deadletter" and ch.encoding == "msgpack"}
         assert {ch.name for _, topic, _ in sent if (ch := t.channel_for(topic))} == channels, "a channel got nothing"
         wait_online(broker_url, {s: 1 for s in SERVICES}, since=started)
 

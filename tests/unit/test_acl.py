@@ -41,7 +41,7 @@ def can(rules: dict[str | None, list[tuple[str, str]]], user: str | None, access
 
 
 def concrete(address: str, service: str) -> str:
-    return address.format(game_id="g1", service=service, instance="i1")
+    return address.format(game_id="g1", service=service, instance="i1", component="sensor", object_id="o1")
 
 
 def test_each_publisher_may_write_its_channels_and_only_those() -> None:
@@ -61,7 +61,8 @@ def test_anonymous_is_read_only_on_public_channels() -> None:
     for ch in t.CHANNELS:
         topic = concrete(ch.address, "solver")
         assert not can(rules, None, "write", topic)
-    for name in ("moves", "solution", "status", "pose", "frame", "scene"):
+    for name in ("moves", "solution", "status", "pose", "frame", "scene", "json_game", "json_current", "json_moves",
+                 "json_availability", "json_services", "discovery"):
         ch = next(c for c in t.CHANNELS if c.name == name)
         assert can(rules, None, "read", concrete(ch.address, "solver"))
     assert not can(rules, None, "read", t.REQUESTS_GAME)

@@ -21,6 +21,7 @@ from pydantic.fields import FieldInfo
 
 from pegtwin.contracts import MODELS, Pose
 from pegtwin.contracts.compat import breaking_changes
+from pegtwin.contracts.dashboard import JSON_MODELS
 from pegtwin.contracts.schema_gen import DOCS, json_schema, stale
 from pegtwin.kinematics import Rig, unpack_rotations
 
@@ -39,7 +40,7 @@ def _nested(annotation: Any) -> Iterator[Any]:
 def every_field() -> Iterator[tuple[str, FieldInfo]]:
     """Every field of every message and of every part nested in one, each once."""
     seen: set[type[BaseModel]] = set()
-    todo: list[type[BaseModel]] = list(MODELS.values())
+    todo: list[type[BaseModel]] = [*MODELS.values(), *JSON_MODELS.values()]
     while todo:
         model = todo.pop()
         if model in seen:
@@ -69,7 +70,7 @@ def _properties(node: Any, where: str) -> Iterator[tuple[str, dict[str, Any]]]:
 
 
 def test_every_schema_property_carries_its_description() -> None:
-    for name in MODELS:
+    for name in [*MODELS, *JSON_MODELS]:
         schema = json.loads((SCHEMAS / f"{name}.schema.json").read_text())
         undocumented = [where for where, prop in _properties(schema, name) if not prop.get("description")]
         assert undocumented == [], name

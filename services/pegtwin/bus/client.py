@@ -319,6 +319,16 @@ class Bus:
         """Publish bytes as they are (replay, benches)."""
         self._publish_bytes(topic, payload, qos, retain, None)
 
+    def publish_view(self, topic: str, body: bytes, *, type_name: str, content_type: str, qos: int = 1,
+                     retain: bool = False) -> None:
+        """Publish a payload that is no pegtwin message (the dashboards' JSON) with its own MQTT 5 properties."""
+        client = self._client
+        if client is None:
+            raise BusError("publish before start()")
+        props = self._props_for(type_name, content_type) if self.protocol == "5" else None
+        self._last_publish = client.publish(topic, body, qos=qos, retain=retain, properties=props)
+        self._count_out(_channel_name(topic))
+
     def publish_burst(self, items: list[tuple[str, bytes]], *, qos: int = 0) -> None:
         """Publish payloads as they are, back to back (a realtime tick's poses, say); QoS 0 leaves in one write."""
         if qos != 0:

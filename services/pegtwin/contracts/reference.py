@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from typing import Any
 
+from .dashboard import JSON_MODELS
 from .registry import MODELS
 from .topics import CHANNELS
 
@@ -146,6 +147,14 @@ def _fields(schema: dict[str, Any]) -> list[str]:
     return rows
 
 
+def _message(name: str, model: Any, schema: dict[str, Any], parts: dict[str, dict[str, Any]]) -> list[str]:
+    parts.update(schema.get("$defs", {}))
+    channels = ", ".join(f"`{c.address}`" for c in CHANNELS if c.message == name) or "none yet"
+    body = _fields(schema) if "properties" in schema else [f"Payload: {_cell(_type_of(schema))}."]
+    return [f"### `{name}`", "", (model.__doc__ or "").strip(), "",
+            f"Content type `{model.content_type()}`. Channels: {channels}.", "", *body, ""]
+
+
 def reference(json_schema: Any) -> str:
     """The whole of docs/contract.md; ``json_schema`` is schema_gen's per-model schema function."""
     lines = [_INTRO, "## Channels", "",
@@ -157,11 +166,12 @@ def reference(json_schema: Any) -> str:
     lines += ["", "## Messages", ""]
     parts: dict[str, dict[str, Any]] = {}
     for name, model in sorted(MODELS.items()):
-        schema = json_schema(model)
-        parts.update(schema.get("$defs", {}))
-        channels = ", ".join(f"`{c.address}`" for c in CHANNELS if c.message == name) or "none yet"
-        lines += [f"### `{name}`", "", (model.__doc__ or "").strip(), "",
-                  f"Content type `{model.content_type()}`. Channels: {channels}.", "", *_fields(schema), ""]
+        lines += _message(name, model, json_schema(model), parts)
+    lines += ["## Dashboard JSON", "", "The gateway's JSON projection for MQTT dashboards: plain JSON objects "
+              "(or plain text), no msgpack and no envelope; the `type` below travels as the MQTT 5 user property.",
+              ""]
+    for name, json_model in sorted(JSON_MODELS.items()):
+        lines += _message(name, json_model, json_schema(json_model), parts)
     lines += ["## Parts", "", "Structures nested inside messages; they carry no envelope of their own.", ""]
     for name, schema in sorted(parts.items()):
         lines += [f"### {name}", "", str(schema.get("description", "")).strip(), "", *_fields(schema), ""]

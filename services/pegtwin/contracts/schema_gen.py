@@ -13,9 +13,11 @@ from pathlib import Path
 from typing import Any
 
 import yaml
+from pydantic import BaseModel
 
 from .. import __version__
 from .base import Message
+from .dashboard import JSON_MODELS, json_examples
 from .examples import examples
 from .reference import reference
 from .registry import MODELS
@@ -41,11 +43,18 @@ def _mark_bytes(node: Any) -> None:
             _mark_bytes(value)
 
 
-def json_schema(model: type[Message]) -> dict[str, Any]:
+def all_models() -> dict[str, type[BaseModel]]:
+    """Every payload type by name: the msgpack messages and the dashboard JSON views."""
+    return {**MODELS, **JSON_MODELS}
+
+
+def json_schema(model: type[BaseModel]) -> dict[str, Any]:
     schema = model.model_json_schema(mode="validation")
-    schema = {"$schema": DIALECT, "$id": f"https://pegtwin.dev/schemas/{model.TYPE}.schema.json", **schema}
-    required = list(schema.get("required", []))
-    schema["required"] = [*ENVELOPE, *[r for r in required if r not in ENVELOPE]]
+    name = getattr(model, "TYPE", model.__name__)
+    schema = {"$schema": DIALECT, "$id": f"https://pegtwin.dev/schemas/{name}.schema.json", **schema}
+    if issubclass(model, Message):  # the msgpack envelope; the JSON views carry none
+        required = list(schema.get("required", []))
+        schema["required"] = [*ENVELOPE, *[r for r in required if r not in ENVELOPE]]
     _mark_bytes(schema)
     return schema
 
@@ -53,22 +62,22 @@ def json_schema(model: type[Message]) -> dict[str, Any]:
 def schema_files() -> dict[str, str]:
     """File name -> content for everything under ``schemas/``."""
     files = {f"{name}.schema.json": json.dumps(json_schema(model), indent=2, sort_keys=True) + "\n"
-             for name, model in sorted(MODELS.items())}
+             for name, model in sorted(all_models().items())}
     files["asyncapi.yaml"] = yaml.safe_dump(asyncapi(), sort_keys=False, width=120)
     return files
 
 
 def asyncapi() -> dict[str, Any]:
-    samples = examples()
+    samples: dict[str, BaseModel] = {**examples(), **json_examples()}
     messages: dict[str, Any] = {}
-    for name, model in sorted(MODELS.items()):
+    for name, model in sorted(all_models().items()):
         key = name.removeprefix("pegtwin.")
         sample = samples[name].model_dump(mode="json")
         messages[key] = {
             "name": name,
             "title": model.__name__,
             "summary": (model.__doc__ or "").strip().splitlines()[0],
-            "contentType": model.content_type(),
+            "contentType": model.content_type(),  # type: ignore[attr-defined]
             "payload": {"schemaFormat": "application/schema+json;version=draft-2020-12",
                         "schema": {"$ref": f"./{name}.schema.json"}},
             "examples": [{"name": f"{key}-example", "payload": sample}],

@@ -50,6 +50,31 @@ def dead_letter(service: str) -> str:
     return f"{ROOT}/deadletter/{service}"
 
 
+JSON_ROOT = f"{ROOT}/json"
+JSON_CURRENT = f"{JSON_ROOT}/current"
+DISCOVERY_PREFIX = "homeassistant"
+
+
+def json_game(game_id: str) -> str:
+    """Retained JSON summary of one game, for dashboards."""
+    if not _GAME_ID.fullmatch(game_id):
+        raise ValueError(f"bad game id {game_id!r}")
+    return f"{JSON_ROOT}/games/{game_id}"
+
+
+def json_game_moves(game_id: str) -> str:
+    return f"{json_game(game_id)}/moves"
+
+
+def json_availability(service: str) -> str:
+    """Retained plain text ``online``/``offline`` of a service, whichever instances run it."""
+    return f"{JSON_ROOT}/availability/{service}"
+
+
+def json_service(service: str, instance: str) -> str:
+    return f"{JSON_ROOT}/services/{service}/{instance}"
+
+
 def game_id_of(topic: str) -> str | None:
     """The game id inside a game topic, or None when the topic is not one."""
     parts = topic.split("/")
@@ -69,6 +94,7 @@ class Channel:
     qos: int
     retain: bool
     description: str
+    encoding: str = "msgpack"  # msgpack (a pegtwin message), json or text (the dashboard projection)
 
 
 CHANNELS: tuple[Channel, ...] = (
@@ -100,6 +126,20 @@ CHANNELS: tuple[Channel, ...] = (
             "Which instance of a service handles a game."),
     Channel("deadletter", f"{ROOT}/deadletter/{{service}}", "pegtwin.dead_letter", "any", 1, False,
             "Every rejected input, with the reason and the original topic."),
+    Channel("json_game", f"{JSON_ROOT}/games/{{game_id}}", "pegtwin.json.game_summary", "gateway", 1, True,
+            "JSON for dashboards: where one game stands, at most two updates a second.", "json"),
+    Channel("json_current", JSON_CURRENT, "pegtwin.json.game_summary", "gateway", 1, True,
+            "JSON for dashboards: the summary of the most recently started game, on one fixed topic.", "json"),
+    Channel("json_moves", f"{JSON_ROOT}/games/{{game_id}}/moves", "pegtwin.json.move", "gateway", 1, False,
+            "JSON for dashboards: each move of a game.", "json"),
+    Channel("json_availability", f"{JSON_ROOT}/availability/{{service}}", "pegtwin.json.availability", "gateway",
+            1, True, "Plain text online or offline: online while at least one instance of the service is.", "text"),
+    Channel("json_services", f"{JSON_ROOT}/services/{{service}}/{{instance}}", "pegtwin.json.service_summary",
+            "gateway", 1, True, "JSON for dashboards: one service instance's state, version, uptime, counters.",
+            "json"),
+    Channel("discovery", f"{DISCOVERY_PREFIX}/{{component}}/pegtwin/{{object_id}}/config", "pegtwin.json.discovery",
+            "gateway", 1, True, "Home Assistant MQTT discovery configs (the prefix is the gateway's "
+            "--discovery-prefix, default homeassistant).", "json"),
 )
 
 

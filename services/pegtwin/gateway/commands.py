@@ -46,6 +46,9 @@ def add_commands(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-
     g.add_argument("--rate-burst", type=int, default=None,
                    help=f"game requests a client may send back to back (env PEGTWIN_GATEWAY_RATE_BURST, "
                         f"default {DEFAULT_BURST} or one second's worth, whichever is more)")
+    g.add_argument("--discovery-prefix", default=os.environ.get("PEGTWIN_DISCOVERY_PREFIX", "homeassistant"),
+                   help="Home Assistant MQTT discovery prefix (env PEGTWIN_DISCOVERY_PREFIX, default homeassistant)")
+    g.add_argument("--no-discovery", action="store_true", help="publish no Home Assistant discovery configs")
     g.set_defaults(handler=_gateway)
 
     d = sub.add_parser("demo", help="start a broker and every service, play a game live, write CSV, MP4, MCAP")
@@ -76,6 +79,10 @@ def add_commands(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-
     r.set_defaults(handler=_replay)
 
 
+def _valid_prefix(prefix: str) -> bool:
+    return bool(prefix) and not any(c in prefix for c in "+#\0") and not prefix.startswith("/")
+
+
 def _gateway(args: argparse.Namespace) -> int:
     from ..bus import Bus
     from .service import GatewayService
@@ -92,7 +99,8 @@ def _gateway(args: argparse.Namespace) -> int:
         raise CliError(f"--rate-limit: {exc}") from None
 
     def attach(bus: Bus) -> GatewayService:
-        service = GatewayService(bus, args.host, args.port, max_games=args.max_games, rate_limit=rate_limit)
+        service = GatewayService(bus, args.host, args.port, max_games=args.max_games, rate_limit=rate_limit,
+                                 discovery_prefix=None if args.no_discovery else args.discovery_prefix)
         try:
             service.start()
         except RuntimeError as exc:
@@ -101,6 +109,8 @@ def _gateway(args: argparse.Namespace) -> int:
 
     if args.max_games < 1:
         raise CliError("--max-games must be at least 1")
+    if not args.no_discovery and not _valid_prefix(args.discovery_prefix):
+        raise CliError(f"--discovery-prefix {args.discovery_prefix!r} must be a topic prefix without + or #")
     if args.port is None:
         env = os.environ.get("PEGTWIN_GATEWAY_PORT", str(DEFAULT_PORT))
         try:

@@ -11,16 +11,20 @@ from __future__ import annotations
 
 import asyncio
 import logging
+import threading
+import time
 from collections.abc import Callable
 
 from aiohttp import web
 
+from .. import __version__
 from ..bus import Bus
-from ..contracts import DecodeError, GameRequest, decode, model_for
+from ..contracts import DecodeError, GameRequest, Message, decode, model_for
 from ..contracts import topics as t
 from ..loopthread import LoopThread
 from .app import make_app
 from .census import Census
+from .dashboard import DashboardProjection, Outgoing, discovery_configs
 from .hub import Hub
 from .metrics import Metrics
 from .ratelimit import DEFAULT_BURST, RateLimit, RateLimiter
@@ -28,6 +32,7 @@ from .state import Games
 
 log = logging.getLogger("pegtwin.gateway")
 DEFAULT_RATE_LIMIT = RateLimit(5.0, DEFAULT_BURST)  # game requests per client: 5 a second, 10 at once
+DASHBOARD_TICK_S = 0.25  # how often due summaries are sent: well inside their 0.5 s minimum spacing
 
 SUBSCRIPTIONS = (
     f"{t.ROOT}/games/+/+",
@@ -41,8 +46,14 @@ class GatewayService:
     """The aiohttp server on a thread of its own, fed by a :class:`Bus`."""
 
     def __init__(self, bus: Bus, host: str = "127.0.0.1", port: int = 8080, *, max_games: int = 256,
-                 census: Census | None = None, rate_limit: RateLimit | None = DEFAULT_RATE_LIMIT) -> None:
+                 census: Census | None = None, rate_limit: RateLimit | None = DEFAULT_RATE_LIMIT,
+                 discovery_prefix: str | None = t.DISCOVERY_PREFIX, clock: Callable[[], float] = time.time) -> None:
         self.bus = bus
+        self.clock = clock
+        self.dashboard = DashboardProjection()
+        self.discovery_prefix = discovery_prefix
+        self._dashboard_lock = threading.Lock()  # fed on the bus thread, flushed on the web loop
+        self._discovery_sent = False
         self.limiter = RateLimiter(rate_limit) if rate_limit is not None else None
         self.host = host
         self.port = port
@@ -69,10 +80,30 @@ class GatewayService:
             raise RuntimeError(f"gateway did not start listening on {self.host}:{self.port} in {timeout} s") from None
         except Exception as exc:
             raise RuntimeError(f"gateway cannot listen on {self.host}:{self.port}: {exc}") from exc
-        self._loop = self._web.loop
+        self._loop = loop = self._web.loop
         for topic_filter in SUBSCRIPTIONS:
             self.bus.subscribe_raw(topic_filter, self._on_raw)
+        if loop is not None:
+            loop.call_soon_threadsafe(self._dashboard_tick)
         log.info("gateway serving %s", self.url)
+
+    def _send(self, items: list[Outgoing]) -> None:
+        for item in items:
+            self.bus.publish_view(item.topic, item.body, type_name=item.type_name, content_type=item.content_type,
+                                  retain=item.retain)
+
+    def _dashboard_tick(self) -> None:
+        """Web loop: send the game summaries that are due, then again in a tick."""
+        if self._closing or self._loop is None:
+            return
+        if self.bus.connected:
+            if self.discovery_prefix and not self._discovery_sent:  # retained: once a start is enough
+                self._send(discovery_configs(self.discovery_prefix, __version__))
+                self._discovery_sent = True
+            with self._dashboard_lock:
+                due = self.dashboard.due(self.clock())
+            self._send(due)
+        self._loop.call_later(DASHBOARD_TICK_S, self._dashboard_tick)
 
     async def _serve(self) -> None:
         self.hub = Hub(self.games, self.metrics, self._publish_request)
@@ -95,6 +126,13 @@ class GatewayService:
 
     def _publish_request(self, request: GameRequest) -> None:
         self.bus.publish(t.REQUESTS_GAME, request)
+        self._project(t.REQUESTS_GAME, request)
+
+    def _project(self, topic: str, msg: Message) -> None:
+        with self._dashboard_lock:
+            out = self.dashboard.feed(topic, msg, self.clock())
+        if self.bus.connected:  # a retained status delivered while reconnecting: its summary comes with the next
+            self._send(out)
 
     def _on_raw(self, topic: str, payload: bytes) -> None:
         """Bus thread: decode and check, then hand over to the web loop."""
@@ -117,6 +155,7 @@ class GatewayService:
             self.bus.reject(topic, payload, str(exc))
             self._hand_over(loop, hub.count_invalid)
             return
+        self._project(topic, msg)
         self._hand_over(loop, hub.deliver, topic, msg, payload)
 
     def _hand_over(self, loop: asyncio.AbstractEventLoop, fn: Callable[..., None], *args: object) -> None:
@@ -133,8 +172,10 @@ class GatewayService:
 
 
 def attach(bus: Bus, host: str = "127.0.0.1", port: int = 8080, max_games: int = 256,
-           rate_limit: RateLimit | None = DEFAULT_RATE_LIMIT) -> GatewayService:
+           rate_limit: RateLimit | None = DEFAULT_RATE_LIMIT,
+           discovery_prefix: str | None = t.DISCOVERY_PREFIX) -> GatewayService:
     """Start the gateway on ``bus``; the returned object's ``close()`` stops it."""
-    service = GatewayService(bus, host, port, max_games=max_games, rate_limit=rate_limit)
+    service = GatewayService(bus, host, port, max_games=max_games, rate_limit=rate_limit,
+                             discovery_prefix=discovery_prefix)
     service.start()
     return service
