@@ -7,10 +7,11 @@ from __future__ import annotations
 
 import os
 import shutil
+import tempfile
 import uuid
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import pytest
 
@@ -83,3 +84,41 @@ def recorded_game(tmp_path_factory: pytest.TempPathFactory) -> RecordedGame:
     from .export_game import record_game  # the animator's compiled kernels load only for tests that need them
 
     return record_game(tmp_path_factory.mktemp("recorded-game") / "game.mcap")
+
+
+CHROMIUM = os.environ.get("PEGTWIN_CHROMIUM", "/usr/bin/chromium")
+# As root, in a closed network: no sandbox, and none of Chromium's own background connections.
+CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+                 "--disable-background-networking", "--disable-component-update", "--disable-sync"]
+
+
+@pytest.fixture
+def open_page() -> Iterator[Callable[..., Any]]:
+    """Opens pages in real headless Chromium (Playwright); fails when Chromium is missing. Call with a viewport."""
+    from playwright.sync_api import sync_playwright
+
+    if not Path(CHROMIUM).exists():
+        pytest.fail(f"Chromium not found at {CHROMIUM}: run deploy/setup.sh (or set PEGTWIN_CHROMIUM)")
+    with sync_playwright() as p, tempfile.TemporaryDirectory(prefix="pegtwin-chromium-") as profile:
+        contexts: list[Any] = []
+
+        def opener(width: int = 1280, height: int = 820) -> Any:
+            ctx = p.chromium.launch_persistent_context(f"{profile}/{len(contexts)}", executable_path=CHROMIUM,
+                                                       args=CHROMIUM_ARGS, headless=True,
+                                                       viewport={"width": width, "height": height})
+            contexts.append(ctx)
+            pg = ctx.new_page()
+            errors: list[str] = []
+            pg.on("pageerror", lambda e: errors.append(str(e)))
+            pg.errors = errors
+            return pg
+
+        yield opener
+        for ctx in contexts:
+            ctx.close()
+
+
+@pytest.fixture
+def page(open_page: Callable[..., Any]) -> Any:
+    """One Chromium page of 1280x820."""
+    return open_page()

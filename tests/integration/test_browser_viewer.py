@@ -7,8 +7,6 @@ the real thing; the full stack is exercised by ``test_browser_full_stack``.
 
 from __future__ import annotations
 
-import os
-import tempfile
 import threading
 import time
 from collections.abc import Iterator
@@ -28,31 +26,10 @@ from .gateway_feed import SyntheticGame, running_gateway, skeleton, wait_online
 
 pytestmark = [pytest.mark.integration, pytest.mark.browser, pytest.mark.slow]
 
-CHROMIUM = os.environ.get("PEGTWIN_CHROMIUM", "/usr/bin/chromium")
-CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-                 "--disable-background-networking", "--disable-component-update", "--disable-sync"]
-
-
 @pytest.fixture
 def gateway(broker_url: str) -> Iterator[GatewayService]:
     with running_gateway(broker_url, {"scores": list(range(1, 27))}) as gw:
         yield gw
-
-
-@pytest.fixture
-def page() -> Iterator[Any]:
-    playwright_api = pytest.importorskip("playwright.sync_api")
-    if not Path(CHROMIUM).exists():
-        pytest.fail(f"Chromium not found at {CHROMIUM}: apt-get install chromium (or set PEGTWIN_CHROMIUM)")
-    with playwright_api.sync_playwright() as p, tempfile.TemporaryDirectory(prefix="pegtwin-chromium-") as profile:
-        ctx = p.chromium.launch_persistent_context(profile, executable_path=CHROMIUM, args=CHROMIUM_ARGS,
-                                                   headless=True, viewport={"width": 1280, "height": 820})
-        pg = ctx.new_page()
-        errors: list[str] = []
-        pg.on("pageerror", lambda e: errors.append(str(e)))
-        pg.errors = errors
-        yield pg
-        ctx.close()
 
 
 class StandIn:

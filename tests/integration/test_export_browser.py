@@ -9,9 +9,8 @@ exported game file are handed to the page by the test.
 from __future__ import annotations
 
 import json
-import tempfile
 import urllib.request
-from collections.abc import Iterator
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -24,7 +23,6 @@ from pegtwin.kinematics import Rig, unpack_rotations
 
 from ..export_game import RecordedGame
 from .gateway_feed import running_gateway
-from .test_browser_viewer import CHROMIUM, CHROMIUM_ARGS
 
 pytestmark = [pytest.mark.integration, pytest.mark.browser, pytest.mark.slow]
 
@@ -90,20 +88,8 @@ window.exportReady = true;
 
 
 @pytest.fixture
-def page() -> Iterator[Any]:
-    from playwright.sync_api import sync_playwright
-
-    if not Path(CHROMIUM).exists():
-        pytest.fail(f"Chromium not found at {CHROMIUM}: apt-get install chromium (or set PEGTWIN_CHROMIUM)")
-    with sync_playwright() as p, tempfile.TemporaryDirectory(prefix="pegtwin-chromium-") as profile:
-        ctx = p.chromium.launch_persistent_context(profile, executable_path=CHROMIUM, args=CHROMIUM_ARGS,
-                                                   headless=True, viewport={"width": 400, "height": 300})
-        pg = ctx.new_page()
-        errors: list[str] = []
-        pg.on("pageerror", lambda e: errors.append(str(e)))
-        pg.errors = errors
-        yield pg
-        ctx.close()
+def page(open_page: Callable[..., Any]) -> Any:
+    return open_page(400, 300)
 
 
 def test_gltf_loader_loads_and_plays_an_exported_game(broker_url: str, page: Any, recorded_game: RecordedGame,

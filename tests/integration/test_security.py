@@ -28,6 +28,7 @@ class Secured:
         self.root = root
         self.port = free_port()
         self.tls_port = free_port()
+        self.wss_port = free_port()
         self.passwords = {s: f"pw-{s}-{uuid.uuid4().hex[:6]}" for s in SERVICES}
 
     def url(self, user: str | None = None, *, tls: bool = False) -> str:
@@ -56,6 +57,7 @@ def secured(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Secured]:
     conf = conf.replace("/mosquitto/config/", f"{root}/").replace("/mosquitto/data/", f"{root}/data/")
     conf = conf.replace("listener 1883", f"listener {sec.port} 127.0.0.1")
     conf = conf.replace("listener 8883", f"listener {sec.tls_port} 127.0.0.1")
+    conf = conf.replace("listener 9443", f"listener {sec.wss_port} 127.0.0.1")
     broker = MosquittoBroker(sec.port, workdir=str(root), config=conf)
     broker.start()
     yield sec
@@ -164,3 +166,44 @@ def test_tls_without_the_ca_is_refused(secured: Secured) -> None:
     bus = Bus(url, "gateway", "no-ca", announce=False, protocol="5")
     with pytest.raises(BusError, match=r"(?i)certificate|ssl"):
         bus.start(timeout=3)
+
+
+def test_browsers_read_over_secure_websockets_and_may_not_write(secured: Secured) -> None:
+    """An anonymous MQTT-over-WSS client (what a browser page is) gets retained state and cannot publish."""
+    import threading
+
+    import paho.mqtt.client as mqtt
+    from paho.mqtt.enums import CallbackAPIVersion
+
+    gid = uuid.uuid4().hex[:8]
+    gateway = secured.bus("gateway", "gateway")
+    gateway.start()
+    gateway.publish_view(t.JSON_CURRENT, b'{"game_id": "%s"}' % gid.encode(), type_name="pegtwin.json.game_summary",
+                         content_type="application/json", retain=True)
+    got: list[bytes] = []
+    arrived = threading.Event()
+    client = mqtt.Client(CallbackAPIVersion.VERSION2, transport="websockets", protocol=mqtt.MQTTv5)
+    client.tls_set(ca_certs=str(secured.root / "certs" / "ca.crt"))
+
+    def on_message(c: mqtt.Client, u: object, msg: mqtt.MQTTMessage) -> None:
+        got.append(msg.payload)
+        if gid.encode() in msg.payload:
+            arrived.set()
+
+    client.on_message = on_message
+    client.connect("localhost", secured.wss_port)
+    client.subscribe(t.JSON_CURRENT, qos=1)
+    client.loop_start()
+    try:
+        assert arrived.wait(10), f"nothing over WSS: {got}"
+        topic = t.json_game_moves(f"wss-{gid}")
+        watcher = Collector(secured.url(), topic, raw=True)
+        client.publish(topic, b"from-anonymous", qos=1).wait_for_publish(5)
+        gateway.publish_view(topic, b"from-gateway", type_name="pegtwin.json.move", content_type="application/json")
+        assert arrives(watcher, 1, timeout=10)  # the control: the gateway may write here, and it arrived
+        assert [p for _, p in watcher.items] == [b"from-gateway"], "an anonymous WebSocket client published"
+        watcher.close()
+    finally:
+        client.loop_stop()
+        client.disconnect()
+        gateway.close()

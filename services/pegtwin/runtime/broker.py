@@ -24,7 +24,7 @@ from ..loopthread import LoopThread
 MOSQUITTO_CONF = """\
 # written by pegtwin for an embedded broker
 listener {port} {host}
-allow_anonymous true
+{ws_listener}allow_anonymous true
 set_tcp_nodelay true
 max_queued_messages 100000
 max_inflight_messages 200
@@ -64,9 +64,12 @@ class MosquittoBroker:
     protocol = "auto"
 
     def __init__(self, port: int | None = None, host: str = "127.0.0.1", *, persistence: bool = True,
-                 extra_conf: str = "", workdir: str | None = None, config: str | None = None) -> None:
+                 extra_conf: str = "", workdir: str | None = None, config: str | None = None,
+                 ws_port: int | None = 0) -> None:
+        """``ws_port``: MQTT over WebSockets for browser clients (0: a free port; None: no such listener)."""
         self.host = host
         self.port = port or free_port(host)
+        self.ws_port = (ws_port or free_port(host)) if ws_port is not None else None
         self.persistence = persistence
         self.extra_conf = extra_conf
         self.config = config  # a whole config of the caller's (listeners included) instead of the template
@@ -79,13 +82,19 @@ class MosquittoBroker:
     def url(self) -> str:
         return f"mqtt://{self.host}:{self.port}"
 
+    @property
+    def ws_url(self) -> str | None:
+        """Where browsers connect (MQTT over WebSockets), None without that listener."""
+        return f"ws://{self.host}:{self.ws_port}" if self.ws_port is not None else None
+
     def write_config(self) -> None:
         # As root, mosquitto drops to the 'mosquitto' user, which cannot read a private temp dir.
         as_root = "user root\n" if os.geteuid() == 0 else ""
         if self.config is not None:
             self.conf.write_text(self.config + ("\n" + as_root if "\nuser " not in self.config else ""))
             return
-        text = MOSQUITTO_CONF.format(port=self.port, host=self.host, dir=self.dir,
+        ws = f"listener {self.ws_port} {self.host}\nprotocol websockets\n" if self.ws_port is not None else ""
+        text = MOSQUITTO_CONF.format(port=self.port, host=self.host, dir=self.dir, ws_listener=ws,
                                      persistence="true" if self.persistence else "false")
         self.conf.write_text(text + as_root + self.extra_conf)
 
@@ -130,15 +139,20 @@ class AmqttBroker:
     kind = "amqtt"
     protocol = "3.1.1"
 
-    def __init__(self, port: int | None = None, host: str = "127.0.0.1") -> None:
+    def __init__(self, port: int | None = None, host: str = "127.0.0.1", *, ws_port: int | None = 0) -> None:
         self.host = host
         self.port = port or free_port(host)
+        self.ws_port = (ws_port or free_port(host)) if ws_port is not None else None
         self._thread: LoopThread | None = None
         self._broker: Any = None
 
     @property
     def url(self) -> str:
         return f"mqtt://{self.host}:{self.port}"
+
+    @property
+    def ws_url(self) -> str | None:
+        return f"ws://{self.host}:{self.ws_port}" if self.ws_port is not None else None
 
     def start(self, timeout: float = 10.0) -> str:
         from amqtt.broker import Broker
@@ -149,8 +163,12 @@ class AmqttBroker:
         logging.getLogger("amqtt.broker").addFilter(_not_a_probe)  # the same function: added once however often
         logging.getLogger("transitions").setLevel(logging.ERROR)
 
+        listeners: dict[str, Any] = {"default": {"type": "tcp", "bind": f"{self.host}:{self.port}",
+                                                 "max_connections": 1000}}
+        if self.ws_port is not None:
+            listeners["ws"] = {"type": "ws", "bind": f"{self.host}:{self.ws_port}", "max_connections": 1000}
         config = {
-            "listeners": {"default": {"type": "tcp", "bind": f"{self.host}:{self.port}", "max_connections": 1000}},
+            "listeners": listeners,
             "plugins": {"amqtt.plugins.authentication.AnonymousAuthPlugin": {"allow_anonymous": True}},
         }
 
