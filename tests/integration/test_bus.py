@@ -238,7 +238,7 @@ def test_ownership_splits_games_and_fails_over(broker_url: str) -> None:
     while time.monotonic() < deadline and not all(set(buses) <= o.live for o in owners.values()):
         time.sleep(0.05)
     games = [f"{group}-g{i}" for i in range(30)]
-    claimed: dict[str, list[str]] = {g: [i for i, o in owners.items() if o.owns(g)] for g in games}
+    claimed: dict[str, list[str]] = {g: [i for i, o in owners.items() if o.acquire(g)] for g in games}
     assert all(len(v) == 1 for v in claimed.values())
     assert len({v[0] for v in claimed.values()}) == 3
     for g, (owner,) in claimed.items():
@@ -248,13 +248,13 @@ def test_ownership_splits_games_and_fails_over(broker_url: str) -> None:
     late_own = Ownership(late)
     late.start()
     time.sleep(0.5)
-    assert not any(late_own.owns(g) for g in games)
+    assert not any(late_own.acquire(g) for g in games)
     # The owner of the first game dies: a survivor takes it over.
     victim = claimed[games[0]][0]
     buses[victim].close()
     time.sleep(0.5)
     survivors = {i: o for i, o in owners.items() if i != victim} | {f"{group}-w": late_own}
-    takers = [i for i, o in survivors.items() if o.owns(games[0])]
+    takers = [i for i, o in survivors.items() if o.acquire(games[0])]
     assert len(takers) == 1
     for i, b in buses.items():
         if i != victim:

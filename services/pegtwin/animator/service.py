@@ -10,13 +10,14 @@ from __future__ import annotations
 
 import logging
 import time
-from collections import OrderedDict
+from collections.abc import Callable
 
 from ..boards import Board, load_board
 from ..bus import Bus
 from ..bus.ownership import Ownership
 from ..contracts import GameClaim, GameRequest, PlanResend, PlanSegment
 from ..contracts import topics as tp
+from ..lru import BoundedLRU
 from ..planner.states import StateMachine, load_states
 from .clips import ClipLibrary, load_clips
 from .evaluator import Evaluator, validate_segment, warm_up
@@ -31,21 +32,24 @@ RESUME_WINDOW_S = 120.0  # a claim whose progress is older than this is a game g
 
 
 class AnimatorService:
-    def __init__(self, bus: Bus, skel: SkeletonData, clips: ClipLibrary, machine: StateMachine, board: Board) -> None:
+    def __init__(self, bus: Bus, skel: SkeletonData, clips: ClipLibrary, machine: StateMachine, board: Board, *,
+                 clock: Callable[[], float] = time.monotonic, wall: Callable[[], float] = time.time) -> None:
         self.bus = bus
+        self._wall = wall
         self.own = Ownership(bus, on_resume=self._on_resume)
         self.board = board
         self.scene = build_scene(board, skel.skeleton)
-        self._requests: OrderedDict[str, GameRequest] = OrderedDict()
+        self._requests: BoundedLRU[str, GameRequest] = BoundedLRU(REQUESTS_KEPT)
         self._resuming: dict[str, tuple[Resume, bool, int]] = {}  # games held before a restart
 
         def make(game_id: str, fps: int) -> Evaluator:
             return Evaluator(game_id, fps, skel, clips, machine, board)
 
         warm_up(make("warm-up", 60))
-        self.scheduler = Scheduler(make, self._publish, on_done=self._done, on_progress=self._progress)
-        bus.subscribe(tp.game_filter("plan"), self._on_plan, PlanSegment)
-        bus.subscribe(tp.REPLAY_FILTER, self._on_replay, PlanSegment)
+        self.scheduler = Scheduler(make, self._publish, on_done=self._done, on_progress=self._progress, clock=clock,
+                                   wall=wall)
+        bus.subscribe_game("plan", self._on_plan)
+        bus.subscribe_game("replay", self._on_replay)
         bus.subscribe(tp.REQUESTS_GAME, self._on_request, GameRequest, shared=False)
         bus.on_connect_hooks.append(self._publish_scene)
         self.scheduler.start()
@@ -59,20 +63,14 @@ class AnimatorService:
 
     def _on_request(self, topic: str, req: GameRequest) -> None:
         if req.game_id is not None:
-            self._requests[req.game_id] = req
-            while len(self._requests) > REQUESTS_KEPT:
-                self._requests.popitem(last=False)
+            self._requests.put(req.game_id, req)
 
     def _on_plan(self, topic: str, seg: PlanSegment) -> None:
-        if tp.game_id_of(topic) != seg.game_id:
-            raise ValueError(f"segment of game {seg.game_id!r} on {topic}")
-        if not self.own.owns(seg.game_id):
+        if not self.own.acquire(seg.game_id):
             return
         self._add(seg)
 
     def _on_replay(self, topic: str, seg: PlanSegment) -> None:
-        if topic != tp.replay(seg.game_id):
-            raise ValueError(f"segment of game {seg.game_id!r} on {topic}")
         if seg.game_id in self._resuming:  # a replay answers one restarted animator; the others ignore it
             self._add(seg)
 
@@ -92,9 +90,10 @@ class AnimatorService:
     def _on_resume(self, claim: GameClaim) -> None:
         """A game this instance played before it restarted: get its plan again and go on where it stopped."""
         gid = claim.game_id
-        if time.time() - claim.ts > RESUME_WINDOW_S:
-            log.info("game %s: claim from an earlier run is %.0f s old; letting it go", gid, time.time() - claim.ts)
-            self.own.owns(gid)
+        age = self._wall() - claim.ts
+        if age > RESUME_WINDOW_S:
+            log.info("game %s: claim from an earlier run is %.0f s old; letting it go", gid, age)
+            self.own.acquire(gid)
             self.own.release(gid)
             return
         realtime = True if claim.realtime is None else claim.realtime
@@ -103,7 +102,7 @@ class AnimatorService:
         # the progress was recorded right after frame ``after`` went out: frame 0 was that much earlier
         anchor = claim.ts - max(after, 0) / fps if realtime else None
         self._resuming[gid] = (Resume(after=after, anchor=anchor), realtime, fps)
-        self.own.owns(gid)
+        self.own.acquire(gid)
         self.bus.publish(tp.game(gid, "resend"), PlanResend(
             game_id=gid, service="animator", instance=self.bus.instance[:128], from_index=0, realtime=realtime,
             fps=fps))

@@ -31,7 +31,7 @@ from paho.mqtt.properties import Properties
 from paho.mqtt.reasoncodes import ReasonCode
 
 from .. import __version__
-from ..contracts import DeadLetter, DecodeError, Message, ServiceStatus, decode
+from ..contracts import DeadLetter, DecodeError, Message, ServiceStatus, decode, model_for
 from ..contracts import encode as _encode
 from ..contracts import topics as t
 from .direct import DirectClient
@@ -67,6 +67,7 @@ class _Subscription:
     raw: bool
     qos: int
     on_reject: Rejected | None = None
+    game_level: int | None = None  # topic level holding the game id, when the message must name that game
 
     def wire_filter(self, group: str, shared_ok: bool) -> str:
         if self.shared and shared_ok:
@@ -86,6 +87,22 @@ class BusStats:
     connects: int = 0
     per_channel_in: dict[str, int] = field(default_factory=dict)
     per_channel_out: dict[str, int] = field(default_factory=dict)
+
+
+def game_scoped(channel: str) -> tuple[str, int]:
+    """The filter matching ``channel`` of every game, and the topic level that holds the game id."""
+    levels = _channel_named(channel).address.split("/")
+    if "{game_id}" not in levels or any(lv.startswith("{") for lv in levels if lv != "{game_id}"):
+        raise ValueError(f"channel {channel!r} is not scoped to one game")
+    level = levels.index("{game_id}")
+    return "/".join("+" if i == level else lv for i, lv in enumerate(levels)), level
+
+
+def _channel_named(name: str) -> t.Channel:
+    for ch in t.CHANNELS:
+        if ch.name == name:
+            return ch
+    raise ValueError(f"no channel {name!r} in the contract's channel table")
 
 
 def _channel_name(topic: str) -> str:
@@ -157,6 +174,22 @@ class Bus:
         """
         sub = _Subscription(topic_filter, handler, tuple(accept), shared, False, qos, on_reject)
         self._add(sub)
+
+    def subscribe_game(
+        self, channel: str, handler: Handler, *accept: type[Message], shared: bool = False, qos: int = 1,
+        on_reject: Rejected | None = None,
+    ) -> None:
+        """Deliver every game's messages on ``channel`` (a name in the contract's channel table).
+
+        The topic names the game, and so does the message: one naming another game than its topic is
+        dead-lettered (and handed to ``on_reject``) before ``handler`` sees it. ``accept`` defaults to
+        the channel's message type.
+        """
+        topic_filter, level = game_scoped(channel)
+        if not accept:
+            model = model_for(_channel_named(channel).message)
+            accept = (model,) if model is not None else ()
+        self._add(_Subscription(topic_filter, handler, tuple(accept), shared, False, qos, on_reject, level))
 
     def subscribe_raw(self, topic_filter: str, handler: RawHandler, qos: int = 1) -> None:
         """Deliver payloads undecoded (recorders, watchers, bridges)."""
@@ -334,24 +367,6 @@ class Bus:
         for topic, _ in items:
             self._count_out(_channel_name(topic))
 
-    def publish_encoded(self, topic: str, payload: bytes, model: type[Message], *, qos: int | None = None,
-                        retain: bool | None = None) -> None:
-        """Publish a payload already encoded from ``model`` (hot paths that patch pre-encoded bytes).
-
-        Same QoS/retain defaults and MQTT v5 properties as :meth:`publish`, without re-encoding.
-        """
-        ch = t.channel_for(topic)
-        if qos is None:
-            qos = self._qos_overrides.get(ch.name, ch.qos) if ch else 1
-        if retain is None:
-            retain = ch.retain if ch else False
-        client = self._client
-        if client is None:
-            raise BusError("publish before start()")
-        props = self._props_for(model.TYPE, model.content_type()) if self.protocol == "5" else None
-        client.publish(topic, payload, qos=qos, retain=retain, properties=props)
-        self._count_out(ch.name if ch else "other")
-
     def clear_retained(self, topic: str) -> None:
         self._publish_bytes(topic, b"", 1, True, None)
 
@@ -484,13 +499,14 @@ class Bus:
         try:
             message = decode(payload, *sub.accept)
         except DecodeError as exc:
-            self.reject(topic, payload, str(exc))
-            if sub.on_reject is not None:
-                try:
-                    sub.on_reject(topic, payload, str(exc))
-                except Exception:
-                    log.exception("reject hook for %s failed", topic)
+            self._refuse(sub, topic, payload, str(exc))
             return
+        if sub.game_level is not None:
+            on_topic = topic.split("/")[sub.game_level]
+            named = getattr(message, "game_id", on_topic)
+            if named != on_topic:
+                self._refuse(sub, topic, payload, f"message of game {named!r} on the topic of game {on_topic!r}")
+                return
         self._current.payload = payload
         try:
             cast(Handler, sub.handler)(topic, message)
@@ -499,6 +515,14 @@ class Bus:
             self.reject(topic, payload, f"handler error: {type(exc).__name__}: {exc}")
         finally:
             self._current.payload = b""
+
+    def _refuse(self, sub: _Subscription, topic: str, payload: bytes, reason: str) -> None:
+        self.reject(topic, payload, reason)
+        if sub.on_reject is not None:
+            try:
+                sub.on_reject(topic, payload, reason)
+            except Exception:
+                log.exception("reject hook for %s failed", topic)
 
     @property
     def current_payload(self) -> bytes:

@@ -19,16 +19,21 @@ from __future__ import annotations
 import hashlib
 import logging
 import threading
-from collections import OrderedDict
 from collections.abc import Callable
 
 from ..contracts import GameClaim, ServiceStatus
 from ..contracts import topics as t
+from ..lru import BoundedLRU
 from .client import Bus
 
 log = logging.getLogger("pegtwin.bus.ownership")
 Resume = Callable[[GameClaim], None]
 RELEASED_KEPT = 4096  # games this instance finished, so it still answers for them (see responsible)
+# Holders of recent games, this instance's and its peers'. A finished game's claim is cleared with an empty
+# retained payload, which the bus never hands to a handler, so without a bound every game ever seen stays here.
+# Each claim is refreshed by its holder's progress, so only a game silent through this many newer claims is
+# forgotten.
+CLAIMS_KEPT = 65_536
 
 
 def rendezvous(key: str, members: set[str] | frozenset[str]) -> str:
@@ -39,16 +44,16 @@ def rendezvous(key: str, members: set[str] | frozenset[str]) -> str:
 class Ownership:
     """Tracks live instances and claims of ``bus.service``; create it before ``bus.start()``."""
 
-    def __init__(self, bus: Bus, on_resume: Resume | None = None) -> None:
+    def __init__(self, bus: Bus, on_resume: Resume | None = None, *, claims_kept: int = CLAIMS_KEPT) -> None:
         self.bus = bus
         self.me = bus.instance
         self.since = bus.started  # tells this process's claims from those of an earlier one of the same name
         self._on_resume = on_resume
         self._resumed: set[str] = set()
-        self._released: OrderedDict[str, None] = OrderedDict()
+        self._released: BoundedLRU[str, None] = BoundedLRU(RELEASED_KEPT)
         self._lock = threading.Lock()
         self._live: set[str] = {self.me}
-        self._claims: dict[str, str] = {}
+        self._claims: BoundedLRU[str, str] = BoundedLRU(claims_kept)
         self._mine: set[str] = set()
         bus.subscribe(t.service_status(bus.service, "+"), self._on_status, ServiceStatus)
         bus.subscribe(t.claim("+", bus.service), self._on_claim, GameClaim)
@@ -65,7 +70,7 @@ class Ownership:
     def _on_claim(self, topic: str, claim: GameClaim) -> None:
         earlier = False
         with self._lock:
-            self._claims[claim.game_id] = claim.instance
+            self._claims.put(claim.game_id, claim.instance)
             if claim.instance != self.me:
                 self._mine.discard(claim.game_id)
                 self._released.pop(claim.game_id, None)
@@ -83,8 +88,11 @@ class Ownership:
         with self._lock:
             return frozenset(self._live)
 
-    def owns(self, game_id: str) -> bool:
-        """True when this instance handles ``game_id``; the first True also records the claim."""
+    def acquire(self, game_id: str) -> bool:
+        """True when this instance handles ``game_id``; the first True publishes the retained claim.
+
+        False when a live peer holds the game, or, for an unclaimed game, when a peer wins the rendezvous.
+        """
         with self._lock:
             if game_id in self._mine:
                 return True
@@ -97,14 +105,14 @@ class Ownership:
             if rendezvous(game_id, self._live) != self.me:
                 return False
             self._mine.add(game_id)
-            self._claims[game_id] = self.me
+            self._claims.put(game_id, self.me)
         self._publish(game_id)
         return True
 
     def responsible(self, game_id: str) -> bool:
         """Whether this instance should answer for ``game_id`` (its live holder, else the rendezvous winner).
 
-        Unlike :meth:`owns` it claims nothing: a finished game's claim is gone, yet a question about it
+        Unlike :meth:`acquire` it claims nothing: a finished game's claim is gone, yet a question about it
         (a resend) still needs exactly one answer.
         """
         with self._lock:
@@ -135,12 +143,16 @@ class Ownership:
             self._resumed.discard(game_id)
             self._claims.pop(game_id, None)
             if was_mine:
-                self._released[game_id] = None
-                while len(self._released) > RELEASED_KEPT:
-                    self._released.popitem(last=False)
+                self._released.put(game_id, None)
         if was_mine:
             self.bus.clear_retained(t.claim(game_id, self.bus.service))
 
     def mine(self) -> frozenset[str]:
         with self._lock:
             return frozenset(self._mine)
+
+    @property
+    def claims_known(self) -> int:
+        """How many games' holders this instance remembers (bounded by ``claims_kept``)."""
+        with self._lock:
+            return len(self._claims)

@@ -10,8 +10,9 @@ from __future__ import annotations
 
 import math
 import re
-from collections import OrderedDict
 from dataclasses import dataclass
+
+from ..lru import BoundedLRU
 
 DEFAULT_SPEC = "5/s"
 DEFAULT_BURST = 10
@@ -61,21 +62,19 @@ class RateLimiter:
     def __init__(self, limit: RateLimit, max_clients: int = MAX_CLIENTS) -> None:
         self.limit = limit
         self.max_clients = max_clients
-        self._buckets: OrderedDict[str, _Bucket] = OrderedDict()
+        self._buckets: BoundedLRU[str, _Bucket] = BoundedLRU(max_clients)
         self.limited = 0
 
     def take(self, client: str, now: float) -> float | None:
         """None when ``client`` may go ahead (a token is spent), else the seconds to wait before retrying."""
         lim = self.limit
-        bucket = self._buckets.pop(client, None)
+        bucket = self._buckets.get(client)
         if bucket is None:
             bucket = _Bucket(float(lim.burst), now)
         else:
             bucket.tokens = min(float(lim.burst), bucket.tokens + max(0.0, now - bucket.at) * lim.rate)
             bucket.at = now
-        self._buckets[client] = bucket  # most recently seen last
-        while len(self._buckets) > self.max_clients:
-            self._buckets.popitem(last=False)
+        self._buckets.put(client, bucket)  # most recently seen last
         if bucket.tokens >= 1.0:
             bucket.tokens -= 1.0
             return None

@@ -11,13 +11,13 @@ score and dance segments.
 
 from __future__ import annotations
 
-from collections import OrderedDict
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 
 from ..boards import Board, load_board
 from ..contracts.game import GameRequest, GameStatus, Move, Solution
 from ..contracts.plan import PlanSegment
+from ..lru import BoundedLRU
 from .library import Library, load_library
 from .plan import GamePlanner, IllegalMove, Jump, illegal
 
@@ -69,8 +69,8 @@ class PlanBook:
         self.board = board or load_board()
         self.library = library or load_library()
         self.games: dict[str, _Game] = {}
-        self.hints: OrderedDict[str, _Hint] = OrderedDict()
-        self.finished: OrderedDict[str, None] = OrderedDict()
+        self.hints: BoundedLRU[str, _Hint] = BoundedLRU(HINTS_KEPT)
+        self.finished: BoundedLRU[str, None] = BoundedLRU(FINISHED_KEPT)
         self._jumps = frozenset(self.board.jumps())
 
     # --- inputs --------------------------------------------------------------------------------------------------
@@ -172,10 +172,8 @@ class PlanBook:
     # --- internals -----------------------------------------------------------------------------------------------
 
     def _hint(self, game_id: str) -> _Hint:
-        hint = self.hints.pop(game_id, _Hint())
-        self.hints[game_id] = hint
-        while len(self.hints) > HINTS_KEPT:
-            self.hints.popitem(last=False)
+        hint = self.hints.get(game_id, _Hint())
+        self.hints.put(game_id, hint)
         return hint
 
     def _game(self, game_id: str, now: float) -> _Game:
@@ -219,9 +217,7 @@ class PlanBook:
             out.segments += planner.finish()
             out.finished.append(game.game_id)
             del self.games[game.game_id]
-            self.finished[game.game_id] = None
-            while len(self.finished) > FINISHED_KEPT:
-                self.finished.popitem(last=False)
+            self.finished.put(game.game_id, None)
         return out
 
     def _fits_standard_start(self, move: Move) -> bool:

@@ -15,13 +15,13 @@ from __future__ import annotations
 
 import logging
 import time
-from collections import OrderedDict
-from typing import TypeVar
+from collections.abc import Callable
 
 from ..bus import Bus
 from ..bus.ownership import Ownership
 from ..contracts import GameClaim, GameRequest, GameStatus, Move, PlanResend, PlanSegment, Solution, encode
 from ..contracts import topics as t
+from ..lru import BoundedLRU
 from .games import Outcome, PlanBook
 from .plan import GamePlanner, IllegalMove
 
@@ -30,64 +30,53 @@ EXPIRE_EVERY_S = 60.0
 PLANS_KEPT = 32  # whole plans of recent games (~1 MB each); an evicted one is re-planned from its solution
 SOLUTIONS_KEPT = 4096  # retained solutions seen, to re-plan a game after a restart
 WAITING_KEPT = 1024  # resumes and resends waiting for their game's solution
-V = TypeVar("V")
 
 
 class PlannerService:
-    def __init__(self, bus: Bus, book: PlanBook | None = None) -> None:
+    def __init__(self, bus: Bus, book: PlanBook | None = None, *,
+                 clock: Callable[[], float] = time.monotonic) -> None:
         self.bus = bus
         self.book = book or PlanBook()
         self.own = Ownership(bus, on_resume=self._on_resume)
-        self._last_expiry = time.monotonic()
-        self._plans: OrderedDict[str, list[PlanSegment]] = OrderedDict()
-        self._solutions: OrderedDict[str, Solution] = OrderedDict()
-        self._resuming: OrderedDict[str, GameClaim] = OrderedDict()  # earlier-life games waiting for the solution
-        self._resends: OrderedDict[str, list[PlanResend]] = OrderedDict()  # resends waiting for the solution
-        bus.subscribe(t.game_filter("moves"), self._on_move, Move)
-        bus.subscribe(t.game_filter("solution"), self._on_solution, Solution)
-        bus.subscribe(t.game_filter("status"), self._on_status, GameStatus)
-        bus.subscribe(t.game_filter("resend"), self._on_resend, PlanResend)
+        self._clock = clock
+        self._last_expiry = clock()
+        self._plans: BoundedLRU[str, list[PlanSegment]] = BoundedLRU(PLANS_KEPT)
+        self._solutions: BoundedLRU[str, Solution] = BoundedLRU(SOLUTIONS_KEPT)
+        self._resuming: BoundedLRU[str, GameClaim] = BoundedLRU(WAITING_KEPT)  # earlier-life games, no solution yet
+        self._resends: BoundedLRU[str, list[PlanResend]] = BoundedLRU(WAITING_KEPT)  # resends waiting for it
+        bus.subscribe_game("moves", self._on_move)
+        bus.subscribe_game("solution", self._on_solution)
+        bus.subscribe_game("status", self._on_status)
+        bus.subscribe_game("resend", self._on_resend)
         # a request naming its game and board says where a mid-game game starts before its first move arrives
         bus.subscribe(t.REQUESTS_GAME, self._on_request, GameRequest)
 
-    def _same_game(self, topic: str, game_id: str, payload: bytes) -> bool:
-        if t.game_id_of(topic) != game_id:
-            self.bus.reject(topic, payload, f"message of game {game_id!r} on the topic of game "
-                                            f"{t.game_id_of(topic)!r}")
-            return False
-        return True
-
     def _on_move(self, topic: str, move: Move) -> None:
-        if not self._same_game(topic, move.game_id, encode(move)):
-            return
         problem = self.book.check(move)  # a move no game can hold is dead-lettered even after its game's end
         if problem is not None:
             self.bus.reject(topic, encode(move), f"move {move.seq} of {move.game_id}: {problem}")
             return
         if self.book.is_finished(move.game_id):
             return
-        if move.game_id in self._resuming or not self.own.owns(move.game_id):
+        if move.game_id in self._resuming or not self.own.acquire(move.game_id):
             return  # a resumed game is re-planned whole from its solution
-        now = time.monotonic()
+        now = self._clock()
         self._emit(topic, self.book.on_move(move, now))
         if now - self._last_expiry > EXPIRE_EVERY_S:
             self._last_expiry = now
             self._emit(topic, self.book.expire(now))
 
     def _on_solution(self, topic: str, solution: Solution) -> None:
-        if not self._same_game(topic, solution.game_id, encode(solution)):
-            return
-        _keep(self._solutions, solution.game_id, solution, SOLUTIONS_KEPT)
+        self._solutions.put(solution.game_id, solution)
         claim = self._resuming.pop(solution.game_id, None)
         if claim is not None:
             self._resume(claim, solution)
         for request in self._resends.pop(solution.game_id, []):
             self._on_resend(t.game(solution.game_id, "resend"), request)
-        self._emit(topic, self.book.on_solution(solution, time.monotonic()))
+        self._emit(topic, self.book.on_solution(solution, self._clock()))
 
     def _on_status(self, topic: str, status: GameStatus) -> None:
-        if self._same_game(topic, status.game_id, encode(status)):
-            self._emit(topic, self.book.on_status(status, time.monotonic()))
+        self._emit(topic, self.book.on_status(status, self._clock()))
 
     def _on_request(self, topic: str, request: GameRequest) -> None:
         self.book.on_request(request)
@@ -98,7 +87,7 @@ class PlannerService:
         """A game this instance held before it restarted: finish its plan from the solution."""
         solution = self._solutions.get(claim.game_id)
         if solution is None:
-            _keep(self._resuming, claim.game_id, claim, WAITING_KEPT)
+            self._resuming.put(claim.game_id, claim)
         else:
             self._resume(claim, solution)
 
@@ -115,31 +104,28 @@ class PlannerService:
         after = -1 if claim.progress is None else claim.progress
         missing = [s for s in plan if s.index > after]
         log.info("resuming game %s: %d segments had gone out, %d to go", gid, after + 1, len(missing))
-        self.own.owns(gid)
+        self.own.acquire(gid)
         for seg in missing:
             self.bus.publish(t.game(gid, "plan"), seg)
-        _keep(self._plans, gid, plan, PLANS_KEPT)
+        self._plans.put(gid, plan)
         self.own.release(gid)
 
     def _on_resend(self, topic: str, request: PlanResend) -> None:
         gid = request.game_id
-        if not self._same_game(topic, gid, encode(request)) or not self.own.responsible(gid):
+        if not self.own.responsible(gid):
             return
         plan = self._plans.get(gid)
         if plan is None:
             solution = self._solutions.get(gid)
             if solution is None:
-                waiting = self._resends.setdefault(gid, [])
-                waiting.append(request)
-                while len(self._resends) > WAITING_KEPT:
-                    self._resends.popitem(last=False)
+                self._resends.put(gid, [*self._resends.get(gid, []), request])
                 return
             try:
                 plan = self._replan(solution, request.realtime, request.fps)
             except IllegalMove as exc:
                 self.bus.reject(topic, encode(request), f"cannot re-plan {gid}: {exc}")
                 return
-            _keep(self._plans, gid, plan, PLANS_KEPT)
+            self._plans.put(gid, plan)
         # a game still being planned sends what exists; its later segments follow on the live plan channel
         sent = [s for s in plan if s.index >= request.from_index]
         log.info("resending %d segments of %s to %s/%s", len(sent), gid, request.service, request.instance)
@@ -164,7 +150,7 @@ class PlannerService:
             plan = self._plans.get(seg.game_id)
             if plan is None:
                 plan = []
-                _keep(self._plans, seg.game_id, plan, PLANS_KEPT)
+                self._plans.put(seg.game_id, plan)
             plan.append(seg)
             last[seg.game_id] = seg
         for message, reason in out.rejects:
@@ -182,13 +168,6 @@ class PlannerService:
 
     def close(self) -> None:
         """Nothing to flush: every segment is published as soon as it is planned."""
-
-
-def _keep(cache: OrderedDict[str, V], key: str, value: V, limit: int) -> None:
-    cache[key] = value
-    cache.move_to_end(key)
-    while len(cache) > limit:
-        cache.popitem(last=False)
 
 
 def attach(bus: Bus) -> PlannerService:

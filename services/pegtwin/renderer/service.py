@@ -27,29 +27,27 @@ class ServiceOptions:
 class RendererService:
     """One render thread per process; games are split between instances by :class:`Ownership`."""
 
-    def __init__(self, bus: Bus, options: ServiceOptions = ServiceOptions()) -> None:
+    def __init__(self, bus: Bus, options: ServiceOptions = ServiceOptions(), *, render_thread: bool = True) -> None:
+        """``render_thread=False`` leaves the core unstarted: the caller renders with ``core.step()``."""
         self.bus = bus
         self.own = Ownership(bus)
         self.core = LiveRenderer(options.view, self._publish_frame, self._publish_stats, self._done,
                                  jpeg_quality=options.jpeg_quality)
         bus.subscribe(topics.SCENE, self._on_scene, Scene)
-        bus.subscribe(topics.game_filter("pose"), self._on_pose, Pose)
-        bus.subscribe(topics.game_filter("solution"), self._on_solution, Solution)
-        self.core.start()
+        bus.subscribe_game("pose", self._on_pose)
+        bus.subscribe_game("solution", self._on_solution)
+        if render_thread:
+            self.core.start()
 
     def _on_scene(self, topic: str, scene: Scene) -> None:
         self.core.set_scene(scene)
 
     def _on_solution(self, topic: str, solution: Solution) -> None:
         """A game's own start board: board requests do not begin at the standard start."""
-        if topics.game_id_of(topic) != solution.game_id:
-            raise ValueError(f"solution of game {solution.game_id!r} arrived on {topic}")
         self.core.set_start(solution.game_id, solution.start)  # kept for any game: claiming happens on poses
 
     def _on_pose(self, topic: str, pose: Pose) -> None:
-        if topics.game_id_of(topic) != pose.game_id:
-            raise ValueError(f"pose of game {pose.game_id!r} arrived on {topic}")
-        if not self.own.owns(pose.game_id):
+        if not self.own.acquire(pose.game_id):
             return
         self.core.submit(pose)  # ValueError is dead-lettered by the bus
 

@@ -25,6 +25,7 @@ from ..bus import Bus
 from ..contracts import codec, topics
 from ..contracts.base import GAME_ID_PATTERN
 from ..contracts.game import GameRequest, GameStatus, Move, MoveStep, Phase, Solution
+from ..lru import BoundedLRU
 from .bitboard import Geometry, load_geometry
 from .games import (
     Game,
@@ -57,21 +58,28 @@ class _Job:
 
 
 class SolverService:
-    """Wires the solver core to a bus; ``close()`` stops the worker."""
+    """Wires the solver core to a bus; ``close()`` stops the worker.
 
-    def __init__(self, bus: Bus, geom: Geometry | None = None, background: Background | None = None) -> None:
+    ``worker_thread=False`` runs every job on the bus's dispatch thread as it arrives (tests on the
+    in-memory bus, where one thread delivering everything keeps the order deterministic).
+    """
+
+    def __init__(self, bus: Bus, geom: Geometry | None = None, background: Background | None = None, *,
+                 worker_thread: bool = True) -> None:
         self.bus = bus
         self.geom = geom or load_geometry()
         self.tables = background or Background(self.geom)
         self._jobs: queue.Queue[_Job | None] = queue.Queue()
         self._failed: collections.deque[str] = collections.deque(maxlen=256)
-        self._existing: collections.OrderedDict[str, None] = collections.OrderedDict()  # games with a status
+        self._existing: BoundedLRU[str, None] = BoundedLRU(EXISTING_KEPT)  # games with a status
         self.first_move_s: collections.deque[float] = collections.deque(maxlen=10_000)
         bus.subscribe(topics.REQUESTS_GAME, self._on_request, GameRequest, shared=True, on_reject=self._on_bad_request)
         bus.subscribe(topics.game_filter("status"), self._on_status, GameStatus)
         self.tables.start()
-        self._worker = threading.Thread(target=self._work, name="solver-worker", daemon=True)
-        self._worker.start()
+        self._worker: threading.Thread | None = None
+        if worker_thread:
+            self._worker = threading.Thread(target=self._work, name="solver-worker", daemon=True)
+            self._worker.start()
 
     # ------------------------------------------------------------ intake
     def _on_request(self, topic: str, req: GameRequest) -> None:
@@ -91,7 +99,7 @@ class SolverService:
             return
         self._status(game_id, "accepted", score=req.score)
         job = _Job(game_id, req, time.perf_counter())
-        if table is not None and req.board is None:
+        if (table is not None and req.board is None) or self._worker is None:
             self._run(job)  # a table walk takes well under a millisecond: no thread hand-off on the way
         else:
             self._jobs.put(job)  # searches and waits for the table must not hold up the dispatch thread
@@ -109,10 +117,7 @@ class SolverService:
 
     def _on_status(self, topic: str, status: GameStatus) -> None:
         """Remember which games exist (any status, retained ones included), so bad input cannot fail them."""
-        self._existing[status.game_id] = None
-        self._existing.move_to_end(status.game_id)
-        while len(self._existing) > EXISTING_KEPT:
-            self._existing.popitem(last=False)
+        self._existing.put(status.game_id, None)
 
     # ------------------------------------------------------------ worker
     def _work(self) -> None:
@@ -202,8 +207,9 @@ class SolverService:
         self.bus.reject(topics.REQUESTS_GAME, payload, reason)
 
     def close(self) -> None:
-        self._jobs.put(None)
-        self._worker.join(timeout=5)
+        if self._worker is not None:
+            self._jobs.put(None)
+            self._worker.join(timeout=5)
 
 
 def _valid_id(game_id: str) -> bool:
