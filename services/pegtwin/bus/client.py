@@ -313,8 +313,9 @@ class Bus:
         if client is not None:
             last = self._last_publish
             if self._announce and self._connected.is_set():
-                last = self._publish_bytes(self._status_topic, _encode(self._status("offline")), 1, True,
-                                           self._status("offline"))
+                self._publish_bytes(self._status_topic, _encode(self._status("offline")), 1, True,
+                                    self._status("offline"))
+                last = self._last_publish
             if last is not None and self._connected.is_set():
                 with contextlib.suppress(RuntimeError, ValueError):
                     last.wait_for_publish(timeout)  # what was published before close() goes out first
@@ -370,16 +371,17 @@ class Bus:
     def clear_retained(self, topic: str) -> None:
         self._publish_bytes(topic, b"", 1, True, None)
 
-    def _publish_bytes(self, topic: str, payload: bytes, qos: int, retain: bool,
-                       message: Message | None) -> mqtt.MQTTMessageInfo:
+    def _publish_bytes(self, topic: str, payload: bytes, qos: int, retain: bool, message: Message | None) -> None:
+        """The one publish path: every publish but a QoS 0 burst goes out and is counted here."""
+        self._transmit(topic, payload, qos, retain, self._props(message) if self.protocol == "5" else None)
+        self._count_out(_channel_name(topic))
+
+    def _transmit(self, topic: str, payload: bytes, qos: int, retain: bool, props: Properties | None) -> None:
+        """Hand one PUBLISH to the transport (overridden by the in-memory bus)."""
         client = self._client
         if client is None:
             raise BusError("publish before start()")
-        props = self._props(message) if (message is not None and self.protocol == "5") else None
-        info = client.publish(topic, payload, qos=qos, retain=retain, properties=props)
-        self._last_publish = info
-        self._count_out(_channel_name(topic))
-        return info
+        self._last_publish = client.publish(topic, payload, qos=qos, retain=retain, properties=props)
 
     def _count_out(self, channel: str) -> None:
         self.stats.published += 1
@@ -478,13 +480,17 @@ class Bus:
             if item is None:
                 return
             topic, payload, _qos = item
-            self.stats.received += 1
-            name = _channel_name(topic)
-            self.stats.per_channel_in[name] = self.stats.per_channel_in.get(name, 0) + 1
-            with self._lock:
-                subs = [s for s in self._subs if mqtt.topic_matches_sub(s.topic_filter, topic)]
-            for sub in subs:
-                self._deliver(sub, topic, payload)
+            self._dispatch(topic, payload)
+
+    def _dispatch(self, topic: str, payload: bytes) -> None:
+        """One message the broker sent this client: to every local subscription it matches."""
+        self.stats.received += 1
+        name = _channel_name(topic)
+        self.stats.per_channel_in[name] = self.stats.per_channel_in.get(name, 0) + 1
+        with self._lock:
+            subs = [s for s in self._subs if mqtt.topic_matches_sub(s.topic_filter, topic)]
+        for sub in subs:
+            self._deliver(sub, topic, payload)
 
     def _deliver(self, sub: _Subscription, topic: str, payload: bytes) -> None:
         if sub.raw:
