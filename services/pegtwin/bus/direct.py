@@ -34,7 +34,12 @@ _PUBLISH_QOS0 = 0x30
 
 
 class DirectClient(mqtt.Client):  # type: ignore[misc]
-    """A paho ``Client`` whose packets go out from the sending thread (paho 2.x internals, pinned below 3)."""
+    """A paho ``Client`` whose packets go out from the sending thread.
+
+    It uses paho's private ``_sock``, ``_protocol``, ``_out_packet``, ``_sockpairW``, ``_packet_queue``,
+    ``_packet_write`` and ``_call_socket_register_write``, and builds paho's ``_OutPacket`` dict: pyproject
+    pins paho-mqtt exactly, and tests/unit/test_bus_paho_internals.py fails when one of them changes.
+    """
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
@@ -73,8 +78,7 @@ class DirectClient(mqtt.Client):  # type: ignore[misc]
                 rc: MQTTErrorCode = super()._packet_queue(command, packet, mid, qos, info)
             self.handed_over += 1
             return rc
-        out: Any = {"command": command, "mid": mid, "qos": qos, "pos": 0, "to_process": len(packet),  # paho _OutPacket
-                    "packet": packet, "info": info}
+        out = out_packet(command, packet, mid, qos, info)
         with self._write_lock:
             self._out_packet.append(out)
             rc = super()._packet_write()
@@ -94,3 +98,10 @@ class DirectClient(mqtt.Client):  # type: ignore[misc]
         with self._write_lock:
             rc: MQTTErrorCode = super()._packet_write()
             return rc
+
+
+def out_packet(command: int, packet: bytes | bytearray, mid: int, qos: int,
+               info: mqtt.MQTTMessageInfo | None) -> Any:
+    """A packet as paho's ``_OutPacket`` holds it in ``_out_packet``, not yet written."""
+    return {"command": command, "mid": mid, "qos": qos, "pos": 0, "to_process": len(packet), "packet": packet,
+            "info": info}
