@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import itertools
+import threading
+import time
+from collections.abc import Callable
 from typing import Any, TypeVar
 
 from pegtwin.bus.memory import MemoryBroker
@@ -9,6 +13,7 @@ from pegtwin.contracts import DeadLetter, Message, decode
 from pegtwin.contracts import topics as t
 
 M = TypeVar("M", bound=Message)
+_watches = itertools.count(1)
 
 
 def sent(broker: MemoryBroker, kind: type[M], topic: str | None = None) -> list[M]:
@@ -42,3 +47,38 @@ def publisher(broker: MemoryBroker, service: str = "test", **options: Any) -> An
     bus = broker.bus(service, f"{service}-hand", announce=False, **options)
     bus.start()
     return bus
+
+
+class Watch:
+    """Decoded messages of some filters, kept as they arrive (from any thread), with a wait on a condition."""
+
+    def __init__(self, broker: MemoryBroker, *filters: str) -> None:
+        self.items: list[tuple[str, Any]] = []
+        self._cv = threading.Condition()
+        self.bus = broker.bus("gateway", f"watch-{next(_watches)}", announce=False)
+        for f in filters:
+            self.bus.subscribe(f, self._add)
+        self.bus.start()
+
+    def _add(self, topic: str, message: Any) -> None:
+        with self._cv:
+            self.items.append((topic, message))
+            self._cv.notify_all()
+
+    def wait_for(self, pred: Callable[[list[tuple[str, Any]]], bool], timeout: float = 30.0) -> bool:
+        with self._cv:
+            return self._cv.wait_for(lambda: pred(self.items), timeout)
+
+    def of(self, kind: type[M]) -> list[M]:
+        with self._cv:
+            return [m for _, m in self.items if isinstance(m, kind)]
+
+
+def wait_until(pred: Callable[[], bool], timeout: float = 30.0, every: float = 0.01) -> bool:
+    """Poll a condition another thread makes true (a claim cleared after a game's last frame, say)."""
+    deadline = time.monotonic() + timeout
+    while not pred():
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(every)
+    return True
