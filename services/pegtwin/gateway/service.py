@@ -1,9 +1,8 @@
 """Wires the gateway to the bus: game requests out, every game channel in.
 
-The bus calls handlers on its own dispatch thread; this module decodes and
-validates there (so a bad payload is dead-lettered without touching the web
-loop) and hands each good message to the aiohttp loop with
-``call_soon_threadsafe``. The web server runs on its own thread and loop, so
+The bus calls handlers on its own dispatch thread and decodes and validates
+there (so a bad payload is dead-lettered without touching the web loop); this
+module hands each good message to the aiohttp loop with ``call_soon_threadsafe``. The web server runs on its own thread and loop, so
 ``attach`` returns at once like every other service's.
 """
 
@@ -16,7 +15,7 @@ from collections.abc import Callable
 from aiohttp import web
 
 from ..bus import Bus
-from ..contracts import DecodeError, GameRequest, decode, model_for
+from ..contracts import DeadLetter, DecodeError, GameRequest, Message, Scene, ServiceStatus, decode
 from ..contracts import topics as t
 from ..loopthread import LoopThread
 from .app import make_app
@@ -29,12 +28,6 @@ from .state import Games
 log = logging.getLogger("pegtwin.gateway")
 DEFAULT_RATE_LIMIT = RateLimit(5.0, DEFAULT_BURST)  # game requests per client: 5 a second, 10 at once
 
-SUBSCRIPTIONS = (
-    f"{t.ROOT}/games/+/+",
-    t.SCENE,
-    t.service_status("+", "+"),
-    t.dead_letter("+"),
-)
 
 
 class GatewayService:
@@ -70,8 +63,11 @@ class GatewayService:
         except Exception as exc:
             raise RuntimeError(f"gateway cannot listen on {self.host}:{self.port}: {exc}") from exc
         self._loop = self._web.loop
-        for topic_filter in SUBSCRIPTIONS:
-            self.bus.subscribe_raw(topic_filter, self._on_raw)
+        for channel in t.GAME_CHANNELS:
+            self.bus.subscribe_game(channel, self._on_message, on_reject=self._on_invalid)
+        self.bus.subscribe(t.SCENE, self._on_message, Scene, on_reject=self._on_invalid)
+        self.bus.subscribe(t.service_status("+", "+"), self._on_message, ServiceStatus, on_reject=self._on_invalid)
+        self.bus.subscribe_raw(t.dead_letter("+"), self._on_dead_letter)
         log.info("gateway serving %s", self.url)
 
     async def _serve(self) -> None:
@@ -96,28 +92,30 @@ class GatewayService:
     def _publish_request(self, request: GameRequest) -> None:
         self.bus.publish(t.REQUESTS_GAME, request)
 
-    def _on_raw(self, topic: str, payload: bytes) -> None:
-        """Bus thread: decode and check, then hand over to the web loop."""
-        if not payload:
-            return  # a cleared retained message
+    def _on_message(self, topic: str, msg: Message) -> None:
+        """Bus thread: a message the bus decoded and checked (its game is the topic's); over to the web loop."""
         loop, hub = self._loop, self.hub
         if loop is None or hub is None or self._closing:
             return
-        channel = t.channel_for(topic)
-        expected = model_for(channel.message) if channel else None
+        self._hand_over(loop, hub.deliver, topic, msg, self.bus.current_payload)
+
+    def _on_invalid(self, topic: str, payload: bytes, reason: str) -> None:
+        """Bus thread: the bus dead-lettered this input; the web side counts it."""
+        loop, hub = self._loop, self.hub
+        if loop is not None and hub is not None and not self._closing:
+            self._hand_over(loop, hub.count_invalid)
+
+    def _on_dead_letter(self, topic: str, payload: bytes) -> None:
+        """Raw, so that a bad dead letter is counted but never answered with another."""
+        loop, hub = self._loop, self.hub
+        if not payload or loop is None or hub is None or self._closing:
+            return
         try:
-            msg = decode(payload, expected) if expected else decode(payload)
-            game_id = t.game_id_of(topic)
-            named = getattr(msg, "game_id", game_id)
-            if game_id is not None and named != game_id:
-                raise DecodeError(f"message of game {named!r} on a topic of game {game_id!r}")
-        except DecodeError as exc:
-            if channel is not None and channel.name == "deadletter":
-                return  # never answer a bad dead letter with another
-            self.bus.reject(topic, payload, str(exc))
+            letter = decode(payload, DeadLetter)
+        except DecodeError:
             self._hand_over(loop, hub.count_invalid)
             return
-        self._hand_over(loop, hub.deliver, topic, msg, payload)
+        self._hand_over(loop, hub.deliver, topic, letter, payload)
 
     def _hand_over(self, loop: asyncio.AbstractEventLoop, fn: Callable[..., None], *args: object) -> None:
         try:

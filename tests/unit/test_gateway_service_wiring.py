@@ -1,0 +1,111 @@
+"""The gateway's service.py on the in-memory bus: HTTP game requests out on the bus, every game channel in,
+bad bus input dead-lettered and counted while the gateway serves on; its real HTTP server on a free port."""
+
+from __future__ import annotations
+
+import json
+import urllib.error
+import urllib.request
+from collections.abc import Callable, Iterator
+from typing import Any
+
+import pytest
+
+from pegtwin.bus.memory import MemoryBroker
+from pegtwin.contracts import DeadLetter, GameRequest, GameStatus, Move, encode
+from pegtwin.contracts import topics as t
+from pegtwin.gateway.census import Census
+from pegtwin.gateway.service import GatewayService
+
+from ..memorybus import dead_letters, publisher, sent, wait_until
+
+
+@pytest.fixture
+def broker() -> MemoryBroker:
+    return MemoryBroker()
+
+
+@pytest.fixture
+def gateway(broker: MemoryBroker) -> Iterator[GatewayService]:
+    bus = broker.bus("gateway", "gw1")
+    service = GatewayService(bus, port=0, census=Census(lambda: {"scores": [1, 2]}), rate_limit=None)
+    bus.start()
+    service.start()
+    yield service
+    service.close()
+    bus.close()
+
+
+def http(method: str, url: str, body: bytes | None = None) -> tuple[int, Any]:
+    req = urllib.request.Request(url, data=body, method=method, headers={"Content-Type": "application/json"})
+    try:
+        with urllib.request.urlopen(req, timeout=5) as resp:
+            return resp.status, json.loads(resp.read())
+    except urllib.error.HTTPError as exc:
+        return exc.code, json.loads(exc.read())
+
+
+def game_json(gateway: GatewayService, game_id: str) -> Callable[[], Any]:
+    def read() -> Any:
+        status, body = http("GET", f"{gateway.url}/api/games/{game_id}")
+        return body if status == 200 else None
+    return read
+
+
+def move(gid: str, seq: int) -> Move:
+    return Move(game_id=gid, seq=seq, from_cell=26, to_cell=24, over_cell=25, pegs_left=32 - seq)
+
+
+def test_a_posted_game_is_published_as_a_request_once_a_solver_is_online(
+        broker: MemoryBroker, gateway: GatewayService) -> None:
+    body = json.dumps({"score": 5, "realtime": False, "game_id": "g1"}).encode()
+    status, answer = http("POST", gateway.url + "/api/games", body)
+    assert status == 503 and "no solver is online" in answer["error"]
+    broker.bus("solver", "s1").start()  # its birth status reaches the gateway
+    assert wait_until(lambda: http("GET", gateway.url + "/api/services")[1] != [])
+    status, answer = http("POST", gateway.url + "/api/games", body)
+    assert status == 202 and answer["game_id"] == "g1"
+    (request,) = sent(broker, GameRequest, t.REQUESTS_GAME)
+    assert request.game_id == "g1" and request.score == 5 and request.realtime is False
+    assert http("POST", gateway.url + "/api/games", body)[0] == 409
+
+
+def test_game_channels_fold_into_the_games_state(broker: MemoryBroker, gateway: GatewayService) -> None:
+    solver = publisher(broker, "solver")
+    solver.publish(t.game("g2", "status"), GameStatus(game_id="g2", phase="streaming", moves_total=2))
+    solver.publish(t.game("g2", "moves"), move("g2", 1))
+    solver.publish(t.game("g2", "moves"), move("g2", 2))
+    read = game_json(gateway, "g2")
+    assert wait_until(lambda: (read() or {}).get("moves", []) != [] and len(read()["moves"]) == 2)
+    assert read()["phase"] == "streaming"
+
+
+def test_bad_bus_input_is_dead_lettered_and_counted_and_the_gateway_serves_on(
+        broker: MemoryBroker, gateway: GatewayService) -> None:
+    feed = publisher(broker, "animator")
+    feed.publish(t.game("g3", "moves"), GameStatus(game_id="g3", phase="done"))  # a status on the moves channel
+    feed.publish_raw(t.game("g3", "status"), b"\x93garbage", qos=1)
+    feed.publish(t.game("g3", "moves"), move("other", 1))  # another game's move on this game's topic
+    reasons = [d.reason for d in dead_letters(broker, "gateway")]
+    assert len(reasons) == 3
+    assert "not accepted here" in reasons[0] and "message of game 'other' on the topic of game 'g3'" == reasons[2]
+    assert wait_until(lambda: gateway.metrics.invalid_in == 3)
+    assert wait_until(lambda: gateway.metrics.dead_letters.get("gateway") == 3)  # its own letters, seen on the bus
+    feed.publish(t.game("g3", "moves"), move("g3", 1))
+    read = game_json(gateway, "g3")
+    assert wait_until(lambda: read() is not None and [m["seq"] for m in read()["moves"]] == [1])
+
+
+def test_a_bad_dead_letter_is_counted_but_never_answered(broker: MemoryBroker, gateway: GatewayService) -> None:
+    feed = publisher(broker, "planner")
+    feed.publish_raw(t.dead_letter("planner"), b"\xc1", qos=1)
+    feed.publish(t.dead_letter("planner"), DeadLetter(service="planner", instance="p1", topic="x", reason="why",
+                                                      payload=encode(move("g4", 1)), payload_size=10))
+    assert wait_until(lambda: gateway.metrics.invalid_in == 1 and gateway.metrics.dead_letters.get("planner") == 1)
+    assert dead_letters(broker, "gateway") == []
+
+
+def test_health_follows_the_bus_connection(broker: MemoryBroker, gateway: GatewayService) -> None:
+    assert http("GET", gateway.url + "/healthz") == (200, {"status": "ok", "broker": "connected"})
+    gateway.bus.crash()  # type: ignore[attr-defined]
+    assert http("GET", gateway.url + "/healthz") == (503, {"status": "degraded", "broker": "disconnected"})
