@@ -84,7 +84,7 @@ def test_a_shared_subscription_gives_each_message_to_one_member_in_turn() -> Non
     for i in range(9):
         client.publish(t.REQUESTS_GAME, GameRequest(game_id=f"g{i}", score=1))
     ids = {name: [m.game_id for m in sink.of(GameRequest)] for name, sink in got.items()}
-    assert sorted(sum(ids.values(), [])) == sorted(f"g{i}" for i in range(9))
+    assert sorted(g for v in ids.values() for g in v) == sorted(f"g{i}" for i in range(9))
     assert all(len(v) == 3 for v in ids.values())
     assert len(watcher.of(GameRequest)) == 9
 

@@ -88,7 +88,7 @@ def test_bad_bus_input_is_dead_lettered_and_counted_and_the_gateway_serves_on(
     feed.publish(t.game("g3", "moves"), move("other", 1))  # another game's move on this game's topic
     reasons = [d.reason for d in dead_letters(broker, "gateway")]
     assert len(reasons) == 3
-    assert "not accepted here" in reasons[0] and "message of game 'other' on the topic of game 'g3'" == reasons[2]
+    assert "not accepted here" in reasons[0] and reasons[2] == "message of game 'other' on the topic of game 'g3'"
     assert wait_until(lambda: gateway.metrics.invalid_in == 3)
     assert wait_until(lambda: gateway.metrics.dead_letters.get("gateway") == 3)  # its own letters, seen on the bus
     feed.publish(t.game("g3", "moves"), move("g3", 1))

@@ -18,7 +18,7 @@ from pegtwin.bus.memory import MemoryBroker
 from pegtwin.contracts import GameRequest, GameStatus, Move, Solution
 from pegtwin.contracts import topics as t
 from pegtwin.solver import table as tbl
-from pegtwin.solver.bitboard import Geometry, geometry_of
+from pegtwin.solver.bitboard import geometry_of
 from pegtwin.solver.games import replay
 from pegtwin.solver.service import SolverService
 

@@ -2,7 +2,8 @@
 
 The bus calls handlers on its own dispatch thread and decodes and validates
 there (so a bad payload is dead-lettered without touching the web loop); this
-module hands each good message to the aiohttp loop with ``call_soon_threadsafe``. The web server runs on its own thread and loop, so
+module hands each good message to the aiohttp loop with
+``call_soon_threadsafe``. The web server runs on its own thread and loop, so
 ``attach`` returns at once like every other service's.
 """
 
