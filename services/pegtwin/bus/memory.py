@@ -32,7 +32,7 @@ import paho.mqtt.client as mqtt
 from paho.mqtt.properties import Properties
 
 from ..contracts import encode
-from .client import Bus, BusError
+from .client import Bus, BusError, _Subscription, log
 
 SHARE_PREFIX = "$share/"
 
@@ -222,7 +222,10 @@ class MemoryBus(Bus):
             status = self._status("online")
             self._publish_bytes(self._status_topic, encode(status), 1, True, status)
         for hook in list(self.on_connect_hooks):
-            hook()
+            try:
+                hook()
+            except Exception:
+                log.exception("on-connect hook failed")
         self.broker.pump()
 
     def close(self, timeout: float = 3.0) -> None:
@@ -245,7 +248,7 @@ class MemoryBus(Bus):
             self.broker.publish(_wire(self._status_topic, encode(will), 1, True, "broker", props))
         self.broker.pump()
 
-    def _add(self, sub: Any) -> None:
+    def _add(self, sub: _Subscription) -> None:
         with self._lock:
             self._subs.append(sub)
         if self.connected:
