@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import socket
 import threading
-import time
 import uuid
 from typing import Any
 
@@ -18,6 +17,7 @@ from pegtwin.contracts import topics as t
 from pegtwin.contracts.examples import examples
 from pegtwin.runtime.broker import MosquittoBroker
 
+from ..helpers import wait_until
 from .busutil import Collector
 
 pytestmark = pytest.mark.integration
@@ -75,9 +75,7 @@ def test_malformed_input_is_dead_lettered_and_service_keeps_serving(broker_url: 
     assert any("handler error: RuntimeError: core refused it" in r for r in reasons)
     assert all(m.service == "planner" for m in letters.of(DeadLetter))
     assert {m.payload for m in letters.of(DeadLetter)} >= set(bad)
-    deadline = time.monotonic() + 5
-    while len(got) < 3 and time.monotonic() < deadline:
-        time.sleep(0.05)
+    wait_until(lambda: len(got) >= 3, 5, "the three good moves to reach the handler")
     assert [m.seq for m in got] == [1, 2, 3]
     for b in (svc, pub, letters):
         b.close()
@@ -85,20 +83,20 @@ def test_malformed_input_is_dead_lettered_and_service_keeps_serving(broker_url: 
 
 def test_v5_content_type_and_user_property(broker_url: str, game_id: str) -> None:
     seen: list[mqtt.MQTTMessage] = []
+    subscribed = threading.Event()
     host, port = broker_url.removeprefix("mqtt://").split(":")
     raw = mqtt.Client(callback_api_version=CallbackAPIVersion.VERSION2, protocol=MQTTProtocolVersion.MQTTv5)
     raw.on_message = lambda c, u, m: seen.append(m)
+    raw.on_subscribe = lambda *_: subscribed.set()
     raw.connect(host, int(port))
     raw.subscribe(t.game(game_id, "moves"), qos=1)
     raw.loop_start()
-    time.sleep(0.3)
+    assert subscribed.wait(10), "the broker did not acknowledge the subscription"
     pub = Bus(broker_url, "solver", f"s-{game_id}", announce=False)
     pub.start()
     pub.publish(t.game(game_id, "moves"), Move(game_id=game_id, seq=1, from_cell=26, to_cell=24, over_cell=25,
                                                pegs_left=31))
-    deadline = time.monotonic() + 5
-    while not seen and time.monotonic() < deadline:
-        time.sleep(0.05)
+    wait_until(lambda: seen, 5, "the move to reach the plain paho client")
     raw.loop_stop()
     raw.disconnect()
     pub.close()
@@ -173,19 +171,10 @@ def test_burst_while_the_broker_is_away_is_counted_not_sent(fresh_mosquitto: Mos
     pub = Bus(fresh_mosquitto.url, "animator", f"away-{game_id}", announce=False)
     pub.start()
     fresh_mosquitto.stop()
-    assert _wait(lambda: pub._client is not None and pub._client._sock is None, 10)
+    wait_until(lambda: pub._client is not None and pub._client._sock is None, 10, "the bus to notice the broker left")
     pub.publish_burst([(t.game(game_id, "pose"), b"x")] * 3)
     assert pub.stats.unsent == 3
     pub.close()
-
-
-def _wait(pred: Any, timeout: float) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if pred():
-            return True
-        time.sleep(0.02)
-    return False
 
 
 def test_shared_subscription_splits_requests(broker_url: str) -> None:
@@ -210,12 +199,12 @@ def test_shared_subscription_splits_requests(broker_url: str) -> None:
     ids = [f"{group}-{i}" for i in range(40)]
     for gid in ids:
         pub.publish(topic, GameRequest(game_id=gid, score=1))
-    deadline = time.monotonic() + 10
-    while time.monotonic() < deadline:
+
+    def arrived() -> int:
         with lock:
-            if sum(1 for v in counts.values() for g in v if g.startswith(group)) >= len(ids):
-                break
-        time.sleep(0.05)
+            return sum(1 for v in counts.values() for g in v if g.startswith(group))
+
+    wait_until(lambda: arrived() >= len(ids), 10, f"all {len(ids)} requests to reach one of the two solvers")
     mine = {n: [g for g in v if g.startswith(group)] for n, v in counts.items()}
     assert sorted(mine["a"] + mine["b"]) == sorted(ids)  # complete and disjoint
     assert mine["a"] and mine["b"]  # both instances got work
@@ -234,9 +223,7 @@ def test_ownership_splits_games_and_fails_over(broker_url: str) -> None:
         owners[inst] = Ownership(bus)
         bus.start()
         buses[inst] = bus
-    deadline = time.monotonic() + 5
-    while time.monotonic() < deadline and not all(set(buses) <= o.live for o in owners.values()):
-        time.sleep(0.05)
+    wait_until(lambda: all(set(buses) <= o.live for o in owners.values()), 5, "every instance to see the others live")
     games = [f"{group}-g{i}" for i in range(30)]
     claimed: dict[str, list[str]] = {g: [i for i, o in owners.items() if o.owns(g)] for g in games}
     assert all(len(v) == 1 for v in claimed.values())
@@ -247,13 +234,16 @@ def test_ownership_splits_games_and_fails_over(broker_url: str) -> None:
     late = Bus(broker_url, svc, f"{group}-w")
     late_own = Ownership(late)
     late.start()
-    time.sleep(0.5)
+    # Until the newcomer has read the retained claims it would rightly think some games its own.
+    wait_until(lambda: not any(late_own.responsible(g) for g in games), 10,
+               "the newcomer to learn every game's live holder from the retained claims")
     assert not any(late_own.owns(g) for g in games)
     # The owner of the first game dies: a survivor takes it over.
     victim = claimed[games[0]][0]
     buses[victim].close()
-    time.sleep(0.5)
     survivors = {i: o for i, o in owners.items() if i != victim} | {f"{group}-w": late_own}
+    wait_until(lambda: all(victim not in o.live and set(survivors) <= o.live for o in survivors.values()), 10,
+               "every survivor to see the newcomer live and the victim gone")
     takers = [i for i, o in survivors.items() if o.owns(games[0])]
     assert len(takers) == 1
     for i, b in buses.items():
@@ -270,16 +260,13 @@ def test_reconnects_and_resubscribes_after_broker_restart(fresh_mosquitto: Mosqu
     pub = Bus(fresh_mosquitto.url, "solver", f"rp-{game_id}", announce=False)
     pub.start()
     fresh_mosquitto.restart()
-    assert sub.wait_connected(15) or (time.sleep(0.5) or sub.wait_connected(10))
-    deadline = time.monotonic() + 15
-    while not (sub.connected and pub.connected) and time.monotonic() < deadline:
-        time.sleep(0.1)
-    time.sleep(0.3)
+    # connects counts the second CONNACK; _subscribed is set again only once the broker acknowledged the
+    # resubscription (it is cleared before connected is set), so a move published now cannot be lost.
+    wait_until(lambda: sub.stats.connects >= 2 and sub.connected and sub._subscribed.is_set() and pub.connected,
+               30, "both buses to reconnect and the subscriber to resubscribe")
     pub.publish(t.game(game_id, "moves"), Move(game_id=game_id, seq=7, from_cell=26, to_cell=24, over_cell=25,
                                                pegs_left=25))
-    deadline = time.monotonic() + 10
-    while not got and time.monotonic() < deadline:
-        time.sleep(0.05)
+    wait_until(lambda: got, 10, "the move published after the restart")
     assert got == [7]
     assert sub.stats.connects >= 2
     sub.close()

@@ -21,6 +21,7 @@ from pegtwin.contracts import topics as t
 from pegtwin.gateway.service import GatewayService
 from pegtwin.runtime.broker import free_port, wait_port
 
+from ..helpers import wait_until
 from .gateway_feed import SyntheticGame, running_gateway, scene, wait_online
 
 pytestmark = pytest.mark.integration
@@ -55,15 +56,6 @@ def metric(text: str, sample: str) -> float:
         if line.startswith(sample + " "):
             return float(line.split()[-1])
     raise AssertionError(f"no sample {sample} in /metrics")
-
-
-def wait_until(cond: object, timeout: float = 5.0) -> None:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if cond():  # type: ignore[operator]
-            return
-        time.sleep(0.02)
-    raise AssertionError("condition not met in time")
 
 
 def test_post_publishes_the_request_and_invalid_bodies_get_422(gateway: GatewayService, broker_url: str,
@@ -103,7 +95,7 @@ def test_game_state_websocket_late_joiner_and_metrics(gateway: GatewayService, f
     game = SyntheticGame(game_id, n_moves=2, fps=60, seconds_per_leg=0.1)
     game.publish(feeder, realtime=False)
     wait_until(lambda: (g := gateway.games.get(game_id)) is not None and g.phase == "done"
-               and g.last_pose is not None and g.last_pose.last)
+               and g.last_pose is not None and g.last_pose.last, what="the gateway to see the game end")
     status, body, _ = http("GET", gateway.url + f"/api/games/{game_id}")
     summary = json.loads(body)
     assert status == 200 and summary["phase"] == "done"
@@ -156,8 +148,8 @@ def test_bad_payload_on_a_game_topic_is_dead_lettered(gateway: GatewayService, f
     pose = next(SyntheticGame(game_id, n_moves=1).poses())
     feeder.publish(t.game(game_id, "moves"), pose)  # a pose on the moves channel
     feeder.publish_raw(t.game(game_id, "status"), b"\x93garbage", qos=1)
-    wait_until(lambda: gateway.metrics.invalid_in >= 2)
-    wait_until(lambda: gateway.metrics.dead_letters.get("gateway", 0) >= 2)
+    wait_until(lambda: gateway.metrics.invalid_in >= 2, what="two invalid messages counted")
+    wait_until(lambda: gateway.metrics.dead_letters.get("gateway", 0) >= 2, what="two dead letters counted")
     assert gateway.games.get(game_id) is None or not gateway.games.get(game_id).moves  # type: ignore[union-attr]
 
 
@@ -175,13 +167,11 @@ def test_mjpeg_stream_carries_the_renderer_frames(gateway: GatewayService, feede
         async with aiohttp.ClientSession() as s, s.get(gateway.url + f"/api/games/{game_id}/video.mjpeg") as r:
             assert r.headers["Content-Type"].startswith("multipart/x-mixed-replace; boundary=")
             loop = asyncio.get_running_loop()
-            for i in range(3):
-                frame = Frame(game_id=game_id, frame=i, t=i / 30, width=32, height=24, jpeg=jpeg(80 * i))
-                await loop.run_in_executor(None, feeder.publish, t.game(game_id, "frame"), frame)
-                await asyncio.sleep(0.15)
             reader = aiohttp.MultipartReader.from_response(r)
             parts = []
-            for _ in range(3):
+            for i in range(3):  # the next frame is sent only once the last one arrived: the stream keeps the latest
+                frame = Frame(game_id=game_id, frame=i, t=i / 30, width=32, height=24, jpeg=jpeg(80 * i))
+                await loop.run_in_executor(None, feeder.publish, t.game(game_id, "frame"), frame)
                 part = await asyncio.wait_for(reader.next(), 5)
                 assert part is not None and part.headers["Content-Type"] == "image/jpeg"  # type: ignore[union-attr]
                 parts.append(await part.read())  # type: ignore[union-attr]
@@ -200,7 +190,7 @@ def test_gateway_command_serves_and_stops_cleanly_on_sigterm(broker_url: str) ->
                              "--instance", f"cli-{port}"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
     try:
         assert wait_port("127.0.0.1", port, 20), "the gateway did not listen"
-        wait_until(lambda: http("GET", f"http://127.0.0.1:{port}/healthz")[0] == 200, 10)
+        wait_until(lambda: http("GET", f"http://127.0.0.1:{port}/healthz")[0] == 200, 10, "/healthz to answer 200")
         status, body, _ = http("GET", f"http://127.0.0.1:{port}/")
         assert status == 200 and b"<canvas" in body
         assert http("GET", f"http://127.0.0.1:{port}/static/vendor/three.module.min.js")[0] == 200

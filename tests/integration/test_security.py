@@ -4,18 +4,22 @@ from __future__ import annotations
 
 import shutil
 import subprocess
-import time
+import threading
 import uuid
 from collections.abc import Iterator
 from pathlib import Path
 
+import paho.mqtt.client as mqtt
 import pytest
+from paho.mqtt.enums import CallbackAPIVersion, MQTTProtocolVersion
+from paho.mqtt.reasoncodes import ReasonCode
 
 from pegtwin.bus import Bus, BusError, parse_broker_url
-from pegtwin.contracts import GameRequest, Move
+from pegtwin.contracts import GameRequest, Move, encode
 from pegtwin.contracts import topics as t
 from pegtwin.runtime.broker import MosquittoBroker, free_port
 
+from ..helpers import wait_until
 from .busutil import Collector
 
 pytestmark = pytest.mark.integration
@@ -62,8 +66,32 @@ def secured(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Secured]:
     broker.stop()
 
 
-def arrives(sink: Collector, n: int = 1, timeout: float = 1.5) -> bool:
-    return sink.wait_for(lambda items: len(items) >= n, timeout)
+def publish_acked(sec: Secured, user: str | None, topic: str, message: GameRequest | Move) -> str:
+    """Publish at QoS 1 from a plain paho v5 client and return the broker's PUBACK reason.
+
+    Once the broker has answered, it has dealt with the message: a message published after this, to the same
+    subscriber, reaches it after this one would have, so its arrival proves this one was dropped.
+    """
+    acked = threading.Event()
+    reasons: list[str] = []
+
+    def on_publish(client: mqtt.Client, userdata: object, mid: int, rc: ReasonCode, props: object) -> None:
+        reasons.append(str(rc))
+        acked.set()
+
+    raw = mqtt.Client(callback_api_version=CallbackAPIVersion.VERSION2, protocol=MQTTProtocolVersion.MQTTv5)
+    if user is not None:
+        raw.username_pw_set(user, sec.passwords[user])
+    raw.on_publish = on_publish
+    raw.connect("127.0.0.1", sec.port)
+    raw.loop_start()
+    try:
+        raw.publish(topic, encode(message), qos=1)
+        assert acked.wait(10), f"no PUBACK for {topic}"
+    finally:
+        raw.loop_stop()
+        raw.disconnect()
+    return reasons[0]
 
 
 def test_anonymous_can_read_but_not_publish_requests(secured: Secured) -> None:
@@ -72,16 +100,12 @@ def test_anonymous_can_read_but_not_publish_requests(secured: Secured) -> None:
     got: list[GameRequest] = []
     solver.subscribe(t.REQUESTS_GAME, lambda tp, m: got.append(m), GameRequest)
     solver.start()
-    anon = secured.bus("gateway", None)
-    anon.start()
-    anon.publish(t.REQUESTS_GAME, GameRequest(game_id=f"anon-{gid}", score=1))
+    reason = publish_acked(secured, None, t.REQUESTS_GAME, GameRequest(game_id=f"anon-{gid}", score=1))
+    assert "not authorized" in reason.lower()
     gateway = secured.bus("gateway", "gateway")
     gateway.start()
     gateway.publish(t.REQUESTS_GAME, GameRequest(game_id=f"gw-{gid}", score=1))
-    deadline = time.monotonic() + 3
-    while not any(m.game_id == f"gw-{gid}" for m in got) and time.monotonic() < deadline:
-        time.sleep(0.05)
-    time.sleep(0.3)
+    wait_until(lambda: any(m.game_id == f"gw-{gid}" for m in got), 10, "the gateway's request to reach the solver")
     ids = {m.game_id for m in got}
     assert f"gw-{gid}" in ids
     assert f"anon-{gid}" not in ids
@@ -92,11 +116,9 @@ def test_anonymous_can_read_but_not_publish_requests(secured: Secured) -> None:
     reader.start()
     solver.publish(t.game(f"gw-{gid}", "moves"), Move(game_id=f"gw-{gid}", seq=1, from_cell=26, to_cell=24,
                                                       over_cell=25, pegs_left=31))
-    deadline = time.monotonic() + 3
-    while not seen and time.monotonic() < deadline:
-        time.sleep(0.05)
+    wait_until(lambda: seen, 10, "the move to reach the anonymous reader")
     assert [m.seq for m in seen] == [1]
-    for b in (solver, anon, gateway, reader):
+    for b in (solver, gateway, reader):
         b.close()
 
 
@@ -106,19 +128,15 @@ def test_a_service_cannot_publish_another_services_channel(secured: Secured) -> 
     seen: list[Move] = []
     watcher.subscribe(t.game(gid, "moves"), lambda tp, m: seen.append(m), Move)
     watcher.start()
-    planner = secured.bus("planner", "planner")
-    planner.start()
     solver = secured.bus("solver", "solver")
     solver.start()
     move = Move(game_id=gid, seq=1, from_cell=26, to_cell=24, over_cell=25, pegs_left=31)
-    planner.publish(t.game(gid, "moves"), move)  # denied: moves belong to the solver
+    reason = publish_acked(secured, "planner", t.game(gid, "moves"), move)  # denied: moves belong to the solver
+    assert "not authorized" in reason.lower()
     solver.publish(t.game(gid, "moves"), move.model_copy(update={"seq": 2}))
-    deadline = time.monotonic() + 3
-    while not seen and time.monotonic() < deadline:
-        time.sleep(0.05)
-    time.sleep(0.3)
+    wait_until(lambda: seen, 10, "the solver's move to reach the watcher")
     assert [m.seq for m in seen] == [2]
-    for b in (watcher, planner, solver):
+    for b in (watcher, solver):
         b.close()
 
 
@@ -149,9 +167,7 @@ def test_tls_with_test_ca(secured: Secured) -> None:
     pub = secured.bus("solver", "solver", tls=True)
     pub.start()
     pub.publish(t.game(gid, "moves"), Move(game_id=gid, seq=3, from_cell=26, to_cell=24, over_cell=25, pegs_left=29))
-    deadline = time.monotonic() + 3
-    while not got and time.monotonic() < deadline:
-        time.sleep(0.05)
+    wait_until(lambda: got, 10, "the move over TLS")
     assert [m.seq for m in got] == [3]
     client = pub._client
     assert client is not None and client.direct_writes == 0 and client.handed_over > 0  # TLS: one thread per socket

@@ -1,0 +1,29 @@
+"""Helpers shared by unit and integration tests (conftest re-exports them as fixtures where useful)."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+
+import pytest
+
+POLL_S = 0.02  # how often a condition is re-checked; not a wait for anything in particular
+
+
+def wait_until(predicate: Callable[[], object], timeout: float = 10.0, what: str = "the condition") -> None:
+    """Return as soon as ``predicate()`` is truthy; fail the test naming ``what`` if ``timeout`` seconds pass first."""
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        if time.monotonic() >= deadline:
+            pytest.fail(f"timed out after {timeout:g} s waiting for {what}")
+        time.sleep(POLL_S)
+
+
+def eventually(predicate: Callable[[], object], timeout: float = 10.0) -> bool:
+    """Like ``wait_until`` but returns whether it came true, for tests that assert it did not."""
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        if time.monotonic() >= deadline:
+            return False
+        time.sleep(POLL_S)
+    return True
