@@ -5,6 +5,7 @@ from __future__ import annotations
 import threading
 import time
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -81,13 +82,32 @@ def test_a_fast_game_streams_every_frame_true_to_the_game(broker_url: str, anima
     assert f"frame {poses[release].frame}" in out and "release" in out and "from its hole" in out
 
 
-def test_live_check_follows_a_game_on_the_bus(broker_url: str, animator: object, game_id: str) -> None:
+def test_live_check_follows_a_game_on_the_bus(broker_url: str, animator: object, game_id: str,
+                                              monkeypatch: pytest.MonkeyPatch) -> None:
+    from pegtwin.animator import commands
+
     rc: list[int] = []
+    subscribed = threading.Event()
+    bus_from_args = commands.bus_from_args
+
+    def signalling_bus(*args: Any, **kw: Any) -> Bus:
+        """The checker's own bus, which says when start() returned: its subscriptions are then acknowledged."""
+        bus = bus_from_args(*args, **kw)
+        start = bus.start
+
+        def start_then_signal(timeout: float = 10.0) -> None:
+            start(timeout=timeout)
+            subscribed.set()
+
+        bus.start = start_then_signal  # type: ignore[method-assign]
+        return bus
+
+    monkeypatch.setattr(commands, "bus_from_args", signalling_bus)
     checker = threading.Thread(
         target=lambda: rc.append(main(["check", "--live", "--broker", broker_url, "--game", game_id,
                                        "--timeout", "60"])))
     checker.start()
-    time.sleep(1.0)  # the checker subscribes before the game starts
+    assert subscribed.wait(30), "the live checker did not subscribe"  # poses are not retained: subscribe first
     pub = _publish_game(broker_url, game_id, realtime=False)
     checker.join(90)
     pub.close()
@@ -97,17 +117,21 @@ def test_live_check_follows_a_game_on_the_bus(broker_url: str, animator: object,
 def test_a_realtime_game_is_paced_at_its_frame_rate(broker_url: str, animator: object, game_id: str) -> None:
     col = Collector(broker_url, tp.game(game_id, "pose"))
     pub = _publish_game(broker_url, game_id, realtime=True)
+    arrived: list[float] = []
     try:
         assert col.wait_for(lambda items: len(items) >= 1, timeout=10)
-        first = time.monotonic()
-        time.sleep(1.0)
-        n = len(col.items)
+        arrived.append(time.monotonic())
+        assert col.wait_for(lambda items: _poses(items)[-1].last, timeout=120), "the realtime game did not end"
+        arrived.append(time.monotonic())
     finally:
         pub.close()
         col.bus.close()
-    # about 60 frames in a second (not the thousands an unpaced stream would have sent)
-    assert 40 <= n <= 80, n
-    assert time.monotonic() - first >= 1.0
+    poses = _poses(col.items)
+    span = poses[-1].t - poses[0].t
+    assert [p.frame for p in poses] == list(range(poses[0].frame, poses[0].frame + len(poses)))
+    # Paced, not sent as fast as possible: the stream takes about its own duration. Load can only make it
+    # slower, so only the lower bound is asserted; the frame rate itself is measured by bench/animator.py.
+    assert arrived[1] - arrived[0] >= 0.5 * span, (arrived[1] - arrived[0], span)
     frames = [p.frame for p in _poses(col.items)]
     assert frames == list(range(len(frames)))
 
@@ -181,7 +205,8 @@ def test_moves_through_the_real_planner_come_out_as_a_true_pose_stream(broker_ur
     solver.start()
     try:
         solver.publish(tp.REQUESTS_GAME, GameRequest(game_id=game_id, score=32 - len(moves), realtime=False))
-        time.sleep(0.3)
+        # No wait here: the broker hands one publisher's messages to each subscriber in order, so the planner
+        # (and, before any plan the planner derives, the animator) sees the request before the moves.
         for i, (f, o, t) in enumerate(moves, start=1):
             solver.publish(tp.game(game_id, "moves"), Move(game_id=game_id, seq=i, from_cell=f, over_cell=o,
                                                            to_cell=t, pegs_left=32 - i, total=len(moves)))
