@@ -41,7 +41,10 @@ def gateway(broker_url: str) -> Iterator[GatewayService]:
 
 @pytest.fixture
 def page() -> Iterator[Any]:
-    playwright_api = pytest.importorskip("playwright.sync_api")
+    try:
+        import playwright.sync_api as playwright_api
+    except ImportError:
+        pytest.fail("playwright is not installed: run deploy/setup.sh (pip install -e '.[test]')")
     if not Path(CHROMIUM).exists():
         pytest.fail(f"Chromium not found at {CHROMIUM}: apt-get install chromium (or set PEGTWIN_CHROMIUM)")
     with playwright_api.sync_playwright() as p, tempfile.TemporaryDirectory(prefix="pegtwin-chromium-") as profile:
@@ -139,11 +142,6 @@ def test_viewer_shows_the_reason_for_a_bad_score(gateway: GatewayService, page: 
     assert page.evaluate("window.pegtwin.state.gameId") is None
 
 
-SERVICES_ON_DISK = all((Path(__file__).resolve().parents[2] / "services" / "pegtwin" / s / "service.py").exists()
-                       for s in ("solver", "planner", "animator", "renderer"))
-
-
-@pytest.mark.skipif(not SERVICES_ON_DISK, reason="the full stack is not built yet")
 def test_browser_full_stack(broker_url: str, page: Any, artifacts: Path, tmp_path: Path) -> None:
     """Every service as its own process (pegtwin.runtime.stack): the page asks for a score and watches it played."""
     import json

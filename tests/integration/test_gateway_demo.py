@@ -18,10 +18,9 @@ from pegtwin.contracts import topics as t
 from pegtwin.recording import read_recording
 from pegtwin.runtime.broker import free_port, wait_port
 
+from .busutil import Collector
+
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
-SERVICES_ON_DISK = all((Path(__file__).resolve().parents[2] / "services" / "pegtwin" / s / "service.py").exists()
-                       for s in ("solver", "planner", "animator", "renderer"))
-needs_stack = pytest.mark.skipif(not SERVICES_ON_DISK, reason="the full stack is not built yet")
 
 
 def processes_on(broker_url: str) -> list[int]:
@@ -38,7 +37,6 @@ def processes_on(broker_url: str) -> list[int]:
     return pids
 
 
-@needs_stack
 def test_demo_plays_a_game_and_writes_csv_mp4_and_mcap(tmp_path: Path) -> None:
     out = tmp_path / "demo"
     proc = subprocess.run([sys.executable, "-m", "pegtwin", "demo", "--score", "26", "--no-browser", "--fast",
@@ -60,7 +58,6 @@ def test_demo_plays_a_game_and_writes_csv_mp4_and_mcap(tmp_path: Path) -> None:
     assert (out / "game.mp4").stat().st_size > 10_000
 
 
-@needs_stack
 def test_ctrl_c_stops_every_process_and_keeps_the_recording(tmp_path: Path) -> None:
     out = tmp_path / "demo"
     proc = subprocess.Popen([sys.executable, "-m", "pegtwin", "demo", "--score", "1", "--no-browser",
@@ -78,7 +75,11 @@ def test_ctrl_c_stops_every_process_and_keeps_the_recording(tmp_path: Path) -> N
         if line.startswith("viewer:"):
             break
     assert broker and processes_on(broker), "".join(lines)
-    time.sleep(3)  # the game is under way
+    poses = Collector(broker, t.game_filter("pose"))  # interrupt a game under way, not one not yet started
+    try:
+        assert poses.wait_for(lambda items: len(items) > 0, 60), "no pose within 60 s: " + "".join(lines)
+    finally:
+        poses.close()
     os.killpg(proc.pid, signal.SIGINT)  # what Ctrl-C in a terminal does: the whole foreground group
     rest = proc.communicate(timeout=30)[0]
     assert proc.returncode == 130, "".join(lines) + rest

@@ -16,6 +16,7 @@ from pegtwin.planner.checker import check_plan
 from pegtwin.planner.plan import Jump
 from pegtwin.planner.service import PlannerService
 
+from ..helpers import wait_until
 from ..unit.test_planner_games import moves_of
 from ..unit.test_planner_plan import TABLE_VI
 from .busutil import Collector
@@ -94,7 +95,9 @@ def test_segments_stream_before_the_game_is_complete(broker_url: str, solver: Bu
         publish(solver, moves[:3])
         assert sink.wait_for(lambda _: any(s.seq == 3 and s.primitive == "place" for s in segments(sink, game_id)),
                              15)
-        time.sleep(0.2)
+        # Every segment the planner published for the three moves has arrived, a wrongly early last one included.
+        wait_until(lambda: len(segments(sink, game_id)) >= planner.bus.stats.per_channel_out.get("plan", 0), 10,
+                   "the sink to hold every segment the planner published")
         assert not done(sink, game_id) and max(s.seq for s in segments(sink, game_id)) == 3
         publish(solver, moves[3:])
         assert sink.wait_for(lambda _: done(sink, game_id), 30)
@@ -145,11 +148,8 @@ def test_two_planners_split_the_games_and_each_game_is_planned_once(broker_url: 
     sink = Collector(broker_url, t.game_filter("plan"))
     first, second = Planner(broker_url, names[0], solver), Planner(broker_url, names[1], solver)
     try:
-        deadline = time.monotonic() + 10
-        while time.monotonic() < deadline and not (first.service.own.live == second.service.own.live
-                                                   == frozenset(names)):
-            time.sleep(0.05)
-        assert first.service.own.live == frozenset(names)
+        wait_until(lambda: first.service.own.live == second.service.own.live == frozenset(names), 10,
+                   "both planners to see each other live")
         jumps: list[Jump] = TABLE_VI[:6]
         for g in games:
             publish(solver, moves_of(g, jumps, total=True))

@@ -48,7 +48,7 @@ bus = Bus(url, "gateway", name, announce=False, queue_size=queue)
 moves, poses = [], [0]
 def on_pose(topic, pose):
     poses[0] += 1
-    time.sleep(0.010)
+    time.sleep(0.010)  # the slow consumer under test: paces the handler, nothing waits on it
 def on_move(topic, move):
     moves.append([move.game_id, move.seq])
 bus.subscribe(t.game_filter("pose"), on_pose, Pose)
@@ -89,7 +89,7 @@ while time.monotonic() < deadline:
         got += len(s.recv(2048))
     except BlockingIOError:
         pass
-    time.sleep(0.05)
+    time.sleep(0.05)  # the trickle under test: a reader this slow is what the broker must survive
 print(json.dumps({"bytes": got}), flush=True)
 """
 
