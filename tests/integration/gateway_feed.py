@@ -35,6 +35,8 @@ from pegtwin.gateway.ratelimit import RateLimit
 from pegtwin.gateway.service import DEFAULT_RATE_LIMIT, GatewayService
 from pegtwin.kinematics import pack_rotations, quat_from_axis_angle
 
+from ..helpers import wait_until
+
 JOINTS = [  # name, parent, offset (metres, rest pose facing +Z)
     ("hips", -1, (0.0, 0.0, 0.0)), ("spine", 0, (0.0, 0.12, 0.0)), ("chest", 1, (0.0, 0.14, 0.0)),
     ("neck", 2, (0.0, 0.12, 0.0)), ("head", 3, (0.0, 0.08, 0.0)),
@@ -175,7 +177,7 @@ class SyntheticGame:
             if realtime:
                 delay = t0 + pose.t - time.monotonic()
                 if delay > 0:
-                    time.sleep(delay)
+                    time.sleep(delay)  # paces the producer at the game's clock; nothing waits on it
             pub("pose", pose)
         pub("status", GameStatus(game_id=self.game_id, phase="done", score=len(self.expected_final),
                                  moves_total=len(self.moves)))
@@ -201,10 +203,8 @@ def wait_online(gateway: GatewayService, service: str, timeout: float = 5.0) -> 
     import json
     import urllib.request
 
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
+    def online() -> bool:
         with urllib.request.urlopen(gateway.url + "/api/services", timeout=2) as r:
-            if any(s["service"] == service and s["state"] == "online" for s in json.loads(r.read())):
-                return
-        time.sleep(0.02)
-    raise AssertionError(f"the gateway never saw {service} online")
+            return any(s["service"] == service and s["state"] == "online" for s in json.loads(r.read()))
+
+    wait_until(online, timeout, f"the gateway to see {service} online")

@@ -279,7 +279,7 @@ def test_game_requests_are_rate_limited_per_client_with_retry_after(broker_url: 
         retry = int(headers["Retry-After"])
         assert retry >= 1
         assert post(gw.port, good, source="127.0.0.2")[0] == 202  # another client has its own bucket
-        time.sleep(retry)
+        time.sleep(retry)  # the behaviour under test: waiting as told; a longer wait only adds tokens
         assert post(gw.port, good)[0] == 202  # a client that waits as told gets through
         for _ in range(5):
             published.get(timeout=5)

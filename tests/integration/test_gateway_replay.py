@@ -15,6 +15,7 @@ from pegtwin.contracts import topics as t
 from pegtwin.gateway.service import GatewayService
 from pegtwin.recording import RecordingWriter
 
+from ..helpers import wait_until
 from .gateway_feed import SyntheticGame, running_gateway, scene
 
 pytestmark = pytest.mark.integration
@@ -46,11 +47,9 @@ def test_replay_republishes_a_recorded_game_under_a_new_id(gateway: GatewayServi
     took = time.monotonic() - start
     assert out.returncode == 0, out.stderr
     assert f"published {len(poses) + 4} of {len(poses) + 4} messages" in out.stdout
-    assert took >= poses[-1].t / 2 * 0.9, "replay must keep the recording's pace"
-    deadline = time.monotonic() + 5
-    while time.monotonic() < deadline and not ((g := gateway.games.get(again)) and g.last_pose
-                                               and g.last_pose.last):
-        time.sleep(0.05)
+    assert took >= poses[-1].t / 2 * 0.9, "replay must keep the recording's pace"  # load only makes it slower
+    wait_until(lambda: (g := gateway.games.get(again)) and g.last_pose and g.last_pose.last, 10,
+               "the gateway to see the replayed game's last pose")
     g = gateway.games.get(again)
     assert g is not None and g.poses == len(poses) and sorted(g.moves) == [1, 2]
     assert g.solution is not None and g.solution.game_id == again

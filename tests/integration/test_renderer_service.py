@@ -47,7 +47,7 @@ def test_a_pose_stream_comes_back_as_frames_and_stats(broker_url: str, renderer:
         pub.publish(tp.game(game_id, "pose"), bad)
         for p in poses:
             pub.publish(tp.game(game_id, "pose"), p)
-            time.sleep(1 / 30)
+            time.sleep(1 / 30)  # paces the producer at the stream's frame rate; nothing waits on it
         last = poses[-1].frame
         assert col.wait_for(lambda items: any(isinstance(m, Frame) and m.frame == last for _, m in items), 30)
         assert col.wait_for(lambda items: any(isinstance(m, RenderStats) and m.frame == last for _, m in items), 10)

@@ -34,6 +34,9 @@ def test_twelve_games_on_seven_instances(broker_url: str) -> None:
                log_dir=os.environ.get("PEGTWIN_TEST_LOGS")):
         # every instance online and aware of its peers (their retained births) before the first game
         wait_online(broker_url, INSTANCES, since, timeout=120)
+        # Not a wait on a condition, because none is visible from here: the instances do not expose the peers they
+        # know, and each hears a peer's birth in the same broker fan-out as wait_online did. This settles their
+        # dispatch; an instance that missed a peer would claim a game twice, which the test then reports.
         time.sleep(1.0)
         client = Bus(broker_url, "gateway", f"scale-{run}", announce=False)
         client.start()
