@@ -27,3 +27,16 @@ def eventually(predicate: Callable[[], object], timeout: float = 10.0) -> bool:
             return False
         time.sleep(POLL_S)
     return True
+
+
+class FakeClock:
+    """A monotonic clock that moves only when the test says: ``clock()`` reads it, ``advance`` moves it."""
+
+    def __init__(self, now: float = 0.0) -> None:
+        self.now = now
+
+    def __call__(self) -> float:
+        return self.now
+
+    def advance(self, seconds: float) -> None:
+        self.now += seconds

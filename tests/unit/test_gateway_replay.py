@@ -9,6 +9,7 @@ from pegtwin.contracts import GameRequest, GameStatus, Move, ServiceStatus, deco
 from pegtwin.contracts import topics as t
 from pegtwin.gateway.replay import Outgoing, plan_replay, publish_paced
 from pegtwin.recording import RecordingWriter, read_recording
+from tests.helpers import FakeClock
 
 
 def write(path: Path) -> None:
@@ -37,13 +38,6 @@ def test_plan_renames_the_game_in_topic_and_payload(tmp_path: Path) -> None:
     plan = plan_replay(read_recording(path), frozenset({"moves"}), as_game="again")
     assert [p.topic for p in plan] == [t.game("again", "moves")]
     assert decode(plan[0].payload, Move).game_id == "again"
-
-
-class FakeClock:
-    """Time that moves only when the publisher waits: pacing checked without sleeping."""
-
-    def __init__(self) -> None:
-        self.now = 0.0
 
 
 class RecordingBus:

@@ -17,6 +17,7 @@ from pegtwin.boards import load_board
 from pegtwin.contracts.frame import Frame, RenderStats
 from pegtwin.contracts.pose import Pose
 from pegtwin.renderer.demo import demo_poses
+from tests.helpers import FakeClock
 
 if TYPE_CHECKING:  # the real imports start GL, so they happen inside the tests
     from pegtwin.renderer.live import LiveRenderer
@@ -35,13 +36,18 @@ class Sink:
 
 
 @pytest.fixture
-def live() -> Iterator[tuple[LiveRenderer, Sink]]:
+def clock() -> FakeClock:
+    return FakeClock(1000.0)
+
+
+@pytest.fixture
+def live(clock: FakeClock) -> Iterator[tuple[LiveRenderer, Sink]]:
     from pegtwin.renderer.live import LiveRenderer
     from pegtwin.renderer.scene import ViewOptions
 
     sink = Sink()
     core = LiveRenderer(ViewOptions(width=160, height=200, shadows=False), sink.frames.append, sink.stats.append,
-                        sink.done.append)
+                        sink.done.append, clock=clock)
     yield core, sink
     core.close()
 
@@ -130,7 +136,8 @@ def test_the_render_thread_keeps_up_with_a_stream_and_serves_two_games(live: tup
         assert np.isfinite(stats[-1].fps)
 
 
-def test_the_same_scene_again_keeps_the_boards_and_an_idle_game_is_forgotten(live: tuple[LiveRenderer, Sink]) -> None:
+def test_the_same_scene_again_keeps_the_boards_and_an_idle_game_is_forgotten(live: tuple[LiveRenderer, Sink],
+                                                                             clock: FakeClock) -> None:
     core, sink = live
     core.set_scene(SCENE)
     for p in POSES[:-1]:
@@ -139,6 +146,11 @@ def test_the_same_scene_again_keeps_the_boards_and_an_idle_game_is_forgotten(liv
     core.set_scene(SCENE.model_copy(update={"ts": SCENE.ts + 5}))  # re-sent, same
     assert core._games["g1"].board is board
     assert core.step()
-    core._games["g1"].last_seen -= 3600  # no pose for an hour, no `last`
+    from pegtwin.renderer.live import IDLE_FORGET_S
+
+    clock.advance(IDLE_FORGET_S - 1)
+    assert not core.step()
+    assert core.counts("g1") is not None and sink.done == []  # quiet, but not for long enough
+    clock.advance(2)  # no pose for longer than IDLE_FORGET_S, and no `last`
     assert not core.step()
     assert core.counts("g1") is None and sink.done == ["g1"]

@@ -36,14 +36,16 @@ IDLE_FORGET_S = 600.0  # a game whose poses stopped (no ``last`` ever came) is f
 
 
 @dataclass
-class _Game:
+class _GameRenderState:
+    """One game as the render thread sees it: its board, the pose to draw next, and what it counted."""
+
+    last_seen: float  # clock time of its latest pose, for forgetting a game whose poses stopped
     board: BoardState | None = None
     pending: Pose | None = None
     early: list[Pose] = field(default_factory=list)
     dropped: int = 0
     rendered: int = 0
     last_served: float = 0.0
-    last_seen: float = field(default_factory=time.monotonic)
     meter: RateMeter = field(default_factory=RateMeter)
 
 
@@ -64,16 +66,19 @@ class LiveRenderer:
         on_stats: Callable[[RenderStats], None],
         on_done: Callable[[str], None] | None = None,
         jpeg_quality: int = 80,
+        clock: Callable[[], float] = time.monotonic,
     ) -> None:
+        """``clock`` (seconds, monotonic) times idle games; tests pass a fake one to age a game without waiting."""
         self.options = options
         self.on_frame = on_frame
         self.on_stats = on_stats
         self.on_done = on_done
         self.jpeg_quality = jpeg_quality
+        self._clock = clock
         self._cv = threading.Condition()
         self._scene: Scene | None = None
         self._scene_serial = 0
-        self._games: dict[str, _Game] = {}
+        self._games: dict[str, _GameRenderState] = {}
         self._starts: dict[str, frozenset[int]] = {}  # a game's own start board (from its solution)
         self._painter: Painter | None = None
         self._painter_serial = -1
@@ -109,7 +114,8 @@ class LiveRenderer:
             game = self._games.get(pose.game_id)
             if game is None:
                 start = self._starts.get(pose.game_id)
-                game = self._games[pose.game_id] = _Game(board=self._new_board(scene, start) if scene else None)
+                game = self._games[pose.game_id] = _GameRenderState(
+                    last_seen=self._clock(), board=self._new_board(scene, start) if scene else None)
             if game.board is None:
                 if len(game.early) >= EARLY_LIMIT:
                     raise ValueError(f"no scene yet and {EARLY_LIMIT} poses of {pose.game_id} waiting")
@@ -119,7 +125,7 @@ class LiveRenderer:
             if game.pending is not None:
                 game.dropped += 1
             game.pending = pose
-            game.last_seen = time.monotonic()
+            game.last_seen = self._clock()
             self._cv.notify_all()
 
     def set_start(self, game_id: str, start: Iterable[int]) -> None:
@@ -144,7 +150,7 @@ class LiveRenderer:
         return BoardState.from_scene(scene, start)
 
     @staticmethod
-    def _apply(game: _Game, pose: Pose) -> None:
+    def _apply(game: _GameRenderState, pose: Pose) -> None:
         assert game.board is not None
         game.board.apply(pose)
 
@@ -204,7 +210,7 @@ class LiveRenderer:
         return True
 
     def _forget_idle(self) -> None:
-        now = time.monotonic()
+        now = self._clock()
         for gid in [g for g, st in self._games.items() if st.pending is None and now - st.last_seen > IDLE_FORGET_S]:
             log.info("forgetting game %s: no pose for %.0f s", gid, now - self._games[gid].last_seen)
             del self._games[gid]
