@@ -13,6 +13,7 @@ from pegtwin.animator.scheduler import Scheduler
 from pegtwin.boards import load_board
 from pegtwin.contracts import Pose, decode, encode
 from pegtwin.contracts.plan import PlanEvent
+from tests.helpers import FakeClock
 from tests.unit.test_animator_core import evaluator, game, played
 
 
@@ -98,23 +99,27 @@ def test_segments_that_cannot_be_played_are_refused_with_a_reason() -> None:
 
 
 def test_a_fast_game_and_a_realtime_game_share_the_thread() -> None:
+    """With the clock standing still the realtime game waits for its first tick while the fast game plays out:
+    the fast one is not paced. Moving the clock on lets the realtime game play too."""
+    clock = FakeClock(100.0)
     sink = Sink()
-    sch = scheduler(sink)
+    sch = Scheduler(lambda gid, fps: evaluator(gid, fps), sink.publish, on_done=sink.finished, clock=clock)
+    sch.start()
     _, plan = game()
-    started = time.monotonic()
     try:
         for seg in tiny_plan("rt", load_board()):
             sch.add(seg, realtime=True, fps=60)
         for seg in plan:
             sch.add(seg.model_copy(update={"game_id": "fast"}), realtime=False, fps=60)
+        assert sink.wait(lambda: sink.done == ["fast"])
+        assert "rt" not in sink.got  # its first tick is still ahead of the clock
+        clock.advance(60.0)
         assert sink.wait(lambda: sorted(sink.done) == ["fast", "rt"])
     finally:
         sch.close()
-    plan_s = plan[-1].t0 + plan[-1].duration
-    fast_done = sink.got["fast"][-1][0] - started
-    assert fast_done < plan_s / 4  # not paced
-    rt = [t for t, _ in sink.got["rt"]]
-    assert len(rt) == 42 and rt[-1] - rt[0] >= 41 / 60 * 0.8  # paced
+    fast = [p.frame for _, p in sink.got["fast"]]
+    assert fast == list(range(len(fast))) and fast[-1] == round((plan[-1].t0 + plan[-1].duration) * 60)
+    assert [p.frame for _, p in sink.got["rt"]] == list(range(42))
 
 
 def test_realtime_games_of_a_tick_go_out_in_one_burst_and_report_progress_between_bursts() -> None:
