@@ -1,6 +1,8 @@
 """Shared fixtures: a real mosquitto (own config, free port) and the embedded amqtt broker.
 
-Unit tests never touch these; integration tests use ``broker_url`` and unique game ids.
+Unit tests never touch the brokers; integration tests use ``broker_url`` and unique game ids.
+Shared helpers live in ``tests/helpers.py`` (waiting on a condition, a fake clock) and, for the bus,
+``tests/integration/busutil.py``; test modules import them from there.
 """
 
 from __future__ import annotations
@@ -15,12 +17,14 @@ import pytest
 
 from pegtwin.runtime.broker import AmqttBroker, MosquittoBroker
 
+from .helpers import FakeClock
+
 ARTIFACTS = Path(__file__).parent / "artifacts"
 
 
 def _need_mosquitto() -> None:
     if not (shutil.which("mosquitto") or Path("/usr/sbin/mosquitto").exists()):
-        pytest.fail("mosquitto is not installed: run .ci/run or apt-get install mosquitto")
+        pytest.fail("mosquitto is not installed: run deploy/setup.sh")
 
 
 @pytest.fixture(scope="session")
@@ -53,6 +57,12 @@ def amqtt_url() -> Iterator[str]:
     broker = AmqttBroker()
     yield broker.start()
     broker.close()
+
+
+@pytest.fixture
+def fake_clock() -> FakeClock:
+    """A monotonic clock that stands still until the test advances it (pass it as ``clock=``)."""
+    return FakeClock(1000.0)
 
 
 @pytest.fixture

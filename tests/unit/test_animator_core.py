@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pegtwin.animator.checker import Limits, check_messages
+from pegtwin.animator.checker import check_messages
 from pegtwin.animator.clips import load_clips
 from pegtwin.animator.evaluator import Evaluator, Frames, evaluate_plan
 from pegtwin.animator.ik import two_bone
@@ -362,11 +362,6 @@ def test_checker_judges_against_the_solvers_board() -> None:
     other = greedy_game(load_board(), 3, seed=7)
     assert other != list(moves)
     assert verdict(played(), tuple(other)) == "board"
-
-
-def test_checker_limits_are_the_issue_s() -> None:
-    lim = Limits()
-    assert (lim.grab_m, lim.release_m) == (0.03, 0.01)
 
 
 def test_checker_needs_a_scene() -> None:

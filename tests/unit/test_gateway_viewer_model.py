@@ -14,14 +14,15 @@ from pegtwin.contracts import Joint, Skeleton
 from pegtwin.gateway.app import static_dir
 from pegtwin.kinematics import Rig, pack_rotations, quat_from_axis_angle
 
-NODE = shutil.which("node")
 MODEL = static_dir() / "js" / "model.js"
-pytestmark = pytest.mark.skipif(NODE is None, reason="node is not installed")
 
 
 def run_node(script: str, data: object) -> object:
+    node = shutil.which("node")
+    if node is None:
+        pytest.fail("node is not installed: run deploy/setup.sh")
     code = f"import * as m from '{MODEL.as_uri()}';\nconst data = JSON.parse(process.argv[1]);\n{script}"
-    out = subprocess.run([NODE, "--input-type=module", "-e", code, json.dumps(data)],  # type: ignore[list-item]
+    out = subprocess.run([node, "--input-type=module", "-e", code, json.dumps(data)],
                          capture_output=True, text=True, timeout=30, check=True)
     return json.loads(out.stdout)
 

@@ -19,7 +19,7 @@ def test_py_typed_is_shipped() -> None:
 @pytest.mark.slow
 def test_ruff_clean() -> None:
     if not shutil.which("ruff"):
-        pytest.fail("ruff is not installed (pip install -e '.[test]')")
+        pytest.fail("ruff is not installed: run deploy/setup.sh (pip install -e '.[test]')")
     res = subprocess.run(["ruff", "check", "services", "tests", "bench"], cwd=ROOT, capture_output=True, text=True)
     assert res.returncode == 0, res.stdout[-4000:]
 

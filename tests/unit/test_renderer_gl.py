@@ -51,7 +51,7 @@ def test_each_backend_renders_with_shadows_without_recompiling_or_growing(backen
     """EGL as the automatic choice, OSMesa through $PEGTWIN_GL; each in a fresh process."""
     available = gl.egl_works() if backend == "egl" else gl.osmesa_works()
     if not available:
-        pytest.skip(f"{backend} is not usable on this machine")
+        pytest.fail(f"{backend} is not usable on this machine: run deploy/setup.sh (it installs Mesa's EGL and OSMesa)")
     out = probe(env={"PEGTWIN_GL": env, "PEGTWIN_GL_DEBUG": "1"})  # every GL call checked for errors
     assert out["backend"] == out["platform"] == backend
     assert out["ctx_int"] and out["infty"]

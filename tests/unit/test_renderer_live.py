@@ -36,18 +36,13 @@ class Sink:
 
 
 @pytest.fixture
-def clock() -> FakeClock:
-    return FakeClock(1000.0)
-
-
-@pytest.fixture
-def live(clock: FakeClock) -> Iterator[tuple[LiveRenderer, Sink]]:
+def live(fake_clock: FakeClock) -> Iterator[tuple[LiveRenderer, Sink]]:
     from pegtwin.renderer.live import LiveRenderer
     from pegtwin.renderer.scene import ViewOptions
 
     sink = Sink()
     core = LiveRenderer(ViewOptions(width=160, height=200, shadows=False), sink.frames.append, sink.stats.append,
-                        sink.done.append, clock=clock)
+                        sink.done.append, clock=fake_clock)
     yield core, sink
     core.close()
 
@@ -137,7 +132,7 @@ def test_the_render_thread_keeps_up_with_a_stream_and_serves_two_games(live: tup
 
 
 def test_the_same_scene_again_keeps_the_boards_and_an_idle_game_is_forgotten(live: tuple[LiveRenderer, Sink],
-                                                                             clock: FakeClock) -> None:
+                                                                             fake_clock: FakeClock) -> None:
     core, sink = live
     core.set_scene(SCENE)
     for p in POSES[:-1]:
@@ -148,9 +143,9 @@ def test_the_same_scene_again_keeps_the_boards_and_an_idle_game_is_forgotten(liv
     assert core.step()
     from pegtwin.renderer.live import IDLE_FORGET_S
 
-    clock.advance(IDLE_FORGET_S - 1)
+    fake_clock.advance(IDLE_FORGET_S - 1)
     assert not core.step()
     assert core.counts("g1") is not None and sink.done == []  # quiet, but not for long enough
-    clock.advance(2)  # no pose for longer than IDLE_FORGET_S, and no `last`
+    fake_clock.advance(2)  # no pose for longer than IDLE_FORGET_S, and no `last`
     assert not core.step()
     assert core.counts("g1") is None and sink.done == ["g1"]
