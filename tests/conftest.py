@@ -12,12 +12,16 @@ import shutil
 import uuid
 from collections.abc import Iterator
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import pytest
 
 from pegtwin.runtime.broker import AmqttBroker, MosquittoBroker
 
 from .helpers import FakeClock
+
+if TYPE_CHECKING:
+    from pegtwin.solver.table import Table
 
 ARTIFACTS = Path(__file__).parent / "artifacts"
 
@@ -75,6 +79,15 @@ def game_id() -> str:
 def artifacts() -> Path:
     ARTIFACTS.mkdir(exist_ok=True)
     return ARTIFACTS
+
+
+@pytest.fixture(scope="session")
+def english(_isolated_cache: None) -> Table:
+    """The solver's table of the English board, built once a session (in the session's own cache)."""
+    from pegtwin.solver import table as tbl
+    from pegtwin.solver.bitboard import load_geometry
+
+    return tbl.load(load_geometry(), show_progress=False)
 
 
 @pytest.fixture(autouse=True, scope="session")

@@ -159,11 +159,6 @@ def test_census_of_a_board_with_holes_in_its_grid_matches_a_plain_search() -> No
 
 
 @pytest.fixture(scope="module")
-def english() -> tbl.Table:
-    return tbl.load(load_geometry(), show_progress=False)
-
-
-@pytest.fixture(scope="module")
 def brute() -> Brute:
     return Brute(load_geometry().board)
 

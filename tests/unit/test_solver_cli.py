@@ -10,16 +10,9 @@ from pathlib import Path
 import pytest
 
 from pegtwin.cli import main
-from pegtwin.solver import table as tbl
-from pegtwin.solver.bitboard import load_geometry
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.slow, pytest.mark.usefixtures("english")]  # the commands below find it built
 FIXTURE = Path(__file__).parent.parent / "fixtures" / "paper_table_vi.csv"
-
-
-@pytest.fixture(scope="module", autouse=True)
-def english() -> tbl.Table:
-    return tbl.load(load_geometry(), show_progress=False)
 
 
 def _run(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str, str]:

@@ -21,11 +21,6 @@ from pegtwin.solver.games import (
 GEOM = load_geometry()
 
 
-@pytest.fixture(scope="module")
-def english() -> tbl.Table:
-    return tbl.load(GEOM, show_progress=False)
-
-
 def _check(game_start: tuple[int, ...], moves: tuple[tuple[int, int, int], ...], score: int) -> int:
     end = replay(GEOM, game_start, moves)
     assert bin(end).count("1") == score
