@@ -118,7 +118,7 @@ def _naive(scene: Any, w: int, h: int, shadows: bool) -> tuple[Any, Any, Any]:
     twin = TwinScene(scene, ViewOptions(width=w, height=h, shadows=False))  # for its camera, lights, geometry
     pr = pyrender.Scene(bg_color=twin.pr.bg_color, ambient_light=twin.pr.ambient_light)
 
-    def mesh(g: meshes.Geometry, roughness: float) -> Any:
+    def mesh(g: meshes.TriangleMesh, roughness: float) -> Any:
         mat = pyrender.MetallicRoughnessMaterial(baseColorFactor=np.ones(4), metallicFactor=0.0,
                                                  roughnessFactor=roughness)
         return pyrender.Mesh([pyrender.Primitive(positions=g.positions, normals=g.normals, color_0=g.colors,
@@ -133,7 +133,7 @@ def _naive(scene: Any, w: int, h: int, shadows: bool) -> tuple[Any, Any, Any]:
     for joint, a, z in av.bone_ranges:
         loc = av.local
         sel = (loc.indices >= a).all(axis=1) & (loc.indices < z).all(axis=1)
-        g = meshes.Geometry(loc.positions[a:z], loc.normals[a:z], loc.colors[a:z], loc.indices[sel] - a)
+        g = meshes.TriangleMesh(loc.positions[a:z], loc.normals[a:z], loc.colors[a:z], loc.indices[sel] - a)
         part_nodes.append((joint, pr.add(mesh(g, 0.8))))
     for node in twin.pr.light_nodes:
         pr.add(node.light, pose=twin.pr.get_pose(node))

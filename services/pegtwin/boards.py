@@ -16,7 +16,7 @@ from typing import Any
 
 
 @dataclass(frozen=True)
-class Geometry:
+class BoardDimensions:
     """Physical size in metres; the board's centre hole sits at the world origin."""
 
     spacing: float
@@ -36,7 +36,7 @@ class Board:
     start: frozenset[int]  # occupied at the standard start
     directions: tuple[tuple[int, int], ...]  # (drow, dcol) of a jump's first step
     symmetry: str
-    geometry: Geometry
+    geometry: BoardDimensions
 
     @property
     def cell_set(self) -> frozenset[int]:
@@ -89,7 +89,7 @@ def parse_board(data: dict[str, Any]) -> Board:
         start=frozenset(cells) - empty,
         directions=tuple((int(a), int(b)) for a, b in data["directions"]),
         symmetry=str(data.get("symmetry", "none")),
-        geometry=Geometry(**{k: float(v) for k, v in data["geometry"].items()}),
+        geometry=BoardDimensions(**{k: float(v) for k, v in data["geometry"].items()}),
     )
 
 

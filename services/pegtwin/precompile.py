@@ -15,10 +15,10 @@ from typing import TYPE_CHECKING
 from .boards import parse_board
 
 if TYPE_CHECKING:
-    from .solver.bitboard import Geometry
+    from .solver.bitboard import BitboardLayout
 
 
-def _small_board_geometry() -> Geometry:
+def _small_board_geometry() -> BitboardLayout:
     from .solver.bitboard import geometry_of
 
     board = parse_board({"name": "precompile", "rows": 3, "cols": 5, "layout": ["ooooo"] * 3, "start_empty": [7],

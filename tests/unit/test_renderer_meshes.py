@@ -14,7 +14,7 @@ from pegtwin.renderer import meshes
 SCENE = build_scene(load_board(), load_skeleton().skeleton)
 
 
-def _outward_fraction(g: meshes.Geometry, centre: np.ndarray) -> float:
+def _outward_fraction(g: meshes.TriangleMesh, centre: np.ndarray) -> float:
     p = g.positions[g.indices]
     face = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
     area = np.linalg.norm(face, axis=1)
@@ -92,6 +92,6 @@ def test_an_unknown_skeleton_still_draws_every_bone() -> None:
 
 def test_merge_offsets_indices() -> None:
     a = meshes.sphere(1, (1, 0, 0, 1), 6, 4)
-    m = meshes.Geometry.merge([a, a])
+    m = meshes.TriangleMesh.merge([a, a])
     assert m.vertex_count == 2 * a.vertex_count and m.triangle_count == 2 * a.triangle_count
     assert m.indices[a.triangle_count:].min() == a.vertex_count

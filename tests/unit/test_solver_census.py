@@ -11,7 +11,7 @@ import pytest
 from pegtwin.boards import Board, parse_board
 from pegtwin.solver import census as census_mod
 from pegtwin.solver import table as tbl
-from pegtwin.solver.bitboard import Geometry, geometry_of, load_geometry
+from pegtwin.solver.bitboard import BitboardLayout, geometry_of, load_geometry
 from pegtwin.solver.census import Census, MemoryStore, run
 
 # OEIS A112737: positions after n moves on the English board, up to symmetry (n = 0..31).
@@ -176,7 +176,7 @@ def test_first_levels_match_a_plain_breadth_first_search(english: tbl.Table, bru
             len(level), len({brute.canon(p) for p in level}), sum(level.values()))
 
 
-def _late(english: tbl.Table, brute: Brute, geom: Geometry, level: int) -> dict[Pos, int]:
+def _late(english: tbl.Table, brute: Brute, geom: BitboardLayout, level: int) -> dict[Pos, int]:
     """The census's per-class counts of a small level, as {representative: count}."""
     return {frozenset(geom.cells(key)): n for key, n in english.census.counts[level].items()}
 

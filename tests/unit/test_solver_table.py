@@ -9,10 +9,10 @@ import pytest
 
 from pegtwin.boards import parse_board
 from pegtwin.solver import table as tbl
-from pegtwin.solver.bitboard import Geometry, geometry_of
+from pegtwin.solver.bitboard import BitboardLayout, geometry_of
 
 
-def _geom(empty: int = 7) -> Geometry:
+def _geom(empty: int = 7) -> BitboardLayout:
     return geometry_of(parse_board({
         "name": "rect", "rows": 3, "cols": 5, "layout": ["ooooo"] * 3, "start_empty": [empty],
         "directions": [[-1, 0], [1, 0], [0, -1], [0, 1]], "symmetry": "dihedral8",

@@ -16,18 +16,18 @@ from typing import Any, Protocol
 from PIL import Image as PILImage
 
 
-class Frame(Protocol):
+class RenderedImage(Protocol):
     data: bytes
     width: int
     height: int
 
 
-def pil_image(frame: Frame) -> PILImage.Image:
+def pil_image(frame: RenderedImage) -> PILImage.Image:
     """A top-down Pillow image of a bottom-up RGB frame (one copy, inside Pillow)."""
     return PILImage.frombuffer("RGB", (frame.width, frame.height), frame.data, "raw", "RGB", 0, -1)
 
 
-def jpeg(frame: Frame, quality: int = 85) -> bytes:
+def jpeg(frame: RenderedImage, quality: int = 85) -> bytes:
     if not 1 <= quality <= 95:
         raise ValueError(f"JPEG quality {quality} is outside 1..95")
     buf = io.BytesIO()
@@ -35,7 +35,7 @@ def jpeg(frame: Frame, quality: int = 85) -> bytes:
     return buf.getvalue()
 
 
-def png(frame: Frame, path: str | Path) -> None:
+def png(frame: RenderedImage, path: str | Path) -> None:
     pil_image(frame).save(path, format="PNG")
 
 
@@ -66,7 +66,7 @@ class Mp4Writer:
             cmd, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE
         )
 
-    def write(self, frame: Frame) -> None:
+    def write(self, frame: RenderedImage) -> None:
         if (frame.width, frame.height) != (self.width, self.height):
             raise ValueError(f"frame is {frame.width}x{frame.height}, video is {self.width}x{self.height}")
         proc = self._proc

@@ -57,7 +57,7 @@ class Palette:
 
 
 @dataclass
-class Geometry:
+class TriangleMesh:
     """An indexed triangle mesh with per-vertex normals and linear RGBA colours."""
 
     positions: F32
@@ -73,30 +73,30 @@ class Geometry:
     def triangle_count(self) -> int:
         return len(self.indices)
 
-    def transformed(self, rotation: F64, translation: Sequence[float] | F64 = (0.0, 0.0, 0.0)) -> Geometry:
+    def transformed(self, rotation: F64, translation: Sequence[float] | F64 = (0.0, 0.0, 0.0)) -> TriangleMesh:
         r = np.asarray(rotation, dtype=np.float64)
         t = np.asarray(translation, dtype=np.float64)
-        return Geometry(
+        return TriangleMesh(
             (self.positions @ r.T + t).astype(np.float32),
             (self.normals @ r.T).astype(np.float32),
             self.colors,
             self.indices,
         )
 
-    def scaled(self, sx: float, sy: float, sz: float) -> Geometry:
+    def scaled(self, sx: float, sy: float, sz: float) -> TriangleMesh:
         """Non-uniform scale with normals corrected (inverse-transpose)."""
         s = np.array([sx, sy, sz], dtype=np.float32)
         n = self.normals / s
         n /= np.linalg.norm(n, axis=1, keepdims=True)
-        return Geometry(self.positions * s, n.astype(np.float32), self.colors, self.indices)
+        return TriangleMesh(self.positions * s, n.astype(np.float32), self.colors, self.indices)
 
     @staticmethod
-    def merge(parts: Sequence[Geometry]) -> Geometry:
+    def merge(parts: Sequence[TriangleMesh]) -> TriangleMesh:
         if not parts:
             z = np.zeros((0, 3), np.float32)
-            return Geometry(z, z.copy(), np.zeros((0, 4), np.float32), np.zeros((0, 3), np.uint32))
+            return TriangleMesh(z, z.copy(), np.zeros((0, 4), np.float32), np.zeros((0, 3), np.uint32))
         offsets = np.cumsum([0] + [p.vertex_count for p in parts[:-1]])
-        return Geometry(
+        return TriangleMesh(
             np.concatenate([p.positions for p in parts]).astype(np.float32),
             np.concatenate([p.normals for p in parts]).astype(np.float32),
             np.concatenate([p.colors for p in parts]).astype(np.float32),
@@ -109,7 +109,7 @@ def _colors(n: int, color: tuple[float, float, float, float]) -> F32:
 
 
 def lathe(profile: Sequence[tuple[float, float, float, float]], segments: int,
-          color: tuple[float, float, float, float]) -> Geometry:
+          color: tuple[float, float, float, float]) -> TriangleMesh:
     """Revolve a profile of (radius, y, normal_r, normal_y) about +Y; consecutive rows make quads."""
     prof = np.asarray(profile, dtype=np.float64)
     a = np.linspace(0.0, 2.0 * math.pi, segments, endpoint=False)
@@ -131,7 +131,7 @@ def lathe(profile: Sequence[tuple[float, float, float, float]], segments: int,
              & (tris[:, 0] // cols == tris[:, 1] // cols))
     keep &= ~((prof[tris[:, 1] // cols, 0] == 0) & (prof[tris[:, 2] // cols, 0] == 0)
               & (tris[:, 1] // cols == tris[:, 2] // cols))
-    return Geometry(pos.astype(np.float32), nrm.astype(np.float32), _colors(len(pos), color),
+    return TriangleMesh(pos.astype(np.float32), nrm.astype(np.float32), _colors(len(pos), color),
                     tris[keep].astype(np.uint32))
 
 
@@ -144,18 +144,19 @@ def _arc(cy: float, radius: float, a0: float, a1: float, steps: int) -> list[tup
     return out
 
 
-def sphere(radius: float, color: tuple[float, float, float, float], segments: int = 16, rings: int = 10) -> Geometry:
+def sphere(radius: float, color: tuple[float, float, float, float], segments: int = 16,
+           rings: int = 10) -> TriangleMesh:
     return lathe(_arc(0.0, radius, -math.pi / 2, math.pi / 2, rings), segments, color)
 
 
 def capsule(length: float, r0: float, r1: float, color: tuple[float, float, float, float],
-            segments: int = 12, rings: int = 4) -> Geometry:
+            segments: int = 12, rings: int = 4) -> TriangleMesh:
     """A (tapered) capsule from the origin up +Y to ``length``: hemispheres of r0 and r1 joined by a cone."""
     prof = _arc(0.0, r0, -math.pi / 2, 0.0, rings) + _arc(length, r1, 0.0, math.pi / 2, rings)
     return lathe(prof, segments, color)
 
 
-def peg(radius: float, height: float, color: tuple[float, float, float, float], segments: int = 14) -> Geometry:
+def peg(radius: float, height: float, color: tuple[float, float, float, float], segments: int = 14) -> TriangleMesh:
     """A turned peg standing on the origin: a slightly waisted body with a rounded knob on top."""
     r, h = radius, height
     knob = 0.85 * r
@@ -186,14 +187,14 @@ def align_y(direction: F64) -> F64:
 # --------------------------------------------------------------------------- board
 
 def board_mesh(board: BoardGeometry, palette: Palette = Palette(), thickness: float = BOARD_THICKNESS,
-               hole_segments: int = 24) -> Geometry:
+               hole_segments: int = 24) -> TriangleMesh:
     """The cross-shaped slab: a square of top surface per cell with a dark hole, walls on the outline."""
     s = board.spacing
     top = board.top_y
     wood, edge, hole = srgb(palette.wood), srgb(palette.wood_edge), srgb(palette.hole)
     rim = (0.8 * wood[0], 0.8 * wood[1], 0.8 * wood[2], 1.0)
     grid = {divmod(c.cell, board.cols): c for c in board.cells}
-    parts: list[Geometry] = []
+    parts: list[TriangleMesh] = []
     ang = np.linspace(0.0, 2 * math.pi, hole_segments, endpoint=False) + math.pi / 4
     dirs = np.stack((np.cos(ang), np.sin(ang)), axis=1)
     # square boundary point along each ray: scale the direction until max(|x|,|z|) = s/2
@@ -212,18 +213,18 @@ def board_mesh(board: BoardGeometry, palette: Palette = Palette(), thickness: fl
         col = np.concatenate((_colors(n, rim), _colors(n, wood)))
         tris = np.concatenate((np.stack((k, k + n, k1 + n), 1), np.stack((k, k1 + n, k1), 1)))
         tris = _facing(pos, tris, np.array([0.0, 1.0, 0.0]))
-        parts.append(Geometry(pos.astype(np.float32), nrm.astype(np.float32), col, tris.astype(np.uint32)))
+        parts.append(TriangleMesh(pos.astype(np.float32), nrm.astype(np.float32), col, tris.astype(np.uint32)))
         # hole: a wall facing inward, then a bottom disc with its own (upward) vertices
         wall_bot = ring_in - [0.0, HOLE_DEPTH, 0.0]
         pos = np.concatenate((ring_in, wall_bot))
         inward = np.column_stack((-dirs[:, 0], np.zeros(n), -dirs[:, 1]))
         tris = np.concatenate((np.stack((k, k1, k1 + n), 1), np.stack((k, k1 + n, k + n), 1)))
         tris = _facing(pos, tris, None, centre=np.array([cx, top, cz]), inward=True)
-        parts.append(Geometry(pos.astype(np.float32), np.concatenate((inward, inward)).astype(np.float32),
+        parts.append(TriangleMesh(pos.astype(np.float32), np.concatenate((inward, inward)).astype(np.float32),
                               _colors(2 * n, hole), tris.astype(np.uint32)))
         disc_pos = np.concatenate((wall_bot, [[cx, top - HOLE_DEPTH, cz]]))
         disc_tris = _facing(disc_pos, np.stack((np.full(n, n), k, k1), 1), np.array([0.0, 1.0, 0.0]))
-        parts.append(Geometry(disc_pos.astype(np.float32), np.tile([0.0, 1.0, 0.0], (n + 1, 1)).astype(np.float32),
+        parts.append(TriangleMesh(disc_pos.astype(np.float32), np.tile([0.0, 1.0, 0.0], (n + 1, 1)).astype(np.float32),
                               _colors(n + 1, hole), disc_tris.astype(np.uint32)))
         # outline walls where the neighbouring grid square is not a cell
         for dr, dc, normal in ((-1, 0, (0, 0, -1)), (1, 0, (0, 0, 1)), (0, -1, (-1, 0, 0)), (0, 1, (1, 0, 0))):
@@ -235,9 +236,9 @@ def board_mesh(board: BoardGeometry, palette: Palette = Palette(), thickness: fl
             quad = np.array([centre - side * s / 2, centre + side * s / 2,
                              centre + side * s / 2 - [0, thickness, 0], centre - side * s / 2 - [0, thickness, 0]])
             tris = _facing(quad, np.array([[0, 1, 2], [0, 2, 3]]), nv)
-            parts.append(Geometry(quad.astype(np.float32), np.tile(nv, (4, 1)).astype(np.float32),
+            parts.append(TriangleMesh(quad.astype(np.float32), np.tile(nv, (4, 1)).astype(np.float32),
                                   _colors(4, edge), tris.astype(np.uint32)))
-    return Geometry.merge(parts)
+    return TriangleMesh.merge(parts)
 
 
 def _facing(pos: F64, tris: npt.NDArray[np.int64], normal: F64 | None, centre: F64 | None = None,
@@ -258,16 +259,16 @@ def _facing(pos: F64, tris: npt.NDArray[np.int64], normal: F64 | None, centre: F
     return out
 
 
-def floor_mesh(center: Sequence[float] | F64, size: float, y: float, palette: Palette = Palette()) -> Geometry:
+def floor_mesh(center: Sequence[float] | F64, size: float, y: float, palette: Palette = Palette()) -> TriangleMesh:
     cx, _, cz = center
     h = size / 2
     pos = np.array([[cx - h, y, cz - h], [cx + h, y, cz - h], [cx + h, y, cz + h], [cx - h, y, cz + h]])
     tris = _facing(pos, np.array([[0, 1, 2], [0, 2, 3]]), np.array([0.0, 1.0, 0.0]))
-    return Geometry(pos.astype(np.float32), np.tile([0.0, 1.0, 0.0], (4, 1)).astype(np.float32),
+    return TriangleMesh(pos.astype(np.float32), np.tile([0.0, 1.0, 0.0], (4, 1)).astype(np.float32),
                     _colors(4, srgb(palette.floor)), tris.astype(np.uint32))
 
 
-def peg_geometry(board: BoardGeometry, palette: Palette = Palette()) -> Geometry:
+def peg_geometry(board: BoardGeometry, palette: Palette = Palette()) -> TriangleMesh:
     """The peg mesh, its origin at its reference point: where it meets the board surface.
 
     ``peg_height`` stands above that point (so a held peg's top is where the animator puts
@@ -328,7 +329,7 @@ def segment_style(child: str) -> SegmentStyle | None:
     return SegmentStyle(0.05, 0.045, "shirt")
 
 
-def _leaf_parts(name: str, palette: Palette) -> list[Geometry]:
+def _leaf_parts(name: str, palette: Palette) -> list[TriangleMesh]:
     """Shapes carried by a joint itself (in its own frame): head, hands, shoes."""
     n = _norm_name(name)
     if "head" in n:
@@ -354,7 +355,7 @@ def _leaf_parts(name: str, palette: Palette) -> list[Geometry]:
 class Avatar:
     """All body parts merged into one mesh, kept in bone-local coordinates for rigid skinning."""
 
-    local: Geometry  # positions/normals in the frame of the bone each vertex rides on
+    local: TriangleMesh  # positions/normals in the frame of the bone each vertex rides on
     bone_ranges: list[tuple[int, int, int]]  # (joint index, first vertex, end vertex), contiguous per joint
 
     def posed(self, world_pos: F64, world_rot: F64) -> tuple[F32, F32]:
@@ -372,7 +373,7 @@ class Avatar:
 def avatar_mesh(skeleton: Skeleton, palette: Palette = Palette()) -> Avatar:
     """Per-bone rigid parts: a capsule from every joint to each child, plus head, hands and shoes."""
     joints = skeleton.joints
-    per_joint: list[list[Geometry]] = [[] for _ in joints]
+    per_joint: list[list[TriangleMesh]] = [[] for _ in joints]
     for j, joint in enumerate(joints):
         per_joint[j].extend(_leaf_parts(joint.name, palette))
         p = joint.parent
@@ -396,14 +397,14 @@ def avatar_mesh(skeleton: Skeleton, palette: Palette = Palette()) -> Avatar:
             if style.depth != 1.0:
                 g = g.scaled(1.0, 1.0, style.depth)
             per_joint[p].append(g.transformed(rot))
-    parts: list[Geometry] = []
+    parts: list[TriangleMesh] = []
     ranges: list[tuple[int, int, int]] = []
     start = 0
     for j, geoms in enumerate(per_joint):
         if not geoms:
             continue
-        g = Geometry.merge(geoms)
+        g = TriangleMesh.merge(geoms)
         parts.append(g)
         ranges.append((j, start, start + g.vertex_count))
         start += g.vertex_count
-    return Avatar(Geometry.merge(parts), ranges)
+    return Avatar(TriangleMesh.merge(parts), ranges)

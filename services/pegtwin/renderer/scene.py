@@ -219,7 +219,7 @@ class TwinScene:
         self.shadow_box = ShadowBox((cx, cy + AVATAR_HEIGHT / 2, cz), radius)
         self.peg_count = 0
 
-    def _add_static(self, g: meshes.Geometry, material: Any, casts_shadow: bool, draw_order: int) -> Any:
+    def _add_static(self, g: meshes.TriangleMesh, material: Any, casts_shadow: bool, draw_order: int) -> Any:
         prim = pyrender.Primitive(positions=g.positions, normals=g.normals, color_0=g.colors,
                                   indices=g.indices, material=material, mode=pyrender.GLTF.TRIANGLES)
         mesh = pyrender.Mesh([prim])

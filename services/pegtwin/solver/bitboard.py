@@ -268,7 +268,7 @@ def _cell_map(board: Board, k: int) -> dict[int, int]:
 
 
 @dataclass(frozen=True)
-class Geometry:
+class BitboardLayout:
     """What the word-level kernels need to know about a board, derived from its data."""
 
     board: Board
@@ -344,7 +344,7 @@ class Geometry:
         return frozenset(self.board.jumps())
 
 
-def geometry_of(board: Board) -> Geometry:
+def geometry_of(board: Board) -> BitboardLayout:
     """Bit layout, jump offsets and symmetry group of a board; refuses layouts the word cannot hold."""
     if board.rows > STRIDE or board.cols > STRIDE - 1:
         raise ValueError(f"board {board.name!r} is {board.rows}x{board.cols}; the bitboard holds at most 8x7")
@@ -368,9 +368,9 @@ def geometry_of(board: Board) -> Geometry:
         group |= 1 << k
     if board.symmetry == "none":
         group = 1  # the layout asks to be treated without symmetry
-    return Geometry(board, holes, start, shifts, group, cell_bit)
+    return BitboardLayout(board, holes, start, shifts, group, cell_bit)
 
 
 @cache
-def load_geometry(name: str = "english") -> Geometry:
+def load_geometry(name: str = "english") -> BitboardLayout:
     return geometry_of(load_board(name))

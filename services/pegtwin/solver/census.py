@@ -22,7 +22,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from . import kernels as k
-from .bitboard import MAX_MOVES, Geometry, I32s, I64s, U64s
+from .bitboard import MAX_MOVES, BitboardLayout, I32s, I64s, U64s
 
 Progress = Callable[[str, int, int], None]  # (phase, done, total)
 TAIL = 2500  # levels of at most this many classes keep their per-class counts
@@ -140,7 +140,7 @@ def _pool_map(pool: ThreadPoolExecutor | None) -> Pool:
     return lambda job, parts: list(pool.map(job, range(parts)))
 
 
-def _fold_level(geom: Geometry, keys: U64s, index: U64s, out: U64s, run_parts: Pool, threads: int) -> int:
+def _fold_level(geom: BitboardLayout, keys: U64s, index: U64s, out: U64s, run_parts: Pool, threads: int) -> int:
     """Fold one level, split over the threads (numba's own pool costs 60 MB)."""
     n = len(keys)
     parts = threads if n >= PARALLEL_FROM else 1
@@ -193,7 +193,7 @@ class _Level:
     dead_f: list[int]  # games per peg count
 
 
-def _expand_level(geom: Geometry, keys: U64s, flo: U64s, fhi: U64s, growth: float, overflow: U64s,
+def _expand_level(geom: BitboardLayout, keys: U64s, flo: U64s, fhi: U64s, growth: float, overflow: U64s,
                   run_parts: Pool, threads: int) -> _Level:
     """One level's children in two half tables sized by ``growth`` (redone bigger when the guess was short)."""
     cap = max(64, int(len(keys) * growth / LOAD / HALVES))  # slots per half
@@ -202,7 +202,7 @@ def _expand_level(geom: Geometry, keys: U64s, flo: U64s, fhi: U64s, growth: floa
     return level
 
 
-def _try_level(geom: Geometry, keys: U64s, flo: U64s, fhi: U64s, cap: int, growth: float, overflow: U64s,
+def _try_level(geom: BitboardLayout, keys: U64s, flo: U64s, fhi: U64s, cap: int, growth: float, overflow: U64s,
                run_parts: Pool, threads: int) -> _Level | None:
     """Expand into halves of ``cap`` slots; None once one fills past :data:`GROW_AT`.
 
@@ -255,7 +255,7 @@ def _children(level: _Level) -> tuple[U64s, U64s, U64s]:
     return keys, lo, hi
 
 
-def _forward(geom: Geometry, store: LevelStore, progress: Progress | None, run_parts: Pool,
+def _forward(geom: BitboardLayout, store: LevelStore, progress: Progress | None, run_parts: Pool,
              threads: int) -> _Forward:
     pegs0 = bin(geom.start).count("1")
     n_cells = len(geom.board.cells)
@@ -300,7 +300,7 @@ def _index(keys: U64s, masks: U64s, run_parts: Pool) -> U64s:
     return table
 
 
-def _fold_all(geom: Geometry, store: LevelStore, last: int, progress: Progress | None, run_parts: Pool,
+def _fold_all(geom: BitboardLayout, store: LevelStore, last: int, progress: Progress | None, run_parts: Pool,
               threads: int) -> None:
     """Masks level by level from the last up, each from the level below it (hashed for the lookups)."""
     bad = 0
@@ -329,7 +329,8 @@ def _unmap_freed_arrays() -> None:
         ctypes.CDLL(None).mallopt(M_MMAP_THRESHOLD, 1 << 20)
 
 
-def run(geom: Geometry, store: LevelStore, progress: Progress | None = None, threads: int | None = None) -> Census:
+def run(geom: BitboardLayout, store: LevelStore, progress: Progress | None = None,
+        threads: int | None = None) -> Census:
     """Enumerate every level from the start, then fold the reachable scores back; returns the figures.
 
     ``threads`` (default: the CPUs this process may use, at most 2) share both passes.

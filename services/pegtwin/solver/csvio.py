@@ -13,7 +13,7 @@ import io
 from collections.abc import Iterable
 from dataclasses import dataclass
 
-from .bitboard import Geometry
+from .bitboard import BitboardLayout
 from .games import Jump, apply_jump
 
 HEADER = ("game_id", "game_score", "move_index_1", "move_index_2", "move_index_3")
@@ -47,7 +47,7 @@ def to_csv(game_id: str, score: int, moves: Iterable[Jump]) -> str:
     return out.getvalue()
 
 
-def verify(geom: Geometry, text: str) -> list[CheckedGame]:
+def verify(geom: BitboardLayout, text: str) -> list[CheckedGame]:
     """Replay every game of a CSV from the standard start; raises :class:`CsvError` at the first bad row."""
     rows = list(csv.reader(io.StringIO(text)))
     if not rows:

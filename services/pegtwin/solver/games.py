@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from functools import cache
 from typing import Literal
 
-from .bitboard import Geometry
+from .bitboard import BitboardLayout
 from .search import Search
 from .table import Table
 
@@ -56,7 +56,7 @@ def scores_of(mask: int) -> list[int]:
     return [s + 1 for s in range(mask.bit_length()) if mask >> s & 1]
 
 
-def board_mask(geom: Geometry, cells: Iterable[object]) -> int:
+def board_mask(geom: BitboardLayout, cells: Iterable[object]) -> int:
     """The bitboard of a reported board; refuses cells off the board, repeats and an empty board."""
     seen: set[int] = set()
     holes = geom.board.cell_set
@@ -114,12 +114,12 @@ def from_start(table: Table, score: int, seed: int | None = 0) -> Game:
     return Game(tuple(geom.cells(geom.start)), moves, score, scores_of(mask)[0], "table")
 
 
-def moves_along(geom: Geometry, path: list[int]) -> tuple[Jump, ...]:
+def moves_along(geom: BitboardLayout, path: list[int]) -> tuple[Jump, ...]:
     """The jumps between successive positions of a path."""
     return tuple(geom.move_of(a, b) for a, b in itertools.pairwise(path))
 
 
-def from_board(geom: Geometry, table: Table | None, cells: Iterable[object], score: int | None = None,
+def from_board(geom: BitboardLayout, table: Table | None, cells: Iterable[object], score: int | None = None,
                seed: int | None = 0, time_limit: float = 2.0) -> Game:
     """The best game from a reported board, or one ending with ``score`` pegs; table first, else search."""
     position = board_mask(geom, cells)
@@ -148,7 +148,7 @@ def from_board(geom: Geometry, table: Table | None, cells: Iterable[object], sco
     return Game(start, moves_along(geom, search.follow_scores(best)), best, best, "search")
 
 
-def cold_start(geom: Geometry, score: int, time_limit: float) -> Game | None:
+def cold_start(geom: BitboardLayout, score: int, time_limit: float) -> Game | None:
     """A game for ``score`` from the standard start by search alone (before the table exists); None if not found."""
     found = Search(geom, geom.start).find(score, time_limit)
     if found.path is None:
@@ -156,7 +156,7 @@ def cold_start(geom: Geometry, score: int, time_limit: float) -> Game | None:
     return Game(tuple(geom.cells(geom.start)), moves_along(geom, found.path), score, None, "search")
 
 
-def apply_jump(geom: Geometry, position: int, jump: Jump) -> int:
+def apply_jump(geom: BitboardLayout, position: int, jump: Jump) -> int:
     """The board after one jump; ValueError with the reason when the jump is not legal there."""
     f, o, t = jump
     if jump not in _jumps(geom):
@@ -171,11 +171,11 @@ def apply_jump(geom: Geometry, position: int, jump: Jump) -> int:
 
 
 @cache
-def _jumps(geom: Geometry) -> frozenset[Jump]:
+def _jumps(geom: BitboardLayout) -> frozenset[Jump]:
     return frozenset(geom.board.jumps())
 
 
-def replay(geom: Geometry, start: Iterable[int], moves: Iterable[Jump]) -> int:
+def replay(geom: BitboardLayout, start: Iterable[int], moves: Iterable[Jump]) -> int:
     """Apply moves to a board and return the final bitboard; ValueError naming the first illegal move."""
     position = geom.mask(start)
     for i, jump in enumerate(moves, 1):

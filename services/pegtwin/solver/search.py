@@ -15,7 +15,7 @@ from functools import cache
 import numpy as np
 
 from . import kernels as k
-from .bitboard import MAX_MOVES, Geometry, I64s, U64s, Word, canonical, children, jit, popcount
+from .bitboard import MAX_MOVES, BitboardLayout, I64s, U64s, Word, canonical, children, jit, popcount
 
 U64 = np.uint64
 MAX_DEPTH = 64
@@ -162,7 +162,7 @@ def memo_mask(memo: U64s, key: np.uint64) -> Word:
 
 
 @cache
-def _compiled(geom: Geometry) -> None:
+def _compiled(geom: BitboardLayout) -> None:
     memo = np.zeros(64, np.uint64)
     path = np.zeros(MAX_DEPTH + 2, np.uint64)
     for weight in (np.zeros(0, np.int64), np.zeros(64, np.int64)):
@@ -193,7 +193,7 @@ class Search:
 
     ORDERS = (1, 0, -1)  # centre-first, natural, rim-first: raced, since each wins on some targets
 
-    def __init__(self, geom: Geometry, root: int, capacity: int = 1 << 16) -> None:
+    def __init__(self, geom: BitboardLayout, root: int, capacity: int = 1 << 16) -> None:
         self.geom = geom
         self.root = root
         self._holes = np.uint64(geom.holes)

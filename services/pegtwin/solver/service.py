@@ -25,7 +25,7 @@ from ..bus import Bus
 from ..contracts import codec, topics
 from ..contracts.base import GAME_ID_PATTERN
 from ..contracts.game import GameRequest, GameStatus, Move, MoveStep, Phase, Solution
-from .bitboard import Geometry, load_geometry
+from .bitboard import BitboardLayout, load_geometry
 from .games import (
     Game,
     GameError,
@@ -59,7 +59,7 @@ class _Job:
 class SolverService:
     """Wires the solver core to a bus; ``close()`` stops the worker."""
 
-    def __init__(self, bus: Bus, geom: Geometry | None = None, background: Background | None = None) -> None:
+    def __init__(self, bus: Bus, geom: BitboardLayout | None = None, background: Background | None = None) -> None:
         self.bus = bus
         self.geom = geom or load_geometry()
         self.tables = background or Background(self.geom)
@@ -210,7 +210,7 @@ def _valid_id(game_id: str) -> bool:
     return re.fullmatch(GAME_ID_PATTERN, game_id) is not None  # fullmatch: "$" would let "g1\n" through
 
 
-def _warm_up(geom: Geometry) -> None:
+def _warm_up(geom: BitboardLayout) -> None:
     """Load the compiled kernels before the first request needs them."""
     try:
         Search(geom, geom.start).find(1, 0.001)

@@ -35,7 +35,7 @@ import platformdirs
 
 from . import census as cen
 from . import kernels as k
-from .bitboard import Geometry, U64s, load_geometry
+from .bitboard import BitboardLayout, U64s, load_geometry
 
 FORMAT = 4
 ENV_DIR = "PEGTWIN_CACHE_DIR"
@@ -47,14 +47,14 @@ def cache_root() -> Path:
     return Path(env) if env else Path(platformdirs.user_cache_dir("pegtwin"))
 
 
-def fingerprint(geom: Geometry) -> str:
+def fingerprint(geom: BitboardLayout) -> str:
     b = geom.board
     data = {"format": FORMAT, "rows": b.rows, "cols": b.cols, "cells": b.cells, "start": sorted(b.start),
             "directions": b.directions, "group": geom.group}
     return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()[:16]
 
 
-def entry_dir(geom: Geometry, root: Path | None = None) -> Path:
+def entry_dir(geom: BitboardLayout, root: Path | None = None) -> Path:
     return (root or cache_root()) / "solver" / f"{geom.board.name}-{fingerprint(geom)}"
 
 
@@ -102,7 +102,7 @@ def mask_file(dtype: type[np.unsignedinteger[Any]]) -> str:
     return "masks.u32" if dtype is np.uint32 else "masks.u64"
 
 
-def _mask_dtype(geom: Geometry) -> type[np.unsignedinteger[Any]]:
+def _mask_dtype(geom: BitboardLayout) -> type[np.unsignedinteger[Any]]:
     return np.uint32 if bin(geom.start).count("1") <= 32 else np.uint64
 
 
@@ -123,7 +123,7 @@ def _touch_pages(a: npt.NDArray[Any]) -> None:
 class Table:
     """A finished cache entry, mapped read-only."""
 
-    def __init__(self, geom: Geometry, folder: Path) -> None:
+    def __init__(self, geom: BitboardLayout, folder: Path) -> None:
         self.geom = geom
         self.folder = folder
         try:
@@ -209,7 +209,7 @@ def _progress_bar() -> tuple[cen.Progress | None, contextlib.AbstractContextMana
     return update, bar
 
 
-def build(geom: Geometry, root: Path | None = None, progress: cen.Progress | None = None,
+def build(geom: BitboardLayout, root: Path | None = None, progress: cen.Progress | None = None,
           show_progress: bool = True) -> Table:
     """Run the census into a fresh entry and move it into place; returns the mapped table."""
     final = entry_dir(geom, root)
@@ -254,14 +254,14 @@ def _install(work: Path, final: Path) -> None:
     shutil.rmtree(old, ignore_errors=True)
 
 
-def _drop_stale(geom: Geometry, keep: Path) -> None:
+def _drop_stale(geom: BitboardLayout, keep: Path) -> None:
     """Remove entries of the same board under older fingerprints (and leftover builds of dead processes)."""
     for path in keep.parent.glob(f"{geom.board.name}-*"):
         if path != keep and path.is_dir():
             shutil.rmtree(path, ignore_errors=True)
 
 
-def open_table(geom: Geometry, root: Path | None = None) -> Table | None:
+def open_table(geom: BitboardLayout, root: Path | None = None) -> Table | None:
     """The cached table, or None when it is missing or stale."""
     folder = entry_dir(geom, root)
     if not folder.is_dir():
@@ -272,7 +272,7 @@ def open_table(geom: Geometry, root: Path | None = None) -> Table | None:
         return None
 
 
-def load(geom: Geometry | None = None, root: Path | None = None, rebuild: bool = False,
+def load(geom: BitboardLayout | None = None, root: Path | None = None, rebuild: bool = False,
          progress: cen.Progress | None = None, show_progress: bool = True) -> Table:
     """The table for a board, built (and cached) when missing, stale or ``rebuild`` is asked."""
     geom = geom or load_geometry()
@@ -286,7 +286,7 @@ def load(geom: Geometry | None = None, root: Path | None = None, rebuild: bool =
 class Background:
     """Builds or opens the table on a thread, so a service answers while the census runs."""
 
-    def __init__(self, geom: Geometry | None = None, root: Path | None = None) -> None:
+    def __init__(self, geom: BitboardLayout | None = None, root: Path | None = None) -> None:
         self.geom = geom or load_geometry()
         self.root = root
         self.table: Table | None = open_table(self.geom, root)
