@@ -11,7 +11,7 @@ Prints one JSON object:
   at least 99% of the frames delivered in the window, for each side (raw paho's says what the machine allows);
   each side runs ``--trials`` rounds, interleaved, and its best round counts (all rounds are listed, each with
   ``machine``: how often a process that only sleeps woke more than 5 ms late in that window, and its worst wait:
-  this machine is a VM whose stalls of 15 to 200 ms hit every process, the publishers' and the subscriber's).
+  stalls of the machine itself hit every process, the publishers' and the subscriber's alike).
 """
 
 from __future__ import annotations

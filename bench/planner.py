@@ -10,7 +10,7 @@ Prints one JSON object. What it measures (wall clock, one core, this process):
 - quality of both on the Table VI game: path points, metres run, seconds of animation, sharpest turn, and
   what the plan checker says (the naive plan turns on the spot at full speed and breaks Table I's ramps).
 Wall times suffer when the machine is shared; CPU times (thread_time) beside them show the work itself.
-Targets (issue 4): p99 per move under 2 ms; a 31-move game under 50 ms.
+Targets: p99 per move under 2 ms; a 31-move game under 50 ms.
 """
 
 from __future__ import annotations

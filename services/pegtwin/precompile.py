@@ -1,7 +1,7 @@
 """Compile every numba kernel into numba's on-disk cache, once, at install time.
 
 ``deploy/setup.sh`` and the Dockerfile run ``python -m pegtwin.precompile`` so that no
-service (and no test) pays the JIT, 20 to 45 s on two cores, when its first request is due.
+service (and no test) pays the JIT, tens of seconds on a small machine, when its first request is due.
 Kernels are compiled by calling them on small inputs of the same types the services use.
 """
 

@@ -25,10 +25,10 @@ pytestmark = pytest.mark.integration
 
 
 class Planner:
-    """A planner service instance on its own bus connection, returned once its subscriptions are live.
+    """A planner service instance on its own bus connection, returned once a probe has reached its handler.
 
-    ``Bus.start`` returns at CONNACK; the SUBSCRIBE may still be on its way, and a move published before it
-    lands would be lost to this planner (a test race: a deployed planner is up long before the games).
+    ``Bus.start`` already waits for the broker's SUBACK; the probe proves, end to end, that a message
+    published now is handled (a move lost here would be a test race: a deployed planner is up long before the games).
     """
 
     def __init__(self, url: str, instance: str, probe: Bus) -> None:

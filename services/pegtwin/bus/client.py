@@ -507,7 +507,7 @@ class Bus:
 
 
 class _PackedProperties(Properties):  # type: ignore[misc]
-    """PUBLISH properties packed once: paho re-packs on every publish, ~100 us a message."""
+    """PUBLISH properties packed once: paho would re-pack them on every publish, on the hot path."""
 
     def __init__(self, content_type: str, type_name: str) -> None:
         super().__init__(PacketTypes.PUBLISH)  # type: ignore[no-untyped-call]

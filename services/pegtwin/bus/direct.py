@@ -15,8 +15,8 @@ one thread while another reads it, so there paho's own hand-over stays.
 
 :meth:`DirectClient.publish_burst` builds QoS 0 PUBLISH packets itself and writes a
 whole burst (a realtime tick's poses for every game) with one send: paho spends
-about 15 us of Python on each message, so a 100-game tick built through it left
-the first pose waiting 1.5 ms for the last, by an amount that varied tick to tick.
+Python time on each message, so a tick of many games built through it leaves the
+first pose waiting for the last, by an amount that varies tick to tick.
 """
 
 from __future__ import annotations

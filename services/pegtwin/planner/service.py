@@ -27,7 +27,7 @@ from .plan import GamePlanner, IllegalMove
 
 log = logging.getLogger("pegtwin.planner")
 EXPIRE_EVERY_S = 60.0
-PLANS_KEPT = 32  # whole plans of recent games (~1 MB each); an evicted one is re-planned from its solution
+PLANS_KEPT = 32  # whole plans of recent games (each is large); an evicted one is re-planned from its solution
 SOLUTIONS_KEPT = 4096  # retained solutions seen, to re-plan a game after a restart
 WAITING_KEPT = 1024  # resumes and resends waiting for their game's solution
 V = TypeVar("V")

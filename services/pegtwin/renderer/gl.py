@@ -177,8 +177,8 @@ def load() -> ModuleType:
 def _import_pyrender() -> None:
     """Import pyrender (after the platform is set) without pulling in scipy.
 
-    pyrender imports trimesh, and trimesh imports scipy (about 40 MB resident, a sixth
-    of the renderer's memory budget) only for optional features pyrender never uses
+    pyrender imports trimesh, and trimesh imports scipy (a large share of the renderer's
+    memory budget, see bench/renderer.py) only for optional features pyrender never uses
     here; scipy is a soft dependency trimesh does without.  So scipy is hidden for the
     duration of this one import (when nothing imported it before), then made importable
     again for any other code in the process.

@@ -56,9 +56,9 @@ def tune_for_latency() -> None:
     """Move everything start-up made (modules, schemas, compiled kernels) out of the collector's sight,
     and make threads waiting for the GIL get it within half a millisecond.
 
-    A full collection walks every tracked object: about 130,000 of them once a service is up,
-    18 ms with the GIL held on this machine.  That pause landed in the middle of realtime pose
-    streams and request answers; frozen, the start-up objects are never walked again, and
+    A full collection walks every tracked object, and a service that is up has many, all with
+    the GIL held.  That pause would land in the middle of realtime pose streams and request
+    answers; frozen, the start-up objects are never walked again, and
     what the service makes later is collected as usual.
     """
     gc.collect()

@@ -141,7 +141,7 @@ def _pool_map(pool: ThreadPoolExecutor | None) -> Pool:
 
 
 def _fold_level(geom: BitboardLayout, keys: U64s, index: U64s, out: U64s, run_parts: Pool, threads: int) -> int:
-    """Fold one level, split over the threads (numba's own pool costs 60 MB)."""
+    """Fold one level, split over the threads (numba's own thread pool would cost memory the census needs)."""
     n = len(keys)
     parts = threads if n >= PARALLEL_FROM else 1
     bounds = [n * i // parts for i in range(parts + 1)]
@@ -323,7 +323,7 @@ def _unmap_freed_arrays() -> None:
     """Have glibc map every array of 1 MiB or more on its own, so that freeing it hands the pages back.
 
     Its default threshold rises to 32 MiB after the first big free, after which a level's
-    arrays come from the heap and stay in the RSS once freed (50 MB more at the peak).
+    arrays come from the heap and stay in the RSS once freed, raising the peak.
     """
     with contextlib.suppress(OSError, AttributeError):
         ctypes.CDLL(None).mallopt(M_MMAP_THRESHOLD, 1 << 20)

@@ -46,7 +46,7 @@ log = logging.getLogger("pegtwin.solver")
 COLD_SEARCH_S = 0.9  # a search from the start before falling back on waiting for the table
 BOARD_SEARCH_S = 5.0  # bounded search for boards the table does not hold
 TABLE_WAIT_S = 120.0
-EXISTING_KEPT = 65_536  # ids of games seen with a status (about 5 MB)
+EXISTING_KEPT = 65_536  # ids of games seen with a status (bounded: one small entry per game)
 
 
 @dataclass

@@ -173,7 +173,7 @@ class Table:
         """Load the walk's compiled code and map the table's pages in now, not on the first requests.
 
         A walk binary-searches every level: on pages not yet mapped, each probe is a page fault,
-        and the first move's p99 was 1.1 ms instead of 0.2 ms.  The pages are the page cache's,
+        which would slow the first requests' moves many times over.  The pages are the page cache's,
         shared by every process that maps the table.
         """
         _touch_pages(self.keys)
