@@ -5,13 +5,15 @@ Prints one JSON object:
   animator does it (batches of frames, compiled FK/IK) and as a naive evaluator does it (one frame a batch);
   also with Pose messages built and msgpack-encoded (the service's hot path).
 - payload: pose bytes on the wire (pegtwin.contracts.encode), max and mean.
-- games: for N concurrent realtime games at 60 FPS, the frame-spacing jitter |dt - 1/60| p99 in ms seen by a
-  subscriber in another process, for one animator process (`pegtwin animator`) fed N plans, and for raw paho
-  publishing the same payloads to N topics at the same rate; `sustained` is the largest N whose p99 < 2 ms with
-  at least 99% of the frames delivered in the window, for each side (raw paho's says what the machine allows);
-  each side runs ``--trials`` rounds, interleaved, and its best round counts (all rounds are listed, each with
-  ``machine``: how often a process that only sleeps woke more than 5 ms late in that window, and its worst wait:
-  stalls of the machine itself hit every process, the publishers' and the subscriber's alike).
+- games: for N concurrent realtime games at 60 FPS, the frames a second each game delivered
+  (``*_fps_per_game``; the functional test only checks that a realtime stream is paced), and the
+  frame-spacing jitter |dt - 1/60| p99 in ms seen by a subscriber in another process, for one animator
+  process (`pegtwin animator`) fed N plans, and for raw paho publishing the same payloads to N topics at
+  the same rate; `sustained` is the largest N whose p99 < 2 ms with at least 99% of the frames delivered
+  in the window, for each side (raw paho's says what the machine allows); each side runs ``--trials``
+  rounds, interleaved, and its best round counts (all rounds are listed, each with ``machine``: how often
+  a process that only sleeps woke more than 5 ms late in that window, and its worst wait: stalls of the
+  machine itself hit every process, the publishers' and the subscriber's alike).
 """
 
 from __future__ import annotations
@@ -246,8 +248,12 @@ def bench_games(url: str, port: int, plan: list[PlanSegment], ns: list[int], war
         for k in range(trials):
             raw.append(run_raw(port, payload, n, warm, window))
             anim.append(run_animator(url, port, plan, n, f"{n}-{k}", warm, window))
-        row: dict[str, Any] = {"games": n, "expected_frames": expected, "animator": _best(anim, expected),
-                               "raw_paho": _best(raw, expected), "animator_p99_trials": [r["p99_ms"] for r in anim],
+        best_anim, best_raw = _best(anim, expected), _best(raw, expected)
+        row: dict[str, Any] = {"games": n, "expected_frames": expected, "animator": best_anim, "raw_paho": best_raw,
+                               # frames a second each game delivered in the window (FPS is the target)
+                               "animator_fps_per_game": round(best_anim["frames"] / (n * window), 2),
+                               "raw_paho_fps_per_game": round(best_raw["frames"] / (n * window), 2),
+                               "animator_p99_trials": [r["p99_ms"] for r in anim],
                                "raw_paho_p99_trials": [r["p99_ms"] for r in raw],
                                "animator_trial_stalls": [r["machine"] for r in anim],
                                "raw_paho_trial_stalls": [r["machine"] for r in raw]}

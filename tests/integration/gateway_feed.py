@@ -198,7 +198,7 @@ def running_gateway(broker_url: str, census: object,
         bus.close()
 
 
-def wait_online(gateway: GatewayService, service: str, timeout: float = 5.0) -> None:
+def wait_gateway_sees_online(gateway: GatewayService, service: str, timeout: float = 5.0) -> None:
     """Until the gateway has heard a retained 'online' status of ``service``."""
     import json
     import urllib.request

@@ -24,7 +24,8 @@ from pegtwin.contracts import topics as t
 from pegtwin.gateway.service import GatewayService
 from pegtwin.kinematics import Rig, unpack_rotations
 
-from .gateway_feed import SyntheticGame, running_gateway, skeleton, wait_online
+from ..helpers import wait_until
+from .gateway_feed import SyntheticGame, running_gateway, skeleton, wait_gateway_sees_online
 
 pytestmark = [pytest.mark.integration, pytest.mark.browser, pytest.mark.slow]
 
@@ -89,7 +90,7 @@ class StandIn:
 def test_viewer_plays_a_requested_game(gateway: GatewayService, broker_url: str, page: Any,
                                        artifacts: Path) -> None:
     with StandIn(broker_url, n_moves=4) as standin:
-        wait_online(gateway, "solver")
+        wait_gateway_sees_online(gateway, "solver")
         page.goto(gateway.url + "/")
         page.wait_for_function("window.pegtwin && window.pegtwin.state.webgl", timeout=15_000)
         page.fill("#score-input", "4")
@@ -153,16 +154,16 @@ def test_browser_full_stack(broker_url: str, page: Any, artifacts: Path, tmp_pat
     port = free_port()
     base = f"http://127.0.0.1:{port}"
     with Stack(broker_url, SERVICES, {"gateway": ["--port", str(port)]}, log_dir=tmp_path / "logs", quiet=True):
-        deadline = time.monotonic() + 90
-        online: set[str] = set()
-        while time.monotonic() < deadline and online != set(SERVICES):
+
+        def every_service_online() -> bool:
             try:
                 with urllib.request.urlopen(base + "/api/services", timeout=2) as r:
                     online = {s["service"] for s in json.loads(r.read()) if s["state"] == "online"}
             except OSError:
-                pass
-            time.sleep(0.3)
-        assert online == set(SERVICES), f"online: {online}; logs in {tmp_path / 'logs'}"
+                return False  # the gateway is not listening yet
+            return online == set(SERVICES)
+
+        wait_until(every_service_online, 90, f"every service online (logs in {tmp_path / 'logs'})")
         page.goto(base + "/")
         page.wait_for_function("window.pegtwin && window.pegtwin.state.webgl", timeout=15_000)
         page.fill("#score-input", "26")  # 6 moves from the standard start

@@ -22,7 +22,7 @@ from pegtwin.gateway.service import GatewayService
 from pegtwin.runtime.broker import free_port, wait_port
 
 from ..helpers import wait_until
-from .gateway_feed import SyntheticGame, running_gateway, scene, wait_online
+from .gateway_feed import SyntheticGame, running_gateway, scene, wait_gateway_sees_online
 
 pytestmark = pytest.mark.integration
 
@@ -67,7 +67,7 @@ def test_post_publishes_the_request_and_invalid_bodies_get_422(gateway: GatewayS
     listener = Bus(broker_url, service="solver", instance=f"listen-{game_id}")  # announces itself online
     listener.subscribe(t.REQUESTS_GAME, lambda _t, m: got.put(m), GameRequest)
     listener.start()
-    wait_online(gateway, "solver")
+    wait_gateway_sees_online(gateway, "solver")
     try:
         status, body, headers = http("POST", gateway.url + "/api/games", body)
         assert status == 202, body
