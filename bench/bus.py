@@ -5,6 +5,9 @@ Prints one JSON object. What it measures:
   raw paho as shipped (no TCP_NODELAY), raw paho with TCP_NODELAY, and the pegtwin Bus
   (typed Pose: msgpack encode + pydantic validation on both ends).
 - flood: N QoS 1 messages as fast as possible; delivered messages per second and how many arrived.
+- broker_restart: seconds from the broker listening again after a restart to the first message of a 60 Hz
+  stream reaching the subscriber, for raw paho (its default reconnect delays) and the pegtwin Bus, each
+  over ``--restarts`` restarts (the fault test only bounds this generously).
 """
 
 from __future__ import annotations
@@ -153,10 +156,73 @@ def flood_bus(url: str, n: int) -> dict[str, float]:
     return {"msgs_per_s": round(got / dt), "delivered": got, "sent": n}
 
 
+def _restart_gaps(broker: MosquittoBroker, publish: Any, arrivals: list[float], restarts: int) -> list[float]:
+    """Feed ``publish`` at 60 Hz, restart the broker ``restarts`` times, time each return of the stream."""
+    stop = threading.Event()
+
+    def feed() -> None:
+        while not stop.is_set():
+            publish()
+            stop.wait(1 / 60)
+
+    feeder = threading.Thread(target=feed, daemon=True)
+    feeder.start()
+    gaps: list[float] = []
+    try:
+        for _ in range(restarts):
+            deadline = time.monotonic() + 30
+            while not arrivals and time.monotonic() < deadline:
+                time.sleep(0.01)
+            broker.restart(down_s=0.3)
+            back, seen = time.monotonic(), len(arrivals)
+            while len(arrivals) <= seen and time.monotonic() < back + 60:
+                time.sleep(0.001)
+            gaps.append(round(arrivals[seen] - back, 3) if len(arrivals) > seen else float("inf"))
+    finally:
+        stop.set()
+        feeder.join(5)
+    return gaps
+
+
+def restart_raw(broker: MosquittoBroker, restarts: int) -> dict[str, Any]:
+    arrivals: list[float] = []
+    topic = "bench/restart"
+    sub = mqtt.Client(callback_api_version=CallbackAPIVersion.VERSION2, protocol=MQTTProtocolVersion.MQTTv5)
+    sub.on_connect = lambda c, u, f, rc, p: c.subscribe(topic, qos=0)  # paho does not resubscribe by itself
+    sub.on_message = lambda c, u, m: arrivals.append(time.monotonic())
+    sub.connect("127.0.0.1", broker.port)
+    sub.loop_start()
+    pub = raw_client(broker.port, True)
+    try:
+        gaps = _restart_gaps(broker, lambda: pub.publish(topic, b"x", qos=0), arrivals, restarts)
+    finally:
+        for c in (sub, pub):
+            c.loop_stop()
+            c.disconnect()
+    return {"gaps_s": gaps, "max_s": max(gaps)}
+
+
+def restart_bus(broker: MosquittoBroker, restarts: int) -> dict[str, Any]:
+    arrivals: list[float] = []
+    topic = "pegtwin/v1/games/bench-restart/pose"
+    sub = Bus(broker.url, "renderer", "restart-sub", announce=False)
+    sub.subscribe_raw(topic, lambda tp, payload: arrivals.append(time.monotonic()), qos=0)
+    sub.start()
+    pub = Bus(broker.url, "animator", "restart-pub", announce=False)
+    pub.start()
+    try:
+        gaps = _restart_gaps(broker, lambda: pub.publish_raw(topic, b"x", qos=0), arrivals, restarts)
+    finally:
+        sub.close()
+        pub.close()
+    return {"gaps_s": gaps, "max_s": max(gaps)}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--n", type=int, default=600, help="messages in each latency run (at 60 Hz)")
     ap.add_argument("--flood", type=int, default=20000, help="messages in each flood run")
+    ap.add_argument("--restarts", type=int, default=3, help="broker restarts for each side (0: skip)")
     args = ap.parse_args()
     broker = MosquittoBroker(persistence=False)
     broker.start()
@@ -179,6 +245,9 @@ def main() -> None:
                 "pegtwin_bus": flood_bus(broker.url, args.flood),
             },
         }
+        if args.restarts > 0:
+            out["broker_restart"] = {"raw_paho": restart_raw(broker, args.restarts),
+                                     "pegtwin_bus": restart_bus(broker, args.restarts)}
     finally:
         broker.close()
     print(json.dumps(out, indent=2))
