@@ -39,7 +39,7 @@ from pegtwin.gateway.ratelimit import RateLimit
 from pegtwin.gateway.service import GatewayService
 from pegtwin.runtime.broker import free_port, wait_port
 
-from .gateway_feed import running_gateway, wait_online
+from .gateway_feed import running_gateway, wait_gateway_sees_online
 
 pytestmark = pytest.mark.integration
 HOLES = load_board().cell_set
@@ -59,7 +59,7 @@ def solver_listening(broker_url: str, gw: GatewayService) -> Iterator[queue.Queu
     bus = Bus(broker_url, service="solver", instance=f"fuzz-listen-{time.monotonic_ns()}")
     bus.subscribe(t.REQUESTS_GAME, lambda _t, m: got.put(m), GameRequest)
     bus.start()
-    wait_online(gw, "solver")
+    wait_gateway_sees_online(gw, "solver")
     try:
         yield got
     finally:
