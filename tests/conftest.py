@@ -1,6 +1,8 @@
 """Shared fixtures: a real mosquitto (own config, free port) and the embedded amqtt broker.
 
-Unit tests never touch these; integration tests use ``broker_url`` and unique game ids.
+Unit tests never touch the brokers; integration tests use ``broker_url`` and unique game ids.
+Shared helpers live in ``tests/helpers.py`` (waiting on a condition, a fake clock) and, for the bus,
+``tests/integration/busutil.py``; test modules import them from there.
 """
 
 from __future__ import annotations
@@ -17,7 +19,11 @@ import pytest
 
 from pegtwin.runtime.broker import AmqttBroker, MosquittoBroker
 
+from .helpers import FakeClock
+
 if TYPE_CHECKING:
+    from pegtwin.solver.table import Table
+
     from .export_game import RecordedGame
 
 ARTIFACTS = Path(__file__).parent / "artifacts"
@@ -25,7 +31,7 @@ ARTIFACTS = Path(__file__).parent / "artifacts"
 
 def _need_mosquitto() -> None:
     if not (shutil.which("mosquitto") or Path("/usr/sbin/mosquitto").exists()):
-        pytest.fail("mosquitto is not installed: run .ci/run or apt-get install mosquitto")
+        pytest.fail("mosquitto is not installed: run deploy/setup.sh")
 
 
 @pytest.fixture(scope="session")
@@ -61,6 +67,12 @@ def amqtt_url() -> Iterator[str]:
 
 
 @pytest.fixture
+def fake_clock() -> FakeClock:
+    """A monotonic clock that stands still until the test advances it (pass it as ``clock=``)."""
+    return FakeClock(1000.0)
+
+
+@pytest.fixture
 def game_id() -> str:
     """A unique game id per test, so tests sharing a broker never see each other's games."""
     return f"t-{uuid.uuid4().hex[:12]}"
@@ -70,6 +82,15 @@ def game_id() -> str:
 def artifacts() -> Path:
     ARTIFACTS.mkdir(exist_ok=True)
     return ARTIFACTS
+
+
+@pytest.fixture(scope="session")
+def english(_isolated_cache: None) -> Table:
+    """The solver's table of the English board, built once a session (in the session's own cache)."""
+    from pegtwin.solver import table as tbl
+    from pegtwin.solver.bitboard import load_geometry
+
+    return tbl.load(load_geometry(), show_progress=False)
 
 
 @pytest.fixture(autouse=True, scope="session")

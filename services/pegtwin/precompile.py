@@ -1,7 +1,7 @@
 """Compile every numba kernel into numba's on-disk cache, once, at install time.
 
 ``deploy/setup.sh`` and the Dockerfile run ``python -m pegtwin.precompile`` so that no
-service (and no test) pays the JIT, 20 to 45 s on two cores, when its first request is due.
+service (and no test) pays the JIT, tens of seconds on a small machine, when its first request is due.
 Kernels are compiled by calling them on small inputs of the same types the services use.
 """
 
@@ -15,10 +15,10 @@ from typing import TYPE_CHECKING
 from .boards import parse_board
 
 if TYPE_CHECKING:
-    from .solver.bitboard import Geometry
+    from .solver.bitboard import BitboardLayout
 
 
-def _small_board_geometry() -> Geometry:
+def _small_board_geometry() -> BitboardLayout:
     from .solver.bitboard import geometry_of
 
     board = parse_board({"name": "precompile", "rows": 3, "cols": 5, "layout": ["ooooo"] * 3, "start_empty": [7],

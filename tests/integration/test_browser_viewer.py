@@ -22,7 +22,8 @@ from pegtwin.contracts import topics as t
 from pegtwin.gateway.service import GatewayService
 from pegtwin.kinematics import Rig, unpack_rotations
 
-from .gateway_feed import SyntheticGame, running_gateway, skeleton, wait_online
+from ..helpers import wait_until
+from .gateway_feed import SyntheticGame, running_gateway, skeleton, wait_gateway_sees_online
 
 pytestmark = [pytest.mark.integration, pytest.mark.browser, pytest.mark.slow]
 
@@ -63,7 +64,7 @@ class StandIn:
 def test_viewer_plays_a_requested_game(gateway: GatewayService, broker_url: str, page: Any,
                                        artifacts: Path) -> None:
     with StandIn(broker_url, n_moves=4) as standin:
-        wait_online(gateway, "solver")
+        wait_gateway_sees_online(gateway, "solver")
         page.goto(gateway.url + "/")
         page.wait_for_function("window.pegtwin && window.pegtwin.state.webgl", timeout=15_000)
         page.fill("#score-input", "4")
@@ -116,11 +117,6 @@ def test_viewer_shows_the_reason_for_a_bad_score(gateway: GatewayService, page: 
     assert page.evaluate("window.pegtwin.state.gameId") is None
 
 
-SERVICES_ON_DISK = all((Path(__file__).resolve().parents[2] / "services" / "pegtwin" / s / "service.py").exists()
-                       for s in ("solver", "planner", "animator", "renderer"))
-
-
-@pytest.mark.skipif(not SERVICES_ON_DISK, reason="the full stack is not built yet")
 def test_browser_full_stack(broker_url: str, page: Any, artifacts: Path, tmp_path: Path) -> None:
     """Every service as its own process (pegtwin.runtime.stack): the page asks for a score and watches it played."""
     import json
@@ -132,16 +128,16 @@ def test_browser_full_stack(broker_url: str, page: Any, artifacts: Path, tmp_pat
     port = free_port()
     base = f"http://127.0.0.1:{port}"
     with Stack(broker_url, SERVICES, {"gateway": ["--port", str(port)]}, log_dir=tmp_path / "logs", quiet=True):
-        deadline = time.monotonic() + 90
-        online: set[str] = set()
-        while time.monotonic() < deadline and online != set(SERVICES):
+
+        def every_service_online() -> bool:
             try:
                 with urllib.request.urlopen(base + "/api/services", timeout=2) as r:
                     online = {s["service"] for s in json.loads(r.read()) if s["state"] == "online"}
             except OSError:
-                pass
-            time.sleep(0.3)
-        assert online == set(SERVICES), f"online: {online}; logs in {tmp_path / 'logs'}"
+                return False  # the gateway is not listening yet
+            return online == set(SERVICES)
+
+        wait_until(every_service_online, 90, f"every service online (logs in {tmp_path / 'logs'})")
         page.goto(base + "/")
         page.wait_for_function("window.pegtwin && window.pegtwin.state.webgl", timeout=15_000)
         page.fill("#score-input", "26")  # 6 moves from the standard start

@@ -39,7 +39,7 @@ from pegtwin.gateway.ratelimit import RateLimit
 from pegtwin.gateway.service import GatewayService
 from pegtwin.runtime.broker import free_port, wait_port
 
-from .gateway_feed import running_gateway, wait_online
+from .gateway_feed import running_gateway, wait_gateway_sees_online
 
 pytestmark = pytest.mark.integration
 HOLES = load_board().cell_set
@@ -59,7 +59,7 @@ def solver_listening(broker_url: str, gw: GatewayService) -> Iterator[queue.Queu
     bus = Bus(broker_url, service="solver", instance=f"fuzz-listen-{time.monotonic_ns()}")
     bus.subscribe(t.REQUESTS_GAME, lambda _t, m: got.put(m), GameRequest)
     bus.start()
-    wait_online(gw, "solver")
+    wait_gateway_sees_online(gw, "solver")
     try:
         yield got
     finally:
@@ -279,7 +279,7 @@ def test_game_requests_are_rate_limited_per_client_with_retry_after(broker_url: 
         retry = int(headers["Retry-After"])
         assert retry >= 1
         assert post(gw.port, good, source="127.0.0.2")[0] == 202  # another client has its own bucket
-        time.sleep(retry)
+        time.sleep(retry)  # the behaviour under test: waiting as told; a longer wait only adds tokens
         assert post(gw.port, good)[0] == 202  # a client that waits as told gets through
         for _ in range(5):
             published.get(timeout=5)

@@ -87,7 +87,7 @@ class _Document:
         self.gltf.materials.append(Material(name=name, pbrMetallicRoughness=pbr))
         return len(self.gltf.materials) - 1
 
-    def mesh(self, name: str, g: meshes.Geometry, material: int) -> int:
+    def mesh(self, name: str, g: meshes.TriangleMesh, material: int) -> int:
         normals = g.normals / np.maximum(np.linalg.norm(g.normals, axis=1, keepdims=True), 1e-12)
         attrs = Attributes(POSITION=self.accessor(g.positions, VEC3, ARRAY_BUFFER, bounds=True),
                            NORMAL=self.accessor(normals, VEC3, ARRAY_BUFFER),
@@ -118,7 +118,7 @@ def _avatar(doc: _Document, skeleton: Skeleton, palette: meshes.Palette) -> list
     loc = avatar.local
     for bone, a, b in avatar.bone_ranges:
         tris = loc.indices[(loc.indices >= a).all(axis=1) & (loc.indices < b).all(axis=1)]
-        part = meshes.Geometry(loc.positions[a:b], loc.normals[a:b], loc.colors[a:b], (tris - a).astype(np.uint32))
+        part = meshes.TriangleMesh(loc.positions[a:b], loc.normals[a:b], loc.colors[a:b], (tris - a).astype(np.uint32))
         part_mesh[bone] = doc.mesh(f"{skeleton.joints[bone].name}_part", part, body)
     first = len(doc.gltf.nodes)
     nodes = []

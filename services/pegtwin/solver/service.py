@@ -26,7 +26,7 @@ from ..contracts import codec, topics
 from ..contracts.base import GAME_ID_PATTERN
 from ..contracts.game import GameRequest, GameStatus, Move, MoveStep, Phase, Solution
 from ..lru import BoundedLRU
-from .bitboard import Geometry, load_geometry
+from .bitboard import BitboardLayout, load_geometry
 from .games import (
     Game,
     GameError,
@@ -47,7 +47,7 @@ log = logging.getLogger("pegtwin.solver")
 COLD_SEARCH_S = 0.9  # a search from the start before falling back on waiting for the table
 BOARD_SEARCH_S = 5.0  # bounded search for boards the table does not hold
 TABLE_WAIT_S = 120.0
-EXISTING_KEPT = 65_536  # ids of games seen with a status (about 5 MB)
+EXISTING_KEPT = 65_536  # ids of games seen with a status (bounded: one small entry per game)
 
 
 @dataclass
@@ -64,7 +64,7 @@ class SolverService:
     in-memory bus, where one thread delivering everything keeps the order deterministic).
     """
 
-    def __init__(self, bus: Bus, geom: Geometry | None = None, background: Background | None = None, *,
+    def __init__(self, bus: Bus, geom: BitboardLayout | None = None, background: Background | None = None, *,
                  worker_thread: bool = True) -> None:
         self.bus = bus
         self.geom = geom or load_geometry()
@@ -216,7 +216,7 @@ def _valid_id(game_id: str) -> bool:
     return re.fullmatch(GAME_ID_PATTERN, game_id) is not None  # fullmatch: "$" would let "g1\n" through
 
 
-def _warm_up(geom: Geometry) -> None:
+def _warm_up(geom: BitboardLayout) -> None:
     """Load the compiled kernels before the first request needs them."""
     try:
         Search(geom, geom.start).find(1, 0.001)
