@@ -1,9 +1,16 @@
-"""Recordings of a game's messages as MCAP files: the bytes as they were on the bus.
+"""Recordings of a game as MCAP files: the bytes as they were on the bus, and the twin in Foxglove's schemas.
 
-MCAP (the robotics log format) is chosen so existing tools (``mcap`` CLI,
-Foxglove) can list and filter a recording.  Each topic is an MCAP channel with
-message encoding ``msgpack`` (the exact wire payload) and a ``jsonschema``
-schema named after the message type, generated from the same pydantic models.
+MCAP (the robotics log format) is chosen so existing tools (``mcap`` CLI, Foxglove) can list, filter and show
+a recording.  Two kinds of channel share the file:
+
+- the raw channels: each bus topic, message encoding ``msgpack`` (the exact wire payload) and a ``jsonschema``
+  schema named after the message type, generated from the same pydantic models;
+- the Foxglove channels (``/pegtwin/{game_id}/tf``, ``scene``, ``log``, ``status``, ``moves``, ``score``):
+  well-known Foxglove schemas in protobuf, and JSON, written by :class:`pegtwin.foxglove.feed.FoxgloveFeed`,
+  the same code that feeds the live Foxglove endpoint.
+
+Both go through foxglove-sdk's MCAP writer.  :func:`read_recording` yields the raw channels only, so replay,
+render and check see exactly what was on the bus.
 """
 
 from __future__ import annotations
@@ -15,11 +22,13 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import BinaryIO
 
+import foxglove
+from foxglove.mcap import MCAPWriteOptions
 from mcap.reader import make_reader
-from mcap.writer import CompressionType, Writer
 
-from .contracts import DecodeError, unpack
+from .contracts import DecodeError, decode, unpack
 from .contracts.registry import model_for
+from .foxglove.feed import FoxgloveFeed
 
 MESSAGE_ENCODING = "msgpack"
 
@@ -32,44 +41,56 @@ class Record:
 
 
 class RecordingWriter:
-    """Append messages to an MCAP file; safe to call from one thread at a time."""
+    """Append messages to an MCAP file; safe to call from one thread at a time.
 
-    def __init__(self, path: str | Path) -> None:
+    With ``foxglove`` (the default) every message that decodes also feeds the Foxglove channels.
+    """
+
+    def __init__(self, path: str | Path, *, foxglove_channels: bool = True) -> None:
         self.path = Path(path)
-        self._fh: BinaryIO = open(self.path, "wb")  # noqa: SIM115
-        self._writer = Writer(self._fh, compression=CompressionType.ZSTD)
-        self._writer.start(profile="", library="pegtwin")
-        self._schemas: dict[str, int] = {}
-        self._channels: dict[str, int] = {}
+        self._context = foxglove.Context()
+        # One compression thread: recordings are written beside realtime services on small machines.
+        self._writer: foxglove.mcap.MCAPWriter | None = foxglove.open_mcap(
+            self.path, allow_overwrite=True, context=self._context,
+            writer_options=MCAPWriteOptions(compression_threads=0, profile=""))
+        self._schemas: dict[str, foxglove.Schema] = {}
+        self._channels: dict[str, foxglove.Channel] = {}
+        self.feed = FoxgloveFeed(self._context) if foxglove_channels else None
         self.count = 0
 
-    def _schema_id(self, type_name: str) -> int:
-        sid = self._schemas.get(type_name)
-        if sid is None:
+    def _schema(self, type_name: str) -> foxglove.Schema:
+        schema = self._schemas.get(type_name)
+        if schema is None:
             model = model_for(type_name)
-            schema = json.dumps(model.model_json_schema()).encode() if model else b""
-            sid = self._writer.register_schema(name=type_name, encoding="jsonschema" if model else "", data=schema)
-            self._schemas[type_name] = sid
-        return sid
+            data = json.dumps(model.model_json_schema()).encode() if model else b"{}"
+            schema = foxglove.Schema(name=type_name or "pegtwin.unknown", encoding="jsonschema", data=data)
+            self._schemas[type_name] = schema
+        return schema
 
     def write(self, topic: str, payload: bytes, t: float | None = None) -> None:
-        cid = self._channels.get(topic)
-        if cid is None:
+        when = time.time() if t is None else t
+        channel = self._channels.get(topic)
+        if channel is None:
             try:
                 type_name = str(unpack(payload).get("type", "")) if payload else ""
             except DecodeError:
                 type_name = ""
-            cid = self._writer.register_channel(topic=topic, message_encoding=MESSAGE_ENCODING,
-                                                schema_id=self._schema_id(type_name) if type_name else 0)
-            self._channels[topic] = cid
-        ns = int((time.time() if t is None else t) * 1e9)
-        self._writer.add_message(channel_id=cid, log_time=ns, data=payload, publish_time=ns, sequence=self.count)
+            channel = foxglove.Channel(topic, schema=self._schema(type_name), message_encoding=MESSAGE_ENCODING,
+                                       context=self._context)
+            self._channels[topic] = channel
+        channel.log(payload, log_time=int(when * 1e9))
         self.count += 1
+        if self.feed is not None and payload:
+            try:
+                msg = decode(payload)
+            except DecodeError:
+                return  # the raw channel keeps it; the twin has nothing to show for it
+            self.feed.feed(topic, msg, when)
 
     def close(self) -> None:
-        if not self._fh.closed:
-            self._writer.finish()  # type: ignore[no-untyped-call]
-            self._fh.close()
+        if self._writer is not None:
+            self._writer.close()
+            self._writer = None
 
     def __enter__(self) -> RecordingWriter:
         return self
@@ -87,6 +108,8 @@ def read_recording(path: str | Path) -> Iterator[Record]:
         try:
             reader = make_reader(fh)
             for _schema, channel, message in reader.iter_messages(log_time_order=True):
+                if channel.message_encoding != MESSAGE_ENCODING:
+                    continue  # a Foxglove channel: derived from the raw ones
                 yield Record(channel.topic, message.log_time / 1e9, bytes(message.data))
         except ValueError:
             raise

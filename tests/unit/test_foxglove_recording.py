@@ -1,0 +1,246 @@
+"""The Foxglove channels of a recording, read back with the official MCAP reader and decoded with their own schemas.
+
+A short real game (planner and animator cores, no broker) is written through :class:`RecordingWriter`; the
+protobuf channels are decoded from the FileDescriptorSet embedded in the file (``mcap-protobuf-support``
+builds the dynamic message classes), the JSON channels with their JSON Schema.
+"""
+
+from __future__ import annotations
+
+import json
+from collections import defaultdict
+from functools import cache
+from pathlib import Path
+from typing import Any
+
+import jsonschema
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+from mcap.records import Schema
+from mcap_protobuf.decoder import DecoderFactory
+
+from pegtwin.animator.clips import load_clips
+from pegtwin.animator.evaluator import Evaluator, evaluate_plan
+from pegtwin.animator.scene import build_scene
+from pegtwin.animator.skeleton import load_skeleton
+from pegtwin.boards import load_board
+from pegtwin.contracts import GameStatus, Message, Move, MoveStep, Pose, Solution, encode
+from pegtwin.contracts import topics as tp
+from pegtwin.foxglove.twin import GameTwin, move_line
+from pegtwin.kinematics import Rig, quat_mul, quat_rotate, unpack_rotations
+from pegtwin.planner.plan import plan_game, random_game
+from pegtwin.planner.states import load_states
+from pegtwin.recording import RecordingWriter, read_recording
+
+GAME = "fx1"
+FPS = 30
+T0 = 1_700_000_000.0
+FOXGLOVE_TOPICS = {f"/pegtwin/{GAME}/{k}" for k in ("tf", "scene", "log", "status", "moves", "score")}
+
+
+@cache
+def game_messages() -> tuple[tuple[str, Message, float], ...]:
+    """(topic, message, unix time) of a 3-move game in bus order, poses at the game's frame times."""
+    board = load_board()
+    skel = load_skeleton()
+    jumps = random_game(3, board=board)[:3]
+    plan = plan_game(GAME, jumps, board=board)
+    poses = [p for b in evaluate_plan(Evaluator(GAME, FPS, skel, load_clips(skel), load_states(), board), plan)
+             for p in b.poses(GAME)]
+    scene = build_scene(board, skel.skeleton)
+    pegs = len(board.start)
+    out: list[tuple[str, Message, float]] = [
+        (tp.SCENE, scene, T0 - 1.0),
+        (tp.game(GAME, "status"), GameStatus(game_id=GAME, phase="streaming", moves_total=3), T0 - 0.5),
+        (tp.game(GAME, "solution"), Solution(game_id=GAME, start=sorted(board.start), score=pegs - 3,
+                                             source="search",
+                                             moves=[MoveStep(from_cell=f, over_cell=o, to_cell=t)
+                                                    for f, o, t in jumps]), T0 - 0.4),
+    ]
+    out += [(tp.game(GAME, "moves"), Move(game_id=GAME, seq=i, from_cell=f, over_cell=o, to_cell=t,
+                                          pegs_left=pegs - i, total=3), T0 - 0.3 + i * 0.01)
+            for i, (f, o, t) in enumerate(jumps, start=1)]
+    out += [(tp.game(GAME, "plan"), seg, T0 - 0.2) for seg in plan]
+    out += [(tp.game(GAME, "pose"), p, T0 + p.t) for p in poses]
+    out.append((tp.game(GAME, "status"), GameStatus(game_id=GAME, phase="done", score=pegs - 3, moves_total=3),
+                T0 + poses[-1].t + 0.1))
+    return tuple(out)
+
+
+@pytest.fixture(scope="module")
+def recording(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    path = tmp_path_factory.mktemp("fox") / "recording.mcap"
+    with RecordingWriter(path) as rec:
+        for topic, msg, when in game_messages():
+            rec.write(topic, encode(msg), when)
+        rec.write(tp.game(GAME, "stats"), b"\xc1 not msgpack", T0 + 100)  # kept raw, ignored by the twin
+    return path
+
+
+def decoded(path: Path) -> dict[str, list[tuple[int, Any]]]:
+    """Every Foxglove channel's messages (log time ns, decoded) using only what the file itself holds."""
+    factory = DecoderFactory()
+    out: dict[str, list[tuple[int, Any]]] = defaultdict(list)
+    with open(path, "rb") as fh:
+        reader = make_reader(fh, decoder_factories=[factory])
+        summary = reader.get_summary()
+        assert summary is not None
+        for schema, channel, message in reader.iter_messages(log_time_order=True):
+            if channel.message_encoding == "msgpack":
+                continue
+            assert schema is not None, f"{channel.topic} has no schema"
+            if channel.message_encoding == "protobuf":
+                assert schema.encoding == "protobuf"
+                decode = factory.decoder_for(channel.message_encoding, schema)
+                assert decode is not None
+                out[channel.topic].append((message.log_time, decode(message.data)))
+            else:
+                assert (channel.message_encoding, schema.encoding) == ("json", "jsonschema"), channel.topic
+                value = json.loads(message.data)
+                jsonschema.validate(value, json.loads(schema.data))
+                out[channel.topic].append((message.log_time, value))
+    return out
+
+
+def test_every_foxglove_channel_decodes_with_its_embedded_schema(recording: Path) -> None:
+    with open(recording, "rb") as fh:
+        summary = make_reader(fh).get_summary()
+    assert summary is not None
+    schemas = {c.topic: summary.schemas[c.schema_id].name for c in summary.channels.values()}
+    assert {k: v for k, v in schemas.items() if k.startswith("/pegtwin/")} == {
+        f"/pegtwin/{GAME}/tf": "foxglove.FrameTransforms", f"/pegtwin/{GAME}/scene": "foxglove.SceneUpdate",
+        f"/pegtwin/{GAME}/log": "foxglove.Log", f"/pegtwin/{GAME}/status": "pegtwin.game_status",
+        f"/pegtwin/{GAME}/moves": "pegtwin.move", f"/pegtwin/{GAME}/score": "pegtwin.score"}
+    msgs = decoded(recording)
+    assert set(msgs) == FOXGLOVE_TOPICS
+    poses = [m for _, m, _ in [(0, m, 0) for _, m, _ in game_messages()] if isinstance(m, Pose)]
+    assert len(msgs[f"/pegtwin/{GAME}/tf"]) == len(poses) + 1  # the rest pose at the scene, then one a pose
+    lines = [m.message for _, m in msgs[f"/pegtwin/{GAME}/log"] if m.level == 2]  # INFO
+    moves = [m for _, m, _ in game_messages() if isinstance(m, Move)]
+    assert lines == [move_line(m) for m in moves]
+    assert lines[0] == f"move 1: {moves[0].from_cell} -> {moves[0].to_cell} over {moves[0].over_cell}, 31 pegs left"
+    assert [s["pegs_left"] for _, s in msgs[f"/pegtwin/{GAME}/score"]][-1] == 29
+    assert [s["phase"] for _, s in msgs[f"/pegtwin/{GAME}/status"]] == ["streaming", "done"]
+
+
+def test_raw_channels_stay_and_are_all_read_recording_yields(recording: Path) -> None:
+    raw = list(read_recording(recording))
+    written = [(topic, encode(msg)) for topic, msg, _ in game_messages()]
+    assert [(r.topic, r.payload) for r in raw][:-1] == written
+    assert raw[-1].payload == b"\xc1 not msgpack"
+    assert not any(r.topic.startswith("/pegtwin/") for r in raw)
+
+
+def _compose(transforms: dict[str, Any], frame: str, stop: str) -> tuple[np.ndarray, np.ndarray]:
+    """Position and rotation of ``frame`` in ``stop``, composing parent-to-child transforms."""
+    pos, rot = np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0])
+    while frame != stop:
+        tf = transforms[frame]
+        q = np.array([tf.rotation.x, tf.rotation.y, tf.rotation.z, tf.rotation.w])
+        v = np.array([tf.translation.x, tf.translation.y, tf.translation.z])
+        pos, rot = v + quat_rotate(q, pos), quat_mul(q, rot)
+        frame = tf.parent_frame_id
+    return pos, rot
+
+
+def tf_per_pose(recording: Path) -> list[dict[str, Any]]:
+    frames = [{t.child_frame_id: t for t in m.transforms} for _, m in decoded(recording)[f"/pegtwin/{GAME}/tf"]]
+    return frames[1:]  # the first is the scene's rest pose
+
+
+def test_composed_transforms_are_rig_forward(recording: Path) -> None:
+    scene = next(m for _, m, _ in game_messages() if m.type == "pegtwin.scene")
+    rig = Rig(scene.skeleton)  # type: ignore[attr-defined]
+    poses = [m for _, m, _ in game_messages() if isinstance(m, Pose)]
+    tfs = tf_per_pose(recording)
+    assert len(tfs) == len(poses)
+    worst = 0.0
+    for pose, tf in list(zip(poses, tfs, strict=True))[:: max(1, len(poses) // 60)]:
+        want, want_rot = rig.forward(pose.root_pos, pose.root_rot, unpack_rotations(pose.rotations, len(rig)))
+        for j, name in enumerate(rig.names):
+            got, got_rot = _compose(tf, f"{GAME}/{name}", f"{GAME}/board")
+            worst = max(worst, float(np.max(np.abs(got - want[j]))))
+            assert abs(abs(float(np.dot(got_rot, want_rot[j]))) - 1.0) < 1e-5
+    assert worst < 1e-5, f"composed transforms are {worst} m from Rig.forward"
+    board = tfs[0][f"{GAME}/board"]
+    assert board.parent_frame_id == "world"
+    up, _ = _compose({f"{GAME}/board": board, "p": type(board)(parent_frame_id=f"{GAME}/board",
+                                                               translation={"y": 1.0}, rotation={"w": 1.0})},
+                     "p", "world")
+    assert np.allclose(up, (0.0, 0.0, 1.0)), "board +Y is not world +Z"
+
+
+def test_the_hand_at_each_grab_is_over_the_pegs_cell(recording: Path) -> None:
+    scene = next(m for _, m, _ in game_messages() if m.type == "pegtwin.scene")
+    cells = {c.cell: np.array([c.x, c.y, c.z]) for c in scene.board.cells}  # type: ignore[attr-defined]
+    hands = scene.skeleton.hands  # type: ignore[attr-defined]
+    poses = [m for _, m, _ in game_messages() if isinstance(m, Pose)]
+    grabs = 0
+    for pose, tf in zip(poses, tf_per_pose(recording), strict=True):
+        for ev in pose.events:
+            if ev.kind != "grab":
+                continue
+            grabs += 1
+            gap = min(float(np.linalg.norm((_compose(tf, f"{GAME}/{h}", f"{GAME}/board")[0] - cells[ev.cell])[[0, 2]]))
+                      for h in hands)
+            assert gap < 0.01, f"hand is {gap * 100:.1f} cm off cell {ev.cell} at its grab"
+    assert grabs == 3
+
+
+def test_scene_shows_board_pegs_avatar_and_follows_the_carried_peg(recording: Path) -> None:
+    updates = [m for _, m in decoded(recording)[f"/pegtwin/{GAME}/scene"]]
+    first = {e.id: e for e in updates[0].entities}
+    assert "board" in first and len(first["board"].cylinders) == 33
+    assert sum(i.startswith("peg-") for i in first) == 32
+    assert {i for i in first if i.startswith("avatar-")} == {f"avatar-{j.name}" for j in load_skeleton().skeleton.joints}
+    assert first["avatar-hand_r"].frame_id == f"{GAME}/hand_r" and first["avatar-hand_r"].frame_locked
+    moves = [m for _, m, _ in game_messages() if isinstance(m, Move)]
+    deleted = [d.id for u in updates for d in u.deletions if d.type == 0]  # MATCHING_ID
+    assert deleted == [f"peg-{peg}" for peg in _removed_pegs(moves)]
+    carried = [e for u in updates[1:] for e in u.entities if e.id == f"peg-{moves[0].from_cell}"]
+    heights = {round(e.cylinders[0].pose.position.y, 3) for e in carried}
+    assert len(heights) > 5, "the carried peg does not follow the hand"
+    last = {e.id for e in updates[-1].entities}
+    full = [u for u in updates if any(e.id == "board" for e in u.entities)]
+    assert len(full) >= 2 and last is not None  # the whole scene again while poses flow, for seeking
+
+
+def _removed_pegs(moves: list[Move]) -> list[int]:
+    """Pegs (named by start cell) jumped over, following each peg's cell through the moves."""
+    where = {c: c for c in load_board().start}  # cell -> peg
+    out = []
+    for m in moves:
+        out.append(where.pop(m.over_cell))
+        where[m.to_cell] = where.pop(m.from_cell)
+    return out
+
+
+def as_protobuf(message: Any) -> Any:
+    """An SDK message object decoded with its own schema, as a reader of the wire would."""
+    sdk_schema = message.get_schema()
+    schema = Schema(id=1, name=sdk_schema.name, encoding=sdk_schema.encoding, data=sdk_schema.data)
+    decode = DecoderFactory().decoder_for("protobuf", schema)
+    assert decode is not None
+    return decode(message.encode())
+
+
+def test_late_join_gives_scene_and_current_transforms_at_once() -> None:
+    twin = GameTwin(GAME)
+    msgs = game_messages()
+    assert twin.late_join("scene", 0.0) == []
+    for _, msg, when in msgs:
+        if msg.type == "pegtwin.scene":
+            twin.set_scene(msg, when)  # type: ignore[arg-type]
+        elif isinstance(msg, Pose) and msg.frame < 200:
+            twin.on_pose(msg, when, frozenset())  # nobody subscribed: nothing built, the ledger still follows
+    (scene,) = twin.late_join("scene", T0 + 10)
+    pegs = [e for e in as_protobuf(scene.message).entities if e.id.startswith("peg-")]
+    assert twin.ledger is not None and len(pegs) == len(twin.ledger.positions()) == 31
+    (tf,) = twin.late_join("tf", T0 + 10)
+    transforms = as_protobuf(tf.message).transforms
+    assert len(transforms) == 1 + len(load_skeleton().skeleton.joints)
+    root = transforms[1]
+    last = twin.last_pose
+    assert last is not None and last.frame == 199
+    assert (root.translation.x, root.translation.z) == pytest.approx((last.root_pos[0], last.root_pos[2]))
