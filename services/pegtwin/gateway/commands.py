@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import logging
 import os
 
 from ..cli import CliError
@@ -10,6 +11,7 @@ from ..runtime.serve import add_bus_args, serve
 from .ratelimit import DEFAULT_BURST, DEFAULT_SPEC, parse_rate_limit
 
 DEFAULT_PORT = 8080
+log = logging.getLogger("pegtwin.gateway")
 
 
 def _port(text: str) -> int:
@@ -46,6 +48,9 @@ def add_commands(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-
     g.add_argument("--rate-burst", type=int, default=None,
                    help=f"game requests a client may send back to back (env PEGTWIN_GATEWAY_RATE_BURST, "
                         f"default {DEFAULT_BURST} or one second's worth, whichever is more)")
+    g.add_argument("--foxglove-port", default=None,
+                   help="port of the live Foxglove WebSocket endpoint on --host, or off (env PEGTWIN_FOXGLOVE_PORT, "
+                        "default 8765; when the default is taken the gateway runs without it)")
     g.set_defaults(handler=_gateway)
 
     d = sub.add_parser("demo", help="start a broker and every service, play a game live, write CSV, MP4, MCAP")
@@ -91,13 +96,28 @@ def _gateway(args: argparse.Namespace) -> int:
     except ValueError as exc:
         raise CliError(f"--rate-limit: {exc}") from None
 
+    fox_port, fox_explicit = _foxglove_port(args.foxglove_port)
+
     def attach(bus: Bus) -> GatewayService:
-        service = GatewayService(bus, args.host, args.port, max_games=args.max_games, rate_limit=rate_limit)
-        try:
+        from ..foxglove.live import FoxgloveEndpoint
+
+        def service_with(endpoint: FoxgloveEndpoint | None) -> GatewayService:
+            service = GatewayService(bus, args.host, args.port, max_games=args.max_games, rate_limit=rate_limit,
+                                     foxglove=endpoint)
             service.start()
+            return service
+
+        endpoint = FoxgloveEndpoint(args.host, fox_port, max_games=args.max_games) if fox_port is not None else None
+        try:
+            return service_with(endpoint)
+        except RuntimeError as exc:
+            if endpoint is None or fox_explicit or "Foxglove" not in str(exc):
+                raise CliError(str(exc), code=1) from None
+            log.warning("%s; serving without it (pass --foxglove-port to choose another)", exc)
+        try:
+            return service_with(None)
         except RuntimeError as exc:
             raise CliError(str(exc), code=1) from None
-        return service
 
     if args.max_games < 1:
         raise CliError("--max-games must be at least 1")
@@ -108,6 +128,21 @@ def _gateway(args: argparse.Namespace) -> int:
         except argparse.ArgumentTypeError as exc:
             raise CliError(f"PEGTWIN_GATEWAY_PORT: {exc}") from None
     return serve("gateway", args, attach)
+
+
+def _foxglove_port(text: str | None) -> tuple[int | None, bool]:
+    """The Foxglove endpoint's port (None: off) and whether it was chosen rather than defaulted."""
+    from ..foxglove.live import DEFAULT_PORT as FOXGLOVE_PORT
+
+    value = text if text is not None else os.environ.get("PEGTWIN_FOXGLOVE_PORT")
+    if value is None:
+        return FOXGLOVE_PORT, False
+    if value.strip().lower() == "off":
+        return None, True
+    try:
+        return _port(value), True
+    except argparse.ArgumentTypeError as exc:
+        raise CliError(f"--foxglove-port: {exc} (or off)") from None
 
 
 def _demo(args: argparse.Namespace) -> int:

@@ -7,7 +7,7 @@ text ``GET /metrics`` returns.
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 
 # Lag buckets (seconds) from a loopback message (sub-millisecond) to a stalled pipeline.
@@ -63,6 +63,8 @@ class Metrics:
     viewers: dict[str, int] = field(default_factory=lambda: {"ws": 0, "mjpeg": 0})
     viewers_total: dict[str, int] = field(default_factory=lambda: {"ws": 0, "mjpeg": 0})
     slow_viewers_closed: int = 0
+    # More families from parts that keep their own figures (the Foxglove endpoint): (name, type, help, value).
+    extra: list[Callable[[], list[tuple[str, str, str, float]]]] = field(default_factory=list)
 
     def count_in(self, channel: str, lag_s: float | None) -> None:
         self.messages_in[channel] = self.messages_in.get(channel, 0) + 1
@@ -122,6 +124,9 @@ class Metrics:
                [("", 1 if bus_connected else 0)])
         family(p + "bus_dropped_total", "counter", "QoS 0 messages the bus dropped because its queue was full.",
                [("", bus_dropped)])
+        for source in self.extra:
+            for fam_name, fam_kind, fam_help, value in source():
+                family(fam_name, fam_kind, fam_help, [("", value)])
         name = p + "lag_seconds"
         out.append(f"# HELP {name} Sender timestamp to the gateway's event loop, per channel.")
         out.append(f"# TYPE {name} histogram")

@@ -18,6 +18,7 @@ from aiohttp import web
 from ..bus import Bus
 from ..contracts import DecodeError, GameRequest, decode, model_for
 from ..contracts import topics as t
+from ..foxglove.live import FoxgloveEndpoint
 from ..loopthread import LoopThread
 from .app import make_app
 from .census import Census
@@ -41,8 +42,10 @@ class GatewayService:
     """The aiohttp server on a thread of its own, fed by a :class:`Bus`."""
 
     def __init__(self, bus: Bus, host: str = "127.0.0.1", port: int = 8080, *, max_games: int = 256,
-                 census: Census | None = None, rate_limit: RateLimit | None = DEFAULT_RATE_LIMIT) -> None:
+                 census: Census | None = None, rate_limit: RateLimit | None = DEFAULT_RATE_LIMIT,
+                 foxglove: FoxgloveEndpoint | None = None) -> None:
         self.bus = bus
+        self.foxglove = foxglove
         self.limiter = RateLimiter(rate_limit) if rate_limit is not None else None
         self.host = host
         self.port = port
@@ -70,6 +73,13 @@ class GatewayService:
         except Exception as exc:
             raise RuntimeError(f"gateway cannot listen on {self.host}:{self.port}: {exc}") from exc
         self._loop = self._web.loop
+        if self.foxglove is not None:
+            try:
+                self.foxglove.start()
+            except RuntimeError:
+                self._web.stop(10)
+                raise
+            self.metrics.extra.append(self.foxglove.families)
         for topic_filter in SUBSCRIPTIONS:
             self.bus.subscribe_raw(topic_filter, self._on_raw)
         log.info("gateway serving %s", self.url)
@@ -117,6 +127,8 @@ class GatewayService:
             self.bus.reject(topic, payload, str(exc))
             self._hand_over(loop, hub.count_invalid)
             return
+        if self.foxglove is not None:
+            self.foxglove.feed(topic, msg)
         self._hand_over(loop, hub.deliver, topic, msg, payload)
 
     def _hand_over(self, loop: asyncio.AbstractEventLoop, fn: Callable[..., None], *args: object) -> None:
@@ -130,6 +142,8 @@ class GatewayService:
         self._closing = True
         if self._web is not None:
             self._web.stop(10)
+        if self.foxglove is not None:
+            self.foxglove.close()
 
 
 def attach(bus: Bus, host: str = "127.0.0.1", port: int = 8080, max_games: int = 256,
