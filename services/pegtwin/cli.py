@@ -26,6 +26,7 @@ COMMANDS: dict[str, tuple[str, ...]] = {
     "pegtwin.gateway.commands": ("gateway", "demo", "replay"),
     "pegtwin.runtime.commands": ("up", "watch"),
     "pegtwin.contracts.commands": ("schemas",),
+    "pegtwin.foxglove.record": ("record",),
 }
 COMMAND_MODULES = tuple(COMMANDS)
 

@@ -55,7 +55,7 @@ def follow(url: str, game_id: str, seconds: float, min_tf: int = 0) -> dict[str,
     return result
 
 
-@pytest.fixture
+@pytest.fixture(scope="module")
 def stack(broker_url: str) -> Iterator[str]:
     """Solver, planner, animator and gateway (with its Foxglove endpoint), each its own process."""
     fox_port = free_port()
@@ -109,6 +109,67 @@ def test_reference_client_follows_a_live_game(stack: str, broker_url: str, game_
         bus.close()
         status.close()
         clear_games(broker_url, [game_id])
+
+
+def test_record_writes_a_live_game_that_decodes_in_foxglove_schemas(stack: str, broker_url: str, game_id: str,
+                                                                    tmp_path: Path) -> None:
+    out = tmp_path / "game.mcap"
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path))
+    rec = subprocess.Popen([sys.executable, "-m", "pegtwin", "record", game_id, "--out", str(out), "--broker",
+                            broker_url, "--timeout", "240"], env=env, stderr=subprocess.PIPE, text=True)
+    subscribed = Collector(broker_url, t.service_status("+", "+"))  # the recorder is subscribed once it says so
+    bus = Bus(broker_url, service="gateway", instance=f"req-{game_id}", announce=False)
+    bus.start()
+    try:
+        assert rec.stderr is not None
+        assert "recording game" in rec.stderr.readline()
+        bus.publish(t.REQUESTS_GAME, GameRequest(game_id=game_id, score=26, fps=30, realtime=False))
+        _, err = rec.communicate(timeout=240)
+        assert rec.returncode == 0, err
+        assert "(done)" in err, err
+    finally:
+        if rec.poll() is None:
+            rec.kill()
+        bus.close()
+        subscribed.close()
+        clear_games(broker_url, [game_id])
+    checks = recorded_game_checks(out, game_id)
+    assert checks["grabs"] == 6 and checks["worst_grab_m"] < 0.01, checks
+    assert checks["worst_fk_m"] < 1e-5, checks
+
+
+def recorded_game_checks(path: Path, game_id: str) -> dict[str, float]:
+    """Hand over the cell at each grab and transforms against Rig.forward, from the file alone."""
+    import numpy as np
+
+    from mcap.reader import make_reader
+
+    from pegtwin.contracts import Pose, Scene, decode
+    from pegtwin.kinematics import Rig, unpack_rotations
+
+    from ..unit.test_foxglove_recording import compose, decoded
+
+    with open(path, "rb") as fh:
+        raw = [(m.log_time, decode(m.data)) for _, ch, m in make_reader(fh).iter_messages(log_time_order=True)
+               if ch.message_encoding == "msgpack" and m.data]
+    scene = next(m for _, m in raw if isinstance(m, Scene))
+    # Each pose's transforms carry the pose's log time: pair them by it.
+    by_time = {ns: {x.child_frame_id: x for x in m.transforms} for ns, m in decoded(path)[f"/pegtwin/{game_id}/tf"]}
+    pairs = [(m, by_time[ns]) for ns, m in raw if isinstance(m, Pose) and ns in by_time]
+    assert len(pairs) > 0.9 * sum(isinstance(m, Pose) for _, m in raw)
+    rig = Rig(scene.skeleton)
+    cells = {c.cell: np.array([c.x, c.y, c.z]) for c in scene.board.cells}
+    grabs, worst_grab, worst_fk = 0, 0.0, 0.0
+    for pose, tf in pairs:
+        want, _ = rig.forward(pose.root_pos, pose.root_rot, unpack_rotations(pose.rotations, len(rig)))
+        got = np.array([compose(tf, f"{game_id}/{n}", f"{game_id}/board")[0] for n in rig.names])
+        worst_fk = max(worst_fk, float(np.max(np.abs(got - want))))
+        for ev in pose.events:
+            if ev.kind == "grab":
+                grabs += 1
+                worst_grab = max(worst_grab, min(
+                    float(np.linalg.norm((got[rig.index[h]] - cells[ev.cell])[[0, 2]])) for h in scene.skeleton.hands))
+    return {"grabs": grabs, "worst_grab_m": worst_grab, "worst_fk_m": worst_fk}
 
 
 # --- fuzz: client-to-server ops ---------------------------------------------------------------------------

@@ -132,7 +132,7 @@ def test_raw_channels_stay_and_are_all_read_recording_yields(recording: Path) ->
     assert not any(r.topic.startswith("/pegtwin/") for r in raw)
 
 
-def _compose(transforms: dict[str, Any], frame: str, stop: str) -> tuple[np.ndarray, np.ndarray]:
+def compose(transforms: dict[str, Any], frame: str, stop: str) -> tuple[np.ndarray, np.ndarray]:
     """Position and rotation of ``frame`` in ``stop``, composing parent-to-child transforms."""
     pos, rot = np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0])
     while frame != stop:
@@ -159,13 +159,13 @@ def test_composed_transforms_are_rig_forward(recording: Path) -> None:
     for pose, tf in list(zip(poses, tfs, strict=True))[:: max(1, len(poses) // 60)]:
         want, want_rot = rig.forward(pose.root_pos, pose.root_rot, unpack_rotations(pose.rotations, len(rig)))
         for j, name in enumerate(rig.names):
-            got, got_rot = _compose(tf, f"{GAME}/{name}", f"{GAME}/board")
+            got, got_rot = compose(tf, f"{GAME}/{name}", f"{GAME}/board")
             worst = max(worst, float(np.max(np.abs(got - want[j]))))
             assert abs(abs(float(np.dot(got_rot, want_rot[j]))) - 1.0) < 1e-5
     assert worst < 1e-5, f"composed transforms are {worst} m from Rig.forward"
     board = tfs[0][f"{GAME}/board"]
     assert board.parent_frame_id == "world"
-    up, _ = _compose({f"{GAME}/board": board, "p": type(board)(parent_frame_id=f"{GAME}/board",
+    up, _ = compose({f"{GAME}/board": board, "p": type(board)(parent_frame_id=f"{GAME}/board",
                                                                translation={"y": 1.0}, rotation={"w": 1.0})},
                      "p", "world")
     assert np.allclose(up, (0.0, 0.0, 1.0)), "board +Y is not world +Z"
@@ -182,7 +182,7 @@ def test_the_hand_at_each_grab_is_over_the_pegs_cell(recording: Path) -> None:
             if ev.kind != "grab":
                 continue
             grabs += 1
-            gap = min(float(np.linalg.norm((_compose(tf, f"{GAME}/{h}", f"{GAME}/board")[0] - cells[ev.cell])[[0, 2]]))
+            gap = min(float(np.linalg.norm((compose(tf, f"{GAME}/{h}", f"{GAME}/board")[0] - cells[ev.cell])[[0, 2]]))
                       for h in hands)
             assert gap < 0.01, f"hand is {gap * 100:.1f} cm off cell {ev.cell} at its grab"
     assert grabs == 3

@@ -1,0 +1,110 @@
+"""``pegtwin record GAME_ID --out OUT.mcap``: record any live game from the bus, raw and Foxglove channels.
+
+Runs anywhere the broker can be reached; no service of the stack is needed on this machine.  The file is
+the same as ``pegtwin demo``'s ``recording.mcap`` (written by :class:`pegtwin.recording.RecordingWriter`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import threading
+import time
+from pathlib import Path
+
+from ..cli import CliError
+from ..contracts import DecodeError, unpack
+from ..contracts import topics as t
+from ..recording import RecordingWriter
+from ..runtime.serve import add_bus_args, bus_from_args
+
+# After the game is done, wait this long for its last pose (poses travel at QoS 0 and may be lost).
+LAST_POSE_GRACE_S = 5.0
+
+
+class GameRecorder:
+    """Writes one game's messages as they arrive; ``finished`` is set once the game is over and fully seen."""
+
+    def __init__(self, game_id: str, writer: RecordingWriter) -> None:
+        self.game_id = game_id
+        self.writer = writer
+        self.finished = threading.Event()
+        self.done_at: float | None = None
+        self.last_pose = False
+        self.phase: str | None = None
+        self._lock = threading.Lock()
+
+    def on_message(self, topic: str, payload: bytes) -> None:
+        if topic != t.SCENE and t.game_id_of(topic) != self.game_id:
+            return
+        now = time.time()
+        with self._lock:
+            self.writer.write(topic, payload, now)
+            if not payload:
+                return
+            try:
+                body = unpack(payload)
+            except DecodeError:
+                return
+            kind = body.get("type")
+            if kind == "pegtwin.game_status":
+                self.phase = str(body.get("phase"))
+                if self.phase in ("done", "failed") and self.done_at is None:
+                    self.done_at = now
+                    if self.phase == "failed":
+                        self.finished.set()
+            elif kind == "pegtwin.pose" and body.get("last"):
+                self.last_pose = True
+            if self.done_at is not None and self.last_pose:
+                self.finished.set()
+
+    def overdue(self) -> bool:
+        """The game is done but its last pose never came within the grace time."""
+        return self.done_at is not None and time.time() - self.done_at > LAST_POSE_GRACE_S
+
+
+def add_commands(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    r = sub.add_parser("record", help="record a live game (raw and Foxglove channels) into an MCAP file")
+    r.add_argument("game_id", metavar="GAME_ID", help="the game to record")
+    r.add_argument("--out", required=True, help="the MCAP file to write (replaced when it exists)")
+    add_bus_args(r, instance=False)
+    r.add_argument("--timeout", type=float, default=None, help="stop after this many seconds even if not done")
+    r.set_defaults(handler=_record)
+
+
+def _record(args: argparse.Namespace) -> int:
+    try:
+        t.game(args.game_id, "status")
+    except ValueError:
+        raise CliError(f"GAME_ID must be 1 to 64 of A-Z a-z 0-9 _ -, got {args.game_id!r}") from None
+    out = Path(args.out)
+    if not out.parent.is_dir():
+        raise CliError(f"--out: directory {out.parent} does not exist")
+    bus = bus_from_args("gateway", args, announce=False)
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    try:
+        writer = RecordingWriter(out)
+    except Exception as exc:  # the SDK raises its own error for a path it cannot write
+        raise CliError(f"--out: cannot write {out}: {exc}", code=1) from None
+    recorder = GameRecorder(args.game_id, writer)
+    bus.subscribe_raw(f"{t.ROOT}/games/{args.game_id}/+", recorder.on_message)
+    bus.subscribe_raw(t.SCENE, recorder.on_message)
+    try:
+        bus.start()
+    except Exception as exc:
+        writer.close()
+        raise CliError(str(exc), code=1) from None
+    print(f"recording game {args.game_id} from {args.broker} into {out} (Ctrl-C to stop)", file=sys.stderr)
+    deadline = None if args.timeout is None else time.monotonic() + args.timeout
+    while not (stop.is_set() or recorder.finished.is_set() or recorder.overdue()):
+        if deadline is not None and time.monotonic() > deadline:
+            break
+        stop.wait(0.1)
+    bus.close()
+    writer.close()
+    print(f"wrote {writer.count} messages of game {args.game_id} ({recorder.phase or 'no status seen'}) to {out}",
+          file=sys.stderr)
+    return 0
