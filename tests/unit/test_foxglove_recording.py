@@ -244,3 +244,23 @@ def test_late_join_gives_scene_and_current_transforms_at_once() -> None:
     last = twin.last_pose
     assert last is not None and last.frame == 199
     assert (root.translation.x, root.translation.z) == pytest.approx((last.root_pos[0], last.root_pos[2]))
+
+
+def test_layout_file_is_the_generated_one_and_names_the_games_topics() -> None:
+    from pegtwin.foxglove.layout import EXAMPLE_GAME, layout_json
+
+    checked_in = Path(__file__).resolve().parents[2] / "deploy" / "foxglove" / "layout.json"
+    assert checked_in.read_text() == layout_json(EXAMPLE_GAME), "regenerate deploy/foxglove/layout.json"
+    text = layout_json(GAME)
+    panels = {p["panelType"]: p for p in _panels(json.loads(text)["content"])}
+    assert set(panels) == {"ThreeDee", "Plot", "Log"}
+    assert panels["ThreeDee"]["config"]["topics"] == {f"/pegtwin/{GAME}/scene": {"visible": True}}
+    assert panels["ThreeDee"]["config"]["followTf"] == f"{GAME}/board"
+    assert panels["Plot"]["config"]["paths"][0]["value"] == f"/pegtwin/{GAME}/score.pegs_left"
+    assert panels["Log"]["config"]["topicToRender"] == f"/pegtwin/{GAME}/log"
+
+
+def _panels(node: dict[str, Any]) -> list[dict[str, Any]]:
+    if node.get("type") == "panel":
+        return [node]
+    return [p for item in node.get("items", []) for p in _panels(item["content"])]

@@ -69,6 +69,8 @@ def add_commands(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-
     r.add_argument("game_id", metavar="GAME_ID", help="the game to record")
     r.add_argument("--out", required=True, help="the MCAP file to write (replaced when it exists)")
     add_bus_args(r, instance=False)
+    r.add_argument("--layout", default=None,
+                   help="also write a Foxglove layout for this game (3D scene, pegs left, move log) to this file")
     r.add_argument("--timeout", type=float, default=None, help="stop after this many seconds even if not done")
     r.set_defaults(handler=_record)
 
@@ -81,6 +83,13 @@ def _record(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if not out.parent.is_dir():
         raise CliError(f"--out: directory {out.parent} does not exist")
+    if args.layout is not None:
+        from .layout import layout_json
+
+        try:
+            Path(args.layout).write_text(layout_json(args.game_id))
+        except OSError as exc:
+            raise CliError(f"--layout: cannot write {args.layout}: {exc.strerror}") from None
     bus = bus_from_args("gateway", args, announce=False)
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
