@@ -20,13 +20,13 @@ import time
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import BinaryIO
 
-import foxglove
 from foxglove.mcap import MCAPWriteOptions
 from mcap.reader import make_reader
 
-from .contracts import DecodeError, decode, unpack
+import foxglove
+
+from .contracts import DecodeError, Message, decode, unpack
 from .contracts.registry import model_for
 from .foxglove.feed import FoxgloveFeed
 
@@ -82,7 +82,7 @@ class RecordingWriter:
         self.count += 1
         if self.feed is not None and payload:
             try:
-                msg = decode(payload)
+                msg: Message = decode(payload)
             except DecodeError:
                 return  # the raw channel keeps it; the twin has nothing to show for it
             self.feed.feed(topic, msg, when)

@@ -141,7 +141,6 @@ def test_record_writes_a_live_game_that_decodes_in_foxglove_schemas(stack: str, 
 def recorded_game_checks(path: Path, game_id: str) -> dict[str, float]:
     """Hand over the cell at each grab and transforms against Rig.forward, from the file alone."""
     import numpy as np
-
     from mcap.reader import make_reader
 
     from pegtwin.contracts import Pose, Scene, decode
@@ -212,7 +211,7 @@ async def _probe(url: str, frames: list[str | bytes]) -> tuple[list[dict[str, An
         while time.monotonic() < deadline and len(statuses) < len(frames):
             try:
                 msg = await ws.receive(timeout=max(0.05, deadline - time.monotonic()))
-            except asyncio.TimeoutError:
+            except TimeoutError:
                 break
             if msg.type == aiohttp.WSMsgType.TEXT:
                 body = json.loads(msg.data)

@@ -193,7 +193,8 @@ def test_scene_shows_board_pegs_avatar_and_follows_the_carried_peg(recording: Pa
     first = {e.id: e for e in updates[0].entities}
     assert "board" in first and len(first["board"].cylinders) == 33
     assert sum(i.startswith("peg-") for i in first) == 32
-    assert {i for i in first if i.startswith("avatar-")} == {f"avatar-{j.name}" for j in load_skeleton().skeleton.joints}
+    joints = load_skeleton().skeleton.joints
+    assert {i for i in first if i.startswith("avatar-")} == {f"avatar-{j.name}" for j in joints}
     assert first["avatar-hand_r"].frame_id == f"{GAME}/hand_r" and first["avatar-hand_r"].frame_locked
     moves = [m for _, m, _ in game_messages() if isinstance(m, Move)]
     deleted = [d.id for u in updates for d in u.deletions if d.type == 0]  # MATCHING_ID

@@ -14,8 +14,9 @@ from collections import OrderedDict
 from collections.abc import Callable
 from typing import Any
 
-import foxglove
 from foxglove.channels import FrameTransformsChannel, LogChannel, SceneUpdateChannel
+
+import foxglove
 
 from ..contracts import Message
 from ..contracts import topics as t

@@ -14,8 +14,9 @@ import threading
 import time
 from collections.abc import Callable
 
+from foxglove.websocket import ChannelView, Client, ServerListener, WebSocketServer
+
 import foxglove
-from foxglove.websocket import ChannelView, Client, WebSocketServer
 
 from ..contracts import Message
 from .feed import FoxgloveFeed
@@ -31,7 +32,11 @@ Family = tuple[str, str, str, float]  # Prometheus name, type, help, value
 
 
 class _SlowClientLog(logging.Handler):
-    """Counts foxglove-sdk's reports of a client outbox that overflowed (the SDK reports at most every 30 s)."""
+    """Counts foxglove-sdk's reports of a client outbox that overflowed (the SDK reports at most every 30 s).
+
+    The SDK's logger stops propagating so its per-connection INFO lines stay out of the service log; its
+    warnings and errors are passed on to the root logger.
+    """
 
     def __init__(self) -> None:
         super().__init__(logging.INFO)
@@ -40,9 +45,11 @@ class _SlowClientLog(logging.Handler):
     def emit(self, record: logging.LogRecord) -> None:
         if _OUTBOX_FULL in record.getMessage():
             self.count += 1
+        if record.levelno >= logging.WARNING:
+            logging.getLogger().handle(record)
 
 
-class _Listener:
+class _Listener(ServerListener):
     def __init__(self, endpoint: FoxgloveEndpoint) -> None:
         self.endpoint = endpoint
 
@@ -86,6 +93,7 @@ class FoxgloveEndpoint:
             sdk_log.addHandler(self._slow)
         if sdk_log.level == logging.NOTSET or sdk_log.level > logging.INFO:
             sdk_log.setLevel(logging.INFO)
+        sdk_log.propagate = False
         try:
             self._server = foxglove.start_server(
                 name="pegtwin", host=self.host, port=self.requested_port, context=self.context,
