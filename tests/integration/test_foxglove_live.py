@@ -282,3 +282,71 @@ def test_random_client_ops_never_stop_the_server(endpoint: FoxgloveEndpoint) -> 
         assert asyncio.run(_server_info(endpoint.url))["name"] == "pegtwin"
 
     check()
+
+
+# --- a client that stops reading -------------------------------------------------------------------------
+
+
+def _ws_frame(text: str) -> bytes:
+    """A masked client text frame (RFC 6455)."""
+    import struct
+
+    data = text.encode()
+    mask = os.urandom(4)
+    head = b"\x81" + (bytes([0x80 | len(data)]) if len(data) < 126 else b"\xfe" + struct.pack(">H", len(data)))
+    return head + mask + bytes(b ^ mask[i % 4] for i, b in enumerate(data))
+
+
+def _stalled_subscriber(url: str, topic: str) -> Any:
+    """A raw socket that handshakes, subscribes to ``topic`` and then never reads again."""
+    import base64
+    import re
+    import socket
+
+    host, port = url.removeprefix("ws://").split(":")
+    sock = socket.socket()
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+    sock.connect((host, int(port)))
+    key = base64.b64encode(os.urandom(16)).decode()
+    sock.sendall((f"GET / HTTP/1.1\r\nHost: {host}:{port}\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n"
+                  f"Sec-WebSocket-Key: {key}\r\nSec-WebSocket-Version: 13\r\n"
+                  f"Sec-WebSocket-Protocol: foxglove.sdk.v1\r\n\r\n").encode())
+    seen = b""
+    deadline = time.monotonic() + 5
+    while time.monotonic() < deadline:
+        seen += sock.recv(65536)
+        m = re.search(rb'"id":(\d+),"topic":"' + re.escape(topic.encode()) + rb'"', seen)
+        if m:
+            sock.sendall(_ws_frame(json.dumps({"op": "subscribe", "subscriptions": [{"id": 1, "channelId":
+                                                                                     int(m.group(1))}]})))
+            return sock
+    raise AssertionError(f"{topic} was never advertised: {seen[:400]!r}")
+
+
+def test_a_client_that_stops_reading_is_throttled_counted_and_others_keep_their_stream() -> None:
+    from pegtwin.foxglove.twin import GameTwin
+
+    from ..unit.test_foxglove_recording import GAME, game_messages
+
+    ep = FoxgloveEndpoint("127.0.0.1", 0, backlog=8)
+    ep.start()
+    try:
+        msgs = game_messages()
+        scene = next(m for _, m, _ in msgs if m.type == "pegtwin.scene")
+        poses = [(tpc, m) for tpc, m, _ in msgs if m.type == "pegtwin.pose"]
+        ep.feed(t.SCENE, scene)
+        ep.feed(*poses[0])
+        stalled = _stalled_subscriber(ep.url, f"/pegtwin/{GAME}/tf")
+        deadline = time.monotonic() + 60
+        while ep.families()[-1][3] == 0 and time.monotonic() < deadline:
+            for tpc, pose in poses[:200]:
+                ep.feed(tpc, pose)
+        slow = dict((name, value) for name, _k, _h, value in ep.families())
+        assert slow["pegtwin_gateway_foxglove_slow_client_reports_total"] >= 1, slow
+        assert slow["pegtwin_gateway_foxglove_subscriptions"] == 1
+        assert isinstance(ep.feed_.twin(GAME), GameTwin)
+        # The server still serves everyone else while the stalled client's outbox stays full.
+        assert asyncio.run(_server_info(ep.url))["name"] == "pegtwin"
+        stalled.close()
+    finally:
+        ep.close()
