@@ -114,8 +114,12 @@ def main() -> None:
     try:
         for k in range(args.trials):
             for side in ("without", "with"):
-                r = one_round(broker.url, port, plan, args.games, f"{side}-{k}", args.warm, args.window,
-                              side == "with")
+                try:
+                    r = one_round(broker.url, port, plan, args.games, f"{side}-{k}", args.warm, args.window,
+                                  side == "with")
+                except RuntimeError as exc:  # a process that did not start in time on a loaded machine
+                    print(f"# {side} endpoint, round {k}: {exc}", file=sys.stderr)
+                    continue
                 rounds[side].append(r)
                 print(f"# {side} endpoint, round {k}: animator p99 {r['p99_ms']} ms, gateway cpu "
                       f"{r['gateway_cpu']}, machine {r['machine']}"
@@ -123,6 +127,8 @@ def main() -> None:
                       file=sys.stderr)
     finally:
         broker.close()
+    if not rounds["without"] or not rounds["with"]:
+        raise SystemExit("no complete round on one side: rerun on a quieter machine")
     best = {side: anim_bench._best(rs, expected) for side, rs in rounds.items()}
     cpu_without = min(r["gateway_cpu"] for r in rounds["without"])
     cpu_with = min(r["gateway_cpu"] for r in rounds["with"])
@@ -135,6 +141,7 @@ def main() -> None:
         "gateway_cpu": {"without_endpoint": cpu_without, "with_endpoint": cpu_with},
         "endpoint_bytes_per_s_per_game": best["with"]["bytes_per_s_per_subscriber"],
         "late_join_first_scene_s_max": best["with"]["late_join_first_scene_s_max"],
+        "machine_stalls": {side: [r["machine"] for r in rs] for side, rs in rounds.items()},
         "rounds": rounds,
     }, indent=1))
 

@@ -120,10 +120,7 @@ class FoxgloveFeed:
                 return
             twin, chans = self._game(game_id, when)
             if isinstance(msg, Pose):
-                wanted = chans.wanted()
-                if not wanted and twin.scene is not None:
-                    twin.on_pose(msg, when, wanted)  # keep the ledger current for later subscribers
-                    return
+                wanted = chans.wanted()  # with none, the ledger still follows, for later subscribers
                 out = twin.on_pose(msg, when, wanted)
                 if "scene" in wanted and when - self._last_full.get(game_id, 0.0) >= self.full_scene_every \
                         and twin.scene is not None:
