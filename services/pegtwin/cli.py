@@ -27,6 +27,7 @@ COMMANDS: dict[str, tuple[str, ...]] = {
     "pegtwin.runtime.commands": ("up", "watch"),
     "pegtwin.contracts.commands": ("schemas",),
     "pegtwin.export.commands": ("export",),
+    "pegtwin.foxglove.record": ("record",),
 }
 COMMAND_MODULES = tuple(COMMANDS)
 

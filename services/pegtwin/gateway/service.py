@@ -21,6 +21,7 @@ from .. import __version__
 from ..bus import Bus
 from ..contracts import DeadLetter, DecodeError, GameRequest, Message, Scene, ServiceStatus, decode
 from ..contracts import topics as t
+from ..foxglove.live import FoxgloveEndpoint
 from ..loopthread import LoopThread
 from .app import make_app
 from .census import Census
@@ -40,9 +41,11 @@ class GatewayService:
 
     def __init__(self, bus: Bus, host: str = "127.0.0.1", port: int = 8080, *, max_games: int = 256,
                  census: Census | None = None, rate_limit: RateLimit | None = DEFAULT_RATE_LIMIT,
-                 discovery_prefix: str | None = t.DISCOVERY_PREFIX, clock: Callable[[], float] = time.time) -> None:
+                 discovery_prefix: str | None = t.DISCOVERY_PREFIX, clock: Callable[[], float] = time.time,
+                 foxglove: FoxgloveEndpoint | None = None) -> None:
         self.bus = bus
         self.clock = clock
+        self.foxglove = foxglove
         self.dashboard = DashboardProjection()
         self.discovery_prefix = discovery_prefix
         self._dashboard_lock = threading.Lock()  # fed on the bus thread, flushed on the web loop
@@ -74,6 +77,13 @@ class GatewayService:
         except Exception as exc:
             raise RuntimeError(f"gateway cannot listen on {self.host}:{self.port}: {exc}") from exc
         self._loop = loop = self._web.loop
+        if self.foxglove is not None:
+            try:
+                self.foxglove.start()
+            except RuntimeError:
+                self._web.stop(10)
+                raise
+            self.metrics.extra.append(self.foxglove.families)
         for channel in t.GAME_CHANNELS:
             self.bus.subscribe_game(channel, self._on_message, on_reject=self._on_invalid)
         self.bus.subscribe(t.SCENE, self._on_message, Scene, on_reject=self._on_invalid)
@@ -136,6 +146,8 @@ class GatewayService:
         if loop is None or hub is None or self._closing:
             return
         self._project(topic, msg)
+        if self.foxglove is not None:
+            self.foxglove.feed(topic, msg)
         self._hand_over(loop, hub.deliver, topic, msg, self.bus.current_payload)
 
     def _on_invalid(self, topic: str, payload: bytes, reason: str) -> None:
@@ -168,6 +180,8 @@ class GatewayService:
         self._closing = True
         if self._web is not None:
             self._web.stop(10)
+        if self.foxglove is not None:
+            self.foxglove.close()
 
 
 def attach(bus: Bus, host: str = "127.0.0.1", port: int = 8080, max_games: int = 256,
