@@ -42,7 +42,7 @@ from pegtwin.contracts import ServiceStatus, encode
 from pegtwin.contracts import topics as tp
 from pegtwin.contracts.plan import PlanSegment
 from pegtwin.planner.plan import plan_game, random_game
-from pegtwin.planner.states import load_states
+from pegtwin.statemachine import load_states
 from pegtwin.runtime.broker import MosquittoBroker
 
 FPS = 60

@@ -44,7 +44,7 @@ def main() -> int:
     from .animator.clips import load_clips
     from .animator.evaluator import Evaluator, warm_up
     from .boards import load_board
-    from .planner.states import load_states
+    from .statemachine import load_states
 
     skel = skel_mod.load_skeleton()
     warm_up(Evaluator("precompile", 60, skel, load_clips(skel), load_states(), load_board()))

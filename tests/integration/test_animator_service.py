@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from pegtwin.animator.checker import check_messages
+from pegtwin.checks.poses import check_messages
 from pegtwin.animator.service import attach
 from pegtwin.bus import Bus
 from pegtwin.cli import main

@@ -12,7 +12,7 @@ import pytest
 from pegtwin.bus import Bus, rendezvous
 from pegtwin.contracts import DeadLetter, GameStatus, Move, PlanSegment
 from pegtwin.contracts import topics as t
-from pegtwin.planner.checker import check_plan
+from pegtwin.checks.plan import check_plan
 from pegtwin.planner.plan import Jump
 from pegtwin.planner.service import PlannerService
 

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pegtwin.animator.checker import Limits, check_messages
+from pegtwin.checks.poses import Limits, check_messages
 from pegtwin.animator.clips import load_clips
 from pegtwin.animator.evaluator import Evaluator, Frames, evaluate_plan
 from pegtwin.animator.ik import two_bone
@@ -17,14 +17,14 @@ from pegtwin.animator.kernels import forward_batch
 from pegtwin.animator.quats import euler_quat
 from pegtwin.animator.scene import build_scene
 from pegtwin.animator.skeleton import SkeletonData, load_skeleton, parse_skeleton
-from pegtwin.animator.statemachine import Playback
+from pegtwin.animator.playback import Playback
 from pegtwin.boards import Board, load_board
 from pegtwin.contracts import MoveStep, Pose, Solution, encode
 from pegtwin.contracts import topics as tp
 from pegtwin.contracts.plan import PlanSegment
 from pegtwin.kinematics import Rig, quat_from_axis_angle, quat_mul, unpack_rotations
 from pegtwin.planner.plan import plan_game, random_game
-from pegtwin.planner.states import load_states
+from pegtwin.statemachine import load_states
 
 Jump = tuple[int, int, int]
 

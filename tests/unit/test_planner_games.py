@@ -6,7 +6,7 @@ import random
 
 from pegtwin.boards import load_board
 from pegtwin.contracts import GameRequest, GameStatus, Move, MoveStep, PlanSegment, Solution
-from pegtwin.planner.checker import check_plan
+from pegtwin.checks.plan import check_plan
 from pegtwin.planner.games import IDLE_EXPIRY_S, PlanBook
 from pegtwin.planner.plan import Jump, random_game
 

@@ -9,7 +9,7 @@ from typing import Any
 
 import pytest
 
-from pegtwin.planner.checker import check_plan
+from pegtwin.checks.plan import check_plan
 from pegtwin.planner.library import LibraryError, load_library, parse_library
 from pegtwin.planner.plan import GamePlanner, plan_game
 

@@ -10,7 +10,7 @@ import pytest
 
 from pegtwin.contracts import ParamKey
 from pegtwin.planner.library import LibraryError, load_library
-from pegtwin.planner.states import StatesError, load_states, parse_states
+from pegtwin.statemachine import StatesError, load_states, parse_states
 
 TABLE_I = {
     ("Idle", "RunForward"), ("Idle", "MiningLoop"), ("Idle", "Dance"), ("RunForward", "Idle"),

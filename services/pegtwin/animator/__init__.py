@@ -1,1 +1,1 @@
-"""The animator: plan segments in, skeleton poses out, and the checker that proves the stream true to the game."""
+"""The animator: plan segments in, skeleton poses out (its checker is ``pegtwin.checks.poses``)."""

@@ -11,7 +11,7 @@ from ..cli import CliError
 from ..contracts import DecodeError, Message, Move, Pose, Scene, Solution, decode
 from ..contracts import topics as tp
 from ..runtime.serve import add_bus_args, bus_from_args, serve
-from .checker import Collector, GameReport, check_collected
+from ..checks.poses import Collector, GameReport, check_collected
 from .service import attach
 
 

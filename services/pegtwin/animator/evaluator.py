@@ -29,7 +29,8 @@ from .ik import two_bone
 from .kernels import forward_batch, mul_rows, rotate_rows
 from .quats import euler_quat, quat_conj, yaw_quat
 from .skeleton import SkeletonData
-from .statemachine import Playback, StateMachine
+from ..statemachine import StateMachine
+from .playback import Playback
 
 EPS = 1e-9
 UP = np.array([0.0, 1.0, 0.0])

@@ -17,7 +17,7 @@ from ..bus import Bus
 from ..bus.ownership import Ownership
 from ..contracts import GameClaim, GameRequest, PlanResend, PlanSegment
 from ..contracts import topics as tp
-from ..planner.states import StateMachine, load_states
+from ..statemachine import StateMachine, load_states
 from .clips import ClipLibrary, load_clips
 from .evaluator import Evaluator, validate_segment, warm_up
 from .scene import build_scene

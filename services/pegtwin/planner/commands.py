@@ -9,10 +9,10 @@ import re
 import sys
 
 from ..boards import Board, load_board
+from ..checks.plan import check_plan
 from ..cli import CliError
 from ..contracts.base import GAME_ID_PATTERN
 from ..runtime.serve import add_bus_args, serve
-from .checker import check_plan
 from .games import PlanBook
 from .library import Library, load_library
 from .paths import walk_graph

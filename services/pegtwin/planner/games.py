@@ -18,8 +18,9 @@ from dataclasses import dataclass, field
 from ..boards import Board, load_board
 from ..contracts.game import GameRequest, GameStatus, Move, Solution
 from ..contracts.plan import PlanSegment
+from ..game.rules import Jump, not_a_jump, why_illegal
 from .library import Library, load_library
-from .plan import GamePlanner, IllegalMove, Jump, illegal
+from .plan import GamePlanner, IllegalMove
 
 HINTS_KEPT = 4096  # start boards and totals of games not (yet) seen, e.g. retained solutions at start-up
 FINISHED_KEPT = 4096  # ids of finished games, so late repeats of their moves are dropped
@@ -50,7 +51,9 @@ class _Hint:
     fps: int = 60
 
 
-class _Game:
+class _GameInPlanning:
+    """One game being planned: where it starts, its moves held for their turn and those planned."""
+
     def __init__(self, game_id: str, hint: _Hint, now: float) -> None:
         self.game_id = game_id
         self.start = hint.start  # None: assumed to be the board's standard start
@@ -68,10 +71,9 @@ class PlanBook:
     def __init__(self, *, board: Board | None = None, library: Library | None = None) -> None:
         self.board = board or load_board()
         self.library = library or load_library()
-        self.games: dict[str, _Game] = {}
+        self.games: dict[str, _GameInPlanning] = {}
         self.hints: OrderedDict[str, _Hint] = OrderedDict()
         self.finished: OrderedDict[str, None] = OrderedDict()
-        self._jumps = frozenset(self.board.jumps())
 
     # --- inputs --------------------------------------------------------------------------------------------------
 
@@ -92,9 +94,9 @@ class PlanBook:
 
         Checked before a move is held for its turn, so a bad move never takes the place of a good one.
         """
-        jump = _jump(move)
-        if jump not in self._jumps:
-            return illegal(self.board, (), jump)
+        why = not_a_jump(self.board, _jump(move))
+        if why is not None:
+            return why
         if move.seq + move.pegs_left > len(self.board.cells):
             return (f"move {move.seq} leaves {move.pegs_left} pegs, but the {self.board.name} board holds "
                     f"{len(self.board.cells)}, so at most {len(self.board.cells) - move.seq} are left after it")
@@ -178,15 +180,15 @@ class PlanBook:
             self.hints.popitem(last=False)
         return hint
 
-    def _game(self, game_id: str, now: float) -> _Game:
+    def _game(self, game_id: str, now: float) -> _GameInPlanning:
         game = self.games.get(game_id)
         if game is None:
-            game = _Game(game_id, self.hints.pop(game_id, _Hint()), now)
+            game = _GameInPlanning(game_id, self.hints.pop(game_id, _Hint()), now)
             self.games[game_id] = game
         game.touched = now
         return game
 
-    def _advance(self, game: _Game, final: bool = False) -> Outcome:
+    def _advance(self, game: _GameInPlanning, final: bool = False) -> Outcome:
         """Plan every move that is next in line, then finish when the game is known to be over."""
         out = Outcome()
         while len(game.played) + 1 in game.pending:
@@ -227,7 +229,7 @@ class PlanBook:
     def _fits_standard_start(self, move: Move) -> bool:
         """A first move that is legal from the standard start and leaves the right number of pegs."""
         start = self.board.start
-        return illegal(self.board, start, _jump(move)) is None and move.pegs_left == len(start) - 1
+        return why_illegal(self.board, start, _jump(move)) is None and move.pegs_left == len(start) - 1
 
     def active(self) -> Iterable[str]:
         return tuple(self.games)

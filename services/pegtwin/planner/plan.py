@@ -13,40 +13,19 @@ from __future__ import annotations
 
 import math
 import random
-from collections.abc import Container, Iterable, Sequence
-from functools import cache
+from collections.abc import Iterable, Sequence
 
 from ..boards import Board, load_board
 from ..contracts.plan import PlanEvent, PlanSegment, Primitive
+from ..game.ledger import PegLedger
+from ..game.rules import Jump, after, is_dead_end, legal_jumps, why_illegal
+from ..statemachine import StateMachine, load_states
 from .library import Library, load_library
 from .paths import NoPath, Sample, WalkGraph, drive, heading_of, stand_still, walk_graph
-from .states import StateMachine, load_states
 
 
 class IllegalMove(ValueError):
     """A move the board does not allow now; the message says why."""
-
-
-Jump = tuple[int, int, int]  # (from_cell, over_cell, to_cell)
-
-
-def illegal(board: Board, occupied: Container[int], jump: Jump) -> str | None:
-    """Why ``jump`` cannot be played on ``board`` with pegs at ``occupied``, or None when it can."""
-    f, o, t = jump
-    if jump not in _jump_set(board):
-        return f"{f}->{t} over {o} is not a jump on the {board.name} board"
-    if f not in occupied:
-        return f"no peg at from_cell {f}"
-    if o not in occupied:
-        return f"no peg at over_cell {o} to jump"
-    if t in occupied:
-        return f"to_cell {t} is not empty"
-    return None
-
-
-@cache
-def _jump_set(board: Board) -> frozenset[Jump]:
-    return frozenset(board.jumps())
 
 
 class GamePlanner:
@@ -65,7 +44,7 @@ class GamePlanner:
         bad = sorted(set(cells) - self.board.cell_set)
         if bad:
             raise IllegalMove(f"start board names cells that are not holes: {bad}")
-        self.pegs: dict[int, int] = {c: c for c in sorted(cells)}  # cell -> peg, named by its starting cell
+        self.ledger = PegLedger(cells)
         self.start = frozenset(cells)
         self.node = self.graph.start
         self.heading = self.library.start_heading
@@ -86,15 +65,19 @@ class GamePlanner:
 
     # --- board ---------------------------------------------------------------------------------------------------
 
+    @property
+    def pegs(self) -> dict[int, int]:
+        """cell -> peg standing there, named by its starting cell."""
+        return self.ledger.pegs
+
     def legal(self, jump: Jump) -> str | None:
         """Why ``jump`` cannot be played now, or None when it can."""
-        return illegal(self.board, self.pegs, jump)
+        return why_illegal(self.board, self.pegs, jump)
 
     @property
     def dead_end(self) -> bool:
         """No jump is left: the game is over."""
-        pegs = self.pegs
-        return not any(f in pegs and o in pegs and t not in pegs for f, o, t in _jump_set(self.board))
+        return is_dead_end(self.board, self.pegs)
 
     def _mask(self, cells: Iterable[int]) -> int:
         mask = 0
@@ -203,8 +186,7 @@ class GamePlanner:
         out.append(self._segment("place", place.duration, target=self._peg_top(to_cell), peg=peg, cell=to_cell,
                               held=peg, events=[PlanEvent(t=t_release, kind="release", peg=peg, cell=to_cell),
                                                 PlanEvent(t=t_release, kind="remove", peg=jumped, cell=over_cell)]))
-        del self.pegs[from_cell], self.pegs[over_cell]
-        self.pegs[to_cell] = peg
+        self.ledger.play((from_cell, over_cell, to_cell))
         out.append(self._segment("idle", lib.idle_between_moves))
         return out
 
@@ -236,14 +218,12 @@ def random_game(seed: int, *, board: Board | None = None, start: Iterable[int] |
     """A random legal game played to a dead end, for tests and benches (the solver finds real games)."""
     board = board or load_board()
     rng = random.Random(seed)
-    pegs = set(board.start if start is None else start)
-    jumps = board.jumps()
+    pegs = frozenset(board.start if start is None else start)
     moves: list[Jump] = []
     while True:
-        legal = [(f, o, t) for f, o, t in jumps if f in pegs and o in pegs and t not in pegs]
+        legal = legal_jumps(board, pegs)
         if not legal:
             return moves
-        f, o, t = rng.choice(legal)
-        pegs -= {f, o}
-        pegs.add(t)
-        moves.append((f, o, t))
+        jump = rng.choice(legal)
+        pegs = after(pegs, jump)
+        moves.append(jump)

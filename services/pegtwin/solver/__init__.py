@@ -4,6 +4,6 @@
 ``census`` enumerates every reachable position level by level up to symmetry (numba kernels in
 ``kernels``) with exact sequence counts; ``table`` keeps each canonical position's reachable
 dead-end scores on disk; ``games`` turns lookups into games; ``search`` is the bounded search
-for positions the table does not hold; ``csvio`` reads and writes the paper's CSV; ``service``
-wires it all to the bus.
+for positions the table does not hold; ``service`` wires it all to the bus.  The game's rules and
+the paper's CSV live in ``pegtwin.game``.
 """

@@ -8,9 +8,9 @@ import sys
 from pathlib import Path
 
 from ..cli import CliError
+from ..game.csvfile import CsvError, to_csv, verify
 from .bitboard import load_geometry
 from .census import Census
-from .csvio import CsvError, to_csv, verify
 from .games import Game, GameError, UnknownScore, from_board, from_start, parse_cells
 from .table import Table, load
 
@@ -117,7 +117,7 @@ def _verify(args: argparse.Namespace) -> int:
     except (OSError, UnicodeDecodeError) as exc:
         raise CliError(f"cannot read {args.file}: {exc}", 1) from None
     try:
-        games = verify(load_geometry(), text)
+        games = verify(load_geometry().board, text)
     except CsvError as exc:
         raise CliError(f"{args.file}: {exc}", 1) from None
     for g in games:

@@ -12,14 +12,13 @@ import itertools
 import random
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
-from functools import cache
 from typing import Literal
 
+from ..game.rules import Jump
 from .bitboard import Geometry
 from .search import Search
 from .table import Table
 
-Jump = tuple[int, int, int]  # (from, over, to): the paper's move_index_1, move_index_3, move_index_2
 Source = Literal["table", "search"]
 
 
@@ -154,33 +153,3 @@ def cold_start(geom: Geometry, score: int, time_limit: float) -> Game | None:
     if found.path is None:
         return None
     return Game(tuple(geom.cells(geom.start)), moves_along(geom, found.path), score, None, "search")
-
-
-def apply_jump(geom: Geometry, position: int, jump: Jump) -> int:
-    """The board after one jump; ValueError with the reason when the jump is not legal there."""
-    f, o, t = jump
-    if jump not in _jumps(geom):
-        raise ValueError(f"{f} over {o} to {t} is not a jump on the {geom.board.name} board")
-    if not position & geom.bit(f):
-        raise ValueError(f"no peg in cell {f} to move")
-    if not position & geom.bit(o):
-        raise ValueError(f"no peg in cell {o} to jump over")
-    if position & geom.bit(t):
-        raise ValueError(f"cell {t} is not empty")
-    return position ^ geom.bit(f) ^ geom.bit(o) ^ geom.bit(t)
-
-
-@cache
-def _jumps(geom: Geometry) -> frozenset[Jump]:
-    return frozenset(geom.board.jumps())
-
-
-def replay(geom: Geometry, start: Iterable[int], moves: Iterable[Jump]) -> int:
-    """Apply moves to a board and return the final bitboard; ValueError naming the first illegal move."""
-    position = geom.mask(start)
-    for i, jump in enumerate(moves, 1):
-        try:
-            position = apply_jump(geom, position, jump)
-        except ValueError as exc:
-            raise ValueError(f"move {i}: {exc}") from None
-    return position

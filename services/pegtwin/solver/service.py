@@ -25,11 +25,11 @@ from ..bus import Bus
 from ..contracts import codec, topics
 from ..contracts.base import GAME_ID_PATTERN
 from ..contracts.game import GameRequest, GameStatus, Move, MoveStep, Phase, Solution
+from ..game.rules import Jump
 from .bitboard import Geometry, load_geometry
 from .games import (
     Game,
     GameError,
-    Jump,
     UnknownScore,
     board_mask,
     cold_start,

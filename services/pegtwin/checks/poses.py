@@ -25,7 +25,7 @@ from ..contracts import Message, Move, Pose, Scene, Solution
 from ..contracts import topics as tp
 from ..kinematics import Rig, unpack_rotations
 from ..planner.library import load_library
-from ..planner.states import StateMachine, load_states
+from ..statemachine import StateMachine, load_states
 from .kernels import forward_batch
 
 Fail = Callable[[str], NoReturn]

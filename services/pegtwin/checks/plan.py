@@ -15,16 +15,15 @@ from collections.abc import Iterable, Sequence
 
 from ..boards import Board, load_board
 from ..contracts.plan import PlanEvent, PlanSegment
-from .library import Library, load_library
-from .paths import Point, segment_distance, walk_graph
-from .states import StateMachine, load_states
+from ..game.ledger import LedgerError, PegLedger
+from ..game.rules import Jump
+from ..planner.library import Library, load_library
+from ..planner.paths import Point, segment_distance, walk_graph
+from ..statemachine import StateMachine, load_states
 
 TIME_TOL = 1e-6
 SPACE_TOL = 1e-6
 SPEED_TOL = 1.02  # the fastest chord may exceed the fastest primitive by 2% (discretisation)
-
-Jump = tuple[int, int, int]  # (from_cell, over_cell, to_cell)
-
 
 def check_plan(segments: Sequence[PlanSegment], moves: Sequence[Jump], *, start: Iterable[int] | None = None,
                board: Board | None = None, library: Library | None = None, machine: StateMachine | None = None,
@@ -110,17 +109,16 @@ def _board(segments: Sequence[PlanSegment], moves: Sequence[Jump], board: Board,
     graph = walk_graph(board, library)
     clearance = board.geometry.peg_radius + library.body_radius
     top = board.geometry.peg_height
-    pegs: dict[int, int] = {c: c for c in (board.start if start is None else start)}
-    held: int | None = None
+    ledger = PegLedger(board.start if start is None else start)
     done: dict[int, list[str]] = {}  # move -> kinds of its events, in order
     release_at: dict[int, float] = {}
     prev_end: tuple[float, float, float] | None = None
     fastest = library.max_root_speed * SPEED_TOL
     for i, seg in enumerate(segments):
         where = f"segment {i}"
-        if seg.held != held:
-            out.append(f"{where}: says peg {seg.held} is in hand, the events say {held}")
-        standing_before = set(pegs)
+        if seg.held != ledger.held:
+            out.append(f"{where}: says peg {seg.held} is in hand, the events say {ledger.held}")
+        standing_before = ledger.occupied
         if not seg.path:
             out.append(f"{where}: has no path")
             continue
@@ -144,7 +142,7 @@ def _board(segments: Sequence[PlanSegment], moves: Sequence[Jump], board: Board,
                 out.append(f"{where}: the root leaves the walk area at ({p.x:.3f}, {p.z:.3f})")
                 break
         for ev in sorted(seg.events, key=lambda e: e.t):
-            problem, held = _event(ev, seg, moves, pegs, held, release_at, board, library)
+            problem = _event(ev, seg, moves, ledger, release_at)
             if problem:
                 out.append(f"{where}: {problem}")
             done.setdefault(seg.seq, []).append(ev.kind)
@@ -158,7 +156,7 @@ def _board(segments: Sequence[PlanSegment], moves: Sequence[Jump], board: Board,
                 lo, hi = library.reach
                 if not lo - 1e-6 <= reach <= hi + 1e-6:
                     out.append(f"{where}: {ev.kind} at cell {ev.cell} from {reach:.3f} m away, outside reach {lo}-{hi}")
-        obstacles = [graph.cell_pos[c] for c in standing_before | set(pegs)]
+        obstacles = [graph.cell_pos[c] for c in standing_before | ledger.occupied]
         hit = _collision(seg, obstacles, clearance)
         if hit:
             out.append(f"{where}: {hit}")
@@ -172,40 +170,28 @@ def _board(segments: Sequence[PlanSegment], moves: Sequence[Jump], board: Board,
     return out
 
 
-def _event(ev: PlanEvent, seg: PlanSegment, moves: Sequence[Jump], pegs: dict[int, int], held: int | None,
-           release_at: dict[int, float], board: Board, library: Library) -> tuple[str | None, int | None]:
-    """Apply one event to the board; the problem (or None) and the peg in hand afterwards."""
+def _event(ev: PlanEvent, seg: PlanSegment, moves: Sequence[Jump], ledger: PegLedger,
+           release_at: dict[int, float]) -> str | None:
+    """Apply one event to the ledger; the problem, or None (a refused event leaves the ledger as it was)."""
     if not 1 <= seg.seq <= len(moves):
-        return f"{ev.kind} in move {seg.seq}, which the game does not have", held
+        return f"{ev.kind} in move {seg.seq}, which the game does not have"
     f, o, t = moves[seg.seq - 1]
     at = seg.t0 + ev.t
-    if ev.kind == "grab":
-        if held is not None:
-            return f"grabs peg {ev.peg} while holding peg {held}", held
-        if ev.cell != f:
-            return f"grabs at cell {ev.cell}, the move starts at {f}", held
-        if pegs.get(ev.cell) != ev.peg:
-            return f"grabs peg {ev.peg} at cell {ev.cell}, where peg {pegs.get(ev.cell)} stands", held
-        del pegs[ev.cell]
-        return None, ev.peg
+    expected = {"grab": (f, "grabs at cell {cell}, the move starts at {want}"),
+                "release": (t, "releases peg {peg} at cell {cell}, the move ends at {want}"),
+                "remove": (o, "removes the peg at cell {cell}, the move jumps {want}")}
+    want, wrong_cell = expected[ev.kind]
+    if ev.cell != want:
+        return wrong_cell.format(cell=ev.cell, want=want, peg=ev.peg)
+    if ev.kind == "remove" and (seg.seq not in release_at or abs(release_at[seg.seq] - at) > TIME_TOL):
+        return f"removes peg {ev.peg} at {at:.3f}s, not when the moving peg is placed"
+    try:
+        ledger.apply(ev.kind, ev.peg, ev.cell)
+    except LedgerError as exc:
+        return str(exc)
     if ev.kind == "release":
-        if held != ev.peg:
-            return f"releases peg {ev.peg} while holding {held}", held
-        if ev.cell != t:
-            return f"releases peg {ev.peg} at cell {ev.cell}, the move ends at {t}", held
-        if ev.cell in pegs:
-            return f"releases peg {ev.peg} onto cell {ev.cell}, where peg {pegs[ev.cell]} stands", held
-        pegs[ev.cell] = ev.peg
         release_at[seg.seq] = at
-        return None, None
-    if ev.cell != o:
-        return f"removes the peg at cell {ev.cell}, the move jumps {o}", held
-    if pegs.get(ev.cell) != ev.peg:
-        return f"removes peg {ev.peg} at cell {ev.cell}, where peg {pegs.get(ev.cell)} stands", held
-    if seg.seq not in release_at or abs(release_at[seg.seq] - at) > TIME_TOL:
-        return f"removes peg {ev.peg} at {at:.3f}s, not when the moving peg is placed", held
-    del pegs[ev.cell]
-    return None, held
+    return None
 
 
 def _root_at(seg: PlanSegment, t: float) -> Point:

@@ -1,7 +1,7 @@
 """Table I played per frame, with cross-fades: the animator's AnimationNodeStateMachine.
 
-The states and transitions are data (``data/animator_states.json``, read by the
-planner's loader so planner and animator share one table).  Every frame the
+The states and transitions are data (``data/animator_states.json``, loaded by
+``pegtwin.statemachine``, so planner and animator share one table).  Every frame the
 current state takes the first transition whose condition holds on that
 frame's planned parameters; a change starts a cross-fade of configurable length
 from the old state's clip to the new one (quaternion slerp in the evaluator).
@@ -13,9 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..planner.states import StateMachine, Value, load_states
-
-__all__ = ["FadeTrack", "Playback", "StateMachine", "load_states"]
+from ..statemachine import StateMachine, Value
 
 
 @dataclass
