@@ -42,8 +42,8 @@ from pegtwin.contracts import ServiceStatus, encode
 from pegtwin.contracts import topics as tp
 from pegtwin.contracts.plan import PlanSegment
 from pegtwin.planner.plan import plan_game, random_game
-from pegtwin.statemachine import load_states
 from pegtwin.runtime.broker import MosquittoBroker
+from pegtwin.statemachine import load_states
 
 FPS = 60
 GAME_ID = "bench-0123456789ab"  # a 17-character id, like the gateway's

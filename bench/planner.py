@@ -27,8 +27,8 @@ from pathlib import Path
 from typing import Any
 
 from pegtwin.boards import load_board
-from pegtwin.contracts import PlanSegment
 from pegtwin.checks.plan import check_plan
+from pegtwin.contracts import PlanSegment
 from pegtwin.planner.library import load_library
 from pegtwin.planner.paths import walk_graph
 from pegtwin.planner.plan import GamePlanner, Jump, plan_game, random_game

@@ -35,6 +35,7 @@ from typing import Any
 
 TARGETS = {"fps_554x703_no_shadows": 30.0, "fps_554x703_shadows": 15.0, "peak_rss_mb": 242.0}
 SIZES = ((554, 703), (1280, 720))
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))  # the synthetic poses are a test fixture
 
 
 def child(cfg: dict[str, Any]) -> dict[str, Any]:
@@ -48,7 +49,9 @@ def child(cfg: dict[str, Any]) -> dict[str, Any]:
     from pegtwin.boards import load_board
     from pegtwin.renderer import encode
     from pegtwin.renderer.board_state import BoardState
-    from pegtwin.renderer.demo import demo_poses
+
+    sys.path.insert(0, ROOT)
+    from tests.synthetic_poses import demo_poses
 
     scene = build_scene(load_board(), load_skeleton().skeleton)
     poses = list(demo_poses(scene, "bench", fps=30, seconds=8))

@@ -8,9 +8,9 @@ from pathlib import Path
 
 import pytest
 
-from pegtwin.checks.poses import check_messages
 from pegtwin.animator.service import attach
 from pegtwin.bus import Bus
+from pegtwin.checks.poses import check_messages
 from pegtwin.cli import main
 from pegtwin.contracts import Pose, Scene, encode
 from pegtwin.contracts import topics as tp

@@ -10,9 +10,9 @@ from collections.abc import Iterator
 import pytest
 
 from pegtwin.bus import Bus, rendezvous
+from pegtwin.checks.plan import check_plan
 from pegtwin.contracts import DeadLetter, GameStatus, Move, PlanSegment
 from pegtwin.contracts import topics as t
-from pegtwin.checks.plan import check_plan
 from pegtwin.planner.plan import Jump
 from pegtwin.planner.service import PlannerService
 

@@ -15,8 +15,8 @@ from pegtwin.boards import load_board
 from pegtwin.bus import Bus
 from pegtwin.contracts import DeadLetter, Frame, RenderStats
 from pegtwin.contracts import topics as tp
-from pegtwin.renderer.demo import demo_poses
 from tests.integration.busutil import Collector
+from tests.synthetic_poses import demo_poses
 
 pytestmark = [pytest.mark.integration, pytest.mark.render]
 

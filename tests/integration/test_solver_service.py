@@ -15,7 +15,7 @@ from pegtwin.contracts import topics
 from pegtwin.contracts.game import GameRequest, GameStatus, Move, Solution
 from pegtwin.solver import table as tbl
 from pegtwin.solver.bitboard import load_geometry
-from pegtwin.solver.games import replay
+from pegtwin.game.rules import replay
 from pegtwin.solver.service import SolverService
 
 from .busutil import Collector
@@ -82,8 +82,8 @@ def test_a_game_for_a_score_streams_moves_in_order_then_the_solution(
         moves = watch.of(Move)
         assert [m.seq for m in moves] == list(range(1, 32)) and all(m.total == 31 for m in moves)
         assert [m.pegs_left for m in moves] == list(range(31, 0, -1))
-        end = replay(GEOM, GEOM.board.start, [(m.from_cell, m.over_cell, m.to_cell) for m in moves])
-        assert GEOM.cells(end) and bin(end).count("1") == 1
+        end = replay(GEOM.board, GEOM.board.start, [(m.from_cell, m.over_cell, m.to_cell) for m in moves])
+        assert len(end) == 1
         [solution] = watch.of(Solution)
         assert solution.score == 1 and solution.source == "table" and len(solution.moves) == 31
         assert [(s.from_cell, s.to_cell) for s in solution.moves] == [(m.from_cell, m.to_cell) for m in moves]
@@ -181,7 +181,7 @@ def test_before_the_table_exists_a_score_is_answered_by_search(broker_url: str, 
         assert _phases(watch) == ["accepted", "solving", "streaming", "done"]
         [solution] = watch.of(Solution)
         assert solution.source == "search" and solution.score == 16 and len(watch.of(Move)) == 16
-        replay(GEOM, solution.start, [(m.from_cell, m.over_cell, m.to_cell) for m in solution.moves])
+        replay(GEOM.board, solution.start, [(m.from_cell, m.over_cell, m.to_cell) for m in solution.moves])
     finally:
         watch.close()
         service.close()

@@ -9,16 +9,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pegtwin.checks.poses import Limits, check_messages
 from pegtwin.animator.clips import load_clips
 from pegtwin.animator.evaluator import Evaluator, Frames, evaluate_plan
 from pegtwin.animator.ik import two_bone
 from pegtwin.animator.kernels import forward_batch
+from pegtwin.animator.playback import Playback
 from pegtwin.animator.quats import euler_quat
 from pegtwin.animator.scene import build_scene
 from pegtwin.animator.skeleton import SkeletonData, load_skeleton, parse_skeleton
-from pegtwin.animator.playback import Playback
 from pegtwin.boards import Board, load_board
+from pegtwin.checks.poses import Limits, check_messages
 from pegtwin.contracts import MoveStep, Pose, Solution, encode
 from pegtwin.contracts import topics as tp
 from pegtwin.contracts.plan import PlanSegment

@@ -7,8 +7,8 @@ from collections.abc import Callable
 import pytest
 
 from pegtwin.boards import load_board
-from pegtwin.contracts import ParamKey, PathPoint, PlanEvent, PlanSegment
 from pegtwin.checks.plan import check_plan
+from pegtwin.contracts import ParamKey, PathPoint, PlanEvent, PlanSegment
 from pegtwin.planner.plan import plan_game
 
 from .test_planner_plan import TABLE_VI

@@ -53,7 +53,7 @@ def test_plan_reads_a_file_without_header_and_a_mid_game_start(tmp_path: Path,
     ("rows", "message"),
     [
         (["101,1,26,24,25", "101,1,26,24,25"], "move 2: no peg at from_cell 26"),
-        (["101,1,26,24"], "move row 1: 4 columns"),
+        (["101,1,26,24"], "row 1 (line 2): expected 5 fields"),
         (["101,1,a,24,25"], "must be integers"),
         (["101,1,26,22,25"], "not a jump"),
     ],

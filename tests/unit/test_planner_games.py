@@ -5,8 +5,8 @@ from __future__ import annotations
 import random
 
 from pegtwin.boards import load_board
-from pegtwin.contracts import GameRequest, GameStatus, Move, MoveStep, PlanSegment, Solution
 from pegtwin.checks.plan import check_plan
+from pegtwin.contracts import GameRequest, GameStatus, Move, MoveStep, PlanSegment, Solution
 from pegtwin.planner.games import IDLE_EXPIRY_S, PlanBook
 from pegtwin.planner.plan import Jump, random_game
 

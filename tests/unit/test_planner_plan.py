@@ -8,8 +8,8 @@ import math
 import pytest
 
 from pegtwin.boards import load_board
-from pegtwin.contracts import PlanSegment, decode, encode
 from pegtwin.checks.plan import check_plan
+from pegtwin.contracts import PlanSegment, decode, encode
 from pegtwin.planner.library import load_library
 from pegtwin.planner.plan import GamePlanner, IllegalMove, Jump, plan_game, random_game
 

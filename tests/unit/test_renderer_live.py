@@ -16,7 +16,7 @@ from pegtwin.animator.skeleton import load_skeleton
 from pegtwin.boards import load_board
 from pegtwin.contracts.frame import Frame, RenderStats
 from pegtwin.contracts.pose import Pose
-from pegtwin.renderer.demo import demo_poses
+from tests.synthetic_poses import demo_poses
 
 if TYPE_CHECKING:  # the real imports start GL, so they happen inside the tests
     from pegtwin.renderer.live import LiveRenderer

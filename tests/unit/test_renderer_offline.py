@@ -12,7 +12,7 @@ from pegtwin.animator.skeleton import load_skeleton
 from pegtwin.boards import load_board
 from pegtwin.contracts import encode, topics
 from pegtwin.recording import RecordingWriter
-from pegtwin.renderer.demo import demo_poses
+from tests.synthetic_poses import demo_poses
 
 pytestmark = pytest.mark.render
 

@@ -73,7 +73,7 @@ def test_a_held_peg_is_drawn_where_it_is_held(twin: tuple[TwinScene, Offscreen])
 
 
 def test_the_avatar_is_drawn_where_the_pose_puts_it_in_few_draw_calls(twin: tuple[TwinScene, Offscreen]) -> None:
-    from pegtwin.renderer.demo import demo_poses
+    from tests.synthetic_poses import demo_poses
 
     ts, off = twin
     ts.set_pegs({})

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import pytest
 
+from pegtwin.game.rules import is_dead_end, replay
 from pegtwin.solver import table as tbl
 from pegtwin.solver.bitboard import load_geometry
 from pegtwin.solver.games import (
@@ -15,7 +16,6 @@ from pegtwin.solver.games import (
     from_board,
     from_start,
     parse_cells,
-    replay,
 )
 
 GEOM = load_geometry()
@@ -26,10 +26,10 @@ def english() -> tbl.Table:
     return tbl.load(GEOM, show_progress=False)
 
 
-def _check(game_start: tuple[int, ...], moves: tuple[tuple[int, int, int], ...], score: int) -> int:
-    end = replay(GEOM, game_start, moves)
-    assert bin(end).count("1") == score
-    assert not GEOM.children(end), "a game ends at a dead end"
+def _check(game_start: tuple[int, ...], moves: tuple[tuple[int, int, int], ...], score: int) -> frozenset[int]:
+    end = replay(GEOM.board, game_start, moves)
+    assert len(end) == score
+    assert is_dead_end(GEOM.board, end) and not GEOM.children(GEOM.mask(end)), "a game ends at a dead end"
     return end
 
 
@@ -60,8 +60,7 @@ def test_an_unknown_score_names_the_achievable_ones(english: tbl.Table) -> None:
 @pytest.mark.slow
 def test_best_game_from_a_mid_game_board_uses_the_table(english: tbl.Table) -> None:
     mid = from_start(english, 1, seed=3)
-    position = replay(GEOM, mid.start, mid.moves[:12])
-    cells = GEOM.cells(position)
+    cells = sorted(replay(GEOM.board, mid.start, mid.moves[:12]))
     game = from_board(GEOM, english, cells)
     assert (game.source, game.best, game.score) == ("table", 1, 1)
     _check(tuple(cells), game.moves, 1)
@@ -116,8 +115,3 @@ def test_cells_are_parsed_with_a_clear_error() -> None:
     assert parse_cells("2, 3,4,") == [2, 3, 4]
     with pytest.raises(IllegalBoard, match="'x' is not a cell number"):
         parse_cells("2,x")
-
-
-def test_replay_names_the_first_illegal_move() -> None:
-    with pytest.raises(ValueError, match=r"move 2: no peg in cell 10"):
-        replay(GEOM, GEOM.board.start, [(10, 17, 24), (10, 17, 24)])

@@ -7,11 +7,11 @@ import threading
 import time
 from collections.abc import Iterator
 
+from ..checks.poses import Collector, GameReport, check_collected
 from ..cli import CliError
 from ..contracts import DecodeError, Message, Move, Pose, Scene, Solution, decode
 from ..contracts import topics as tp
 from ..runtime.serve import add_bus_args, bus_from_args, serve
-from ..checks.poses import Collector, GameReport, check_collected
 from .service import attach
 
 

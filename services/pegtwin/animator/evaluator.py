@@ -24,13 +24,13 @@ from ..boards import Board
 from ..contracts.plan import ParamKey, PathPoint, PlanEvent, PlanSegment
 from ..contracts.pose import BoardEvent, Pose
 from ..kinematics import F64, pack_rotations
+from ..statemachine import StateMachine
 from .clips import ClipInput, ClipLibrary, ClipPose, Reach
 from .ik import two_bone
 from .kernels import forward_batch, mul_rows, rotate_rows
+from .playback import Playback
 from .quats import euler_quat, quat_conj, yaw_quat
 from .skeleton import SkeletonData
-from ..statemachine import StateMachine
-from .playback import Playback
 
 EPS = 1e-9
 UP = np.array([0.0, 1.0, 0.0])

@@ -21,12 +21,15 @@ from typing import NoReturn
 
 import numpy as np
 
+from ..animator.kernels import forward_batch
 from ..contracts import Message, Move, Pose, Scene, Solution
 from ..contracts import topics as tp
+from ..contracts.pose import BoardEvent
+from ..game.ledger import LedgerError, PegLedger
+from ..game.rules import IllegalJump, apply_jump
 from ..kinematics import Rig, unpack_rotations
 from ..planner.library import load_library
 from ..statemachine import StateMachine, load_states
-from .kernels import forward_batch
 
 Fail = Callable[[str], NoReturn]
 
@@ -72,7 +75,9 @@ class GameReport:
 
 
 @dataclass
-class _Game:
+class GameMessages:
+    """What a subscriber saw of one game: its solution, its moves by seq and its poses in arrival order."""
+
     solution: Solution | None = None
     moves: dict[int, Move] = field(default_factory=dict)
     poses: list[Pose] = field(default_factory=list)
@@ -83,12 +88,28 @@ class _Stop(Exception):
         self.violation = violation
 
 
+@dataclass
+class _Run:
+    """One game's stream being judged: its poses, the solver's board after each move, the joints of every frame
+    and the ledger the pose events build."""
+
+    gid: str
+    poses: list[Pose]
+    boards: list[frozenset[int]]
+    pos: np.ndarray  # frames x joints x 3, world
+    ledger: PegLedger
+    move: int = 0  # moves completed in the stream, judged when the seq moves on
+
+    def fail(self, i: int, rule: str, detail: str) -> NoReturn:
+        raise _Stop(Violation(self.gid, self.poses[i].frame, self.poses[i].t, rule, detail))
+
+
 class Collector:
     """Gathers decoded messages by game; live mode feeds it from the bus, files from a recording."""
 
     def __init__(self) -> None:
         self.scene: Scene | None = None
-        self.games: dict[str, _Game] = {}
+        self.games: dict[str, GameMessages] = {}
 
     def feed(self, topic: str, msg: Message) -> None:
         if isinstance(msg, Scene):
@@ -98,7 +119,7 @@ class Collector:
         if gid is None:
             return
         if isinstance(msg, Pose | Solution | Move):
-            game = self.games.setdefault(gid, _Game())
+            game = self.games.setdefault(gid, GameMessages())
             if isinstance(msg, Pose):
                 game.poses.append(msg)
             elif isinstance(msg, Solution):
@@ -130,7 +151,7 @@ class Checker:
         self.clearance = scene.skeleton.foot_clearance
         self.up = np.array((0.0, self.peg_h, 0.0))
 
-    def check(self, game_id: str, game: _Game) -> GameReport:
+    def check(self, game_id: str, game: GameMessages) -> GameReport:
         report = GameReport(game_id, poses=len(game.poses))
         try:
             self._check(game_id, game, report)
@@ -140,123 +161,160 @@ class Checker:
 
     # --- rules ---------------------------------------------------------------------------------
 
-    def _solver_boards(self, gid: str, game: _Game) -> list[frozenset[int]]:
+    def _solver_boards(self, gid: str, game: GameMessages) -> list[frozenset[int]]:
         if game.solution is not None:
-            start = set(game.solution.start)
+            start = frozenset(game.solution.start)
             steps = [(m.from_cell, m.over_cell, m.to_cell) for m in game.solution.moves]
         elif game.moves:
             seqs = sorted(game.moves)
             if seqs != list(range(1, len(seqs) + 1)):
                 raise _Stop(Violation(gid, None, None, "moves", f"move numbers {seqs} have a gap"))
-            start = set(self.scene.board.start)
+            start = frozenset(self.scene.board.start)
             steps = [(game.moves[s].from_cell, game.moves[s].over_cell, game.moves[s].to_cell) for s in seqs]
         else:
             raise _Stop(Violation(gid, None, None, "solver", "neither a solution nor moves of the game were seen"))
-        boards = [frozenset(start)]
-        occ = set(start)
-        for i, (f, o, t) in enumerate(steps, start=1):
-            if f not in occ or o not in occ or t in occ:
-                raise _Stop(Violation(gid, None, None, "solver", f"move {i} ({f} over {o} to {t}) is not legal"))
-            occ -= {f, o}
-            occ.add(t)
-            boards.append(frozenset(occ))
+        boards = [start]
+        for i, jump in enumerate(steps, start=1):
+            try:  # the scene names the holes, not the jump lines: the pegs are what can be checked
+                boards.append(apply_jump(None, boards[-1], jump))
+            except IllegalJump as exc:
+                f, o, t = jump
+                raise _Stop(Violation(gid, None, None, "solver", f"move {i} ({f} over {o} to {t}) is not legal: "
+                                                                 f"{exc}")) from None
         return boards
 
-    def _check(self, gid: str, game: _Game, report: GameReport) -> None:
-        lim = self.limits
+    def _check(self, gid: str, game: GameMessages, report: GameReport) -> None:
         boards = self._solver_boards(gid, game)
         report.moves = len(boards) - 1
-        poses = game.poses
-        if not poses:
+        if not game.poses:
             raise _Stop(Violation(gid, None, None, "poses", "no poses"))
-        n = len(self.rig)
+        run = _Run(gid, game.poses, boards, self._forward(gid, game.poses), PegLedger(boards[0]))
+        if run.poses[0].frame != 0:
+            run.fail(0, "frames", f"the stream starts at frame {run.poses[0].frame}: earlier poses were not seen")
+        for i in range(len(run.poses)):
+            if i:
+                self._rule_frames(run, i)
+                self._rule_state(run, i)
+                self._rule_speed(run, i)
+                self._rule_move_boards(run, i)
+            self._rule_feet(run, i)
+            report.events += self._rule_events(run, i)
+            self._rule_held(run, i)
+        self._rule_end(run)
+
+    def _forward(self, gid: str, poses: list[Pose]) -> np.ndarray:
+        """World joint positions of every frame (frames x joints x 3)."""
         try:
-            local = np.stack([unpack_rotations(p.rotations, n) for p in poses])
+            local = np.stack([unpack_rotations(p.rotations, len(self.rig)) for p in poses])
         except ValueError as exc:
             raise _Stop(Violation(gid, None, None, "poses", str(exc))) from None
         root_pos = np.array([p.root_pos for p in poses], dtype=np.float64)
         root_rot = np.array([p.root_rot for p in poses], dtype=np.float64)
         pos, _ = forward_batch(self.rig.parents, self.rig.offsets, root_pos, root_rot, local)
+        return pos
 
-        def fail(i: int, rule: str, detail: str) -> NoReturn:
-            raise _Stop(Violation(gid, poses[i].frame, poses[i].t, rule, detail))
+    # --- one function per rule; each judges frame ``i`` of the run --------------------------------------------
 
-        pegs: dict[int, int] = {c: c for c in boards[0]}  # cell -> peg, named by its starting cell
-        held: int | None = None
-        move = 0  # moves completed in the stream, judged when the seq moves on
-        if poses[0].frame != 0:
-            fail(0, "frames", f"the stream starts at frame {poses[0].frame}: earlier poses were not seen")
-        for i, p in enumerate(poses):
-            if i and p.frame != poses[i - 1].frame + 1:
-                fail(i, "frames", f"frame {poses[i - 1].frame + 1} is missing or out of order (got {p.frame})")
-            if i:
-                self._state_change(poses[i - 1], p, partial(fail, i, "state"))
-                dt = p.t - poses[i - 1].t
-                d = float(np.hypot(*(root_pos[i, [0, 2]] - root_pos[i - 1, [0, 2]])))
-                if dt <= 0:
-                    fail(i, "time", f"t does not grow ({poses[i - 1].t} then {p.t})")
-                if d / dt > self.max_speed * (1 + lim.speed_slack) + 1e-6:
-                    fail(i, "speed", f"root moves at {d / dt:.2f} m/s, the fastest primitive allows {self.max_speed}")
-                if p.seq != poses[i - 1].seq:
-                    move = self._move_done(poses[i - 1].seq, p.seq, move, pegs, held, boards, partial(fail, i, "board"))
-            for f in self.feet:
-                low = pos[i, f, 1] - self.clearance - self.top
-                if low < -lim.foot_m:
-                    fail(i, "foot", f"{self.rig.names[f]} is {-low * 100:.1f} cm below the board")
-            hand_pos = None
-            for ev in p.events:
-                report.events += 1
-                if ev.cell not in self.cells:
-                    fail(i, "event", f"{ev.kind} at cell {ev.cell}, which is not a hole")
-                cell = self.cells[ev.cell]
-                if ev.kind == "grab":
-                    if held is not None:
-                        fail(i, "grab", f"grabs peg {ev.peg} while holding peg {held}")
-                    if pegs.get(ev.cell) != ev.peg:
-                        fail(i, "board", f"grabs peg {ev.peg} at cell {ev.cell}, which holds {pegs.get(ev.cell)}")
-                    hand_pos = self._hands(p)
-                    gap = min(float(np.linalg.norm(h - (cell + self.up))) for h in hand_pos)
-                    if gap > lim.grab_m:
-                        fail(i, "grab", f"hand is {gap * 100:.1f} cm from the top of peg {ev.peg} at cell {ev.cell}")
-                    del pegs[ev.cell]
-                    held = ev.peg
-                elif ev.kind == "release":
-                    if held != ev.peg:
-                        fail(i, "release", f"releases peg {ev.peg} but holds {held}")
-                    if ev.cell in pegs:
-                        fail(i, "board", f"releases peg {ev.peg} into cell {ev.cell}, which holds peg {pegs[ev.cell]}")
-                    if p.held_pos is not None:
-                        peg_at = np.array(p.held_pos)
-                    else:
-                        hand_pos = hand_pos or self._hands(p)
-                        peg_at = min(hand_pos, key=lambda h: float(np.linalg.norm(h - self.up - cell))) - self.up
-                    gap = float(np.linalg.norm(peg_at - cell))
-                    if gap > lim.release_m:
-                        fail(i, "release", f"peg {ev.peg} is {gap * 100:.1f} cm from its hole {ev.cell}")
-                    pegs[ev.cell] = ev.peg
-                    held = None
-                else:
-                    if pegs.get(ev.cell) != ev.peg:
-                        fail(i, "board", f"removes peg {ev.peg} at cell {ev.cell}, which holds {pegs.get(ev.cell)}")
-                    del pegs[ev.cell]
-            released = next((e.peg for e in p.events if e.kind == "release"), None)
-            expected = held if released is None else released
-            if p.held_peg != expected and not (released is not None and p.held_peg is None):
-                fail(i, "held", f"pose says peg {p.held_peg} is held, the events say {expected}")
-            if p.held_peg is not None:
-                if p.held_pos is None:
-                    fail(i, "held", f"peg {p.held_peg} is held but has no position")
-                at = np.array(p.held_pos) + self.up
-                gap = min(float(np.linalg.norm(pos[i, h] - at)) for h in self.hands)
-                if gap > lim.attach_m:
-                    fail(i, "held", f"peg {p.held_peg} is {gap * 100:.1f} cm from the hand holding it")
-        last = poses[-1]
+    @staticmethod
+    def _rule_frames(run: _Run, i: int) -> None:
+        """Frames come one by one, none missing."""
+        prev, p = run.poses[i - 1], run.poses[i]
+        if p.frame != prev.frame + 1:
+            run.fail(i, "frames", f"frame {prev.frame + 1} is missing or out of order (got {p.frame})")
+
+    def _rule_state(self, run: _Run, i: int) -> None:
+        """A state change is a Table I edge whose condition holds on the pose's parameters."""
+        self._state_change(run.poses[i - 1], run.poses[i], partial(run.fail, i, "state"))
+
+    def _rule_speed(self, run: _Run, i: int) -> None:
+        """Time grows, and the root is never faster than the fastest primitive."""
+        prev, p = run.poses[i - 1], run.poses[i]
+        dt = p.t - prev.t
+        if dt <= 0:
+            run.fail(i, "time", f"t does not grow ({prev.t} then {p.t})")
+        d = float(np.hypot(p.root_pos[0] - prev.root_pos[0], p.root_pos[2] - prev.root_pos[2]))
+        if d / dt > self.max_speed * (1 + self.limits.speed_slack) + 1e-6:
+            run.fail(i, "speed", f"root moves at {d / dt:.2f} m/s, the fastest primitive allows {self.max_speed}")
+
+    def _rule_move_boards(self, run: _Run, i: int) -> None:
+        """When the stream moves on to another move, the board it implies is the solver's."""
+        prev, p = run.poses[i - 1], run.poses[i]
+        if p.seq != prev.seq:
+            run.move = self._move_done(prev.seq, p.seq, run.move, run.ledger, run.boards,
+                                       partial(run.fail, i, "board"))
+
+    def _rule_feet(self, run: _Run, i: int) -> None:
+        """No foot goes below the board."""
+        for f in self.feet:
+            low = run.pos[i, f, 1] - self.clearance - self.top
+            if low < -self.limits.foot_m:
+                run.fail(i, "foot", f"{self.rig.names[f]} is {-low * 100:.1f} cm below the board")
+
+    def _rule_events(self, run: _Run, i: int) -> int:
+        """Each board event is one the board allows, made by a hand at the peg (grab) or the peg at its hole
+        (release); the number of events judged."""
+        p = run.poses[i]
+        hands: list[np.ndarray] | None = None
+        for ev in p.events:
+            if ev.cell not in self.cells:
+                run.fail(i, "event", f"{ev.kind} at cell {ev.cell}, which is not a hole")
+            if ev.kind == "grab":
+                hands = hands or self._hands(p)
+                self._rule_grab_reach(run, i, ev, hands)
+            elif ev.kind == "release":
+                hands = hands or self._hands(p)
+                self._rule_release_place(run, i, ev, hands)
+            try:
+                run.ledger.apply(ev.kind, ev.peg, ev.cell)
+            except LedgerError as exc:
+                run.fail(i, ev.kind if exc.about == "hand" else "board", str(exc))
+        return len(p.events)
+
+    def _rule_grab_reach(self, run: _Run, i: int, ev: BoardEvent, hands: list[np.ndarray]) -> None:
+        """At a grab a hand is at the peg top."""
+        top = self.cells[ev.cell] + self.up
+        gap = min(float(np.linalg.norm(h - top)) for h in hands)
+        if run.ledger.held is None and run.ledger.pegs.get(ev.cell) == ev.peg and gap > self.limits.grab_m:
+            run.fail(i, "grab", f"hand is {gap * 100:.1f} cm from the top of peg {ev.peg} at cell {ev.cell}")
+
+    def _rule_release_place(self, run: _Run, i: int, ev: BoardEvent, hands: list[np.ndarray]) -> None:
+        """At a release the peg is at its hole."""
+        p, cell = run.poses[i], self.cells[ev.cell]
+        if run.ledger.held != ev.peg or ev.cell in run.ledger.pegs:
+            return  # the ledger names what is wrong
+        if p.held_pos is not None:
+            peg_at = np.array(p.held_pos)
+        else:
+            peg_at = min(hands, key=lambda h: float(np.linalg.norm(h - self.up - cell))) - self.up
+        gap = float(np.linalg.norm(peg_at - cell))
+        if gap > self.limits.release_m:
+            run.fail(i, "release", f"peg {ev.peg} is {gap * 100:.1f} cm from its hole {ev.cell}")
+
+    def _rule_held(self, run: _Run, i: int) -> None:
+        """The pose's held peg is the one the events put in hand, and it stays at the hand."""
+        p = run.poses[i]
+        released = next((e.peg for e in p.events if e.kind == "release"), None)
+        expected = run.ledger.held if released is None else released
+        if p.held_peg != expected and not (released is not None and p.held_peg is None):
+            run.fail(i, "held", f"pose says peg {p.held_peg} is held, the events say {expected}")
+        if p.held_peg is None:
+            return
+        if p.held_pos is None:
+            run.fail(i, "held", f"peg {p.held_peg} is held but has no position")
+        at = np.array(p.held_pos) + self.up
+        gap = min(float(np.linalg.norm(run.pos[i, h] - at)) for h in self.hands)
+        if gap > self.limits.attach_m:
+            run.fail(i, "held", f"peg {p.held_peg} is {gap * 100:.1f} cm from the hand holding it")
+
+    def _rule_end(self, run: _Run) -> None:
+        """The stream ends with its last pose, every move of the game played."""
+        last, i = run.poses[-1], len(run.poses) - 1
         if not last.last:
-            raise _Stop(Violation(gid, last.frame, last.t, "end", "the stream ends without its last pose"))
-        i = len(poses) - 1
-        move = self._move_done(last.seq, last.seq + 1, move, pegs, held, boards, partial(fail, i, "board"))
-        if move != len(boards) - 1:
-            fail(i, "board", f"the stream played {move} of the game's {len(boards) - 1} moves")
+            raise _Stop(Violation(run.gid, last.frame, last.t, "end", "the stream ends without its last pose"))
+        run.move = self._move_done(last.seq, last.seq + 1, run.move, run.ledger, run.boards,
+                                   partial(run.fail, i, "board"))
+        if run.move != len(run.boards) - 1:
+            run.fail(i, "board", f"the stream played {run.move} of the game's {len(run.boards) - 1} moves")
 
     def _hands(self, p: Pose) -> list[np.ndarray]:
         local = unpack_rotations(p.rotations, len(self.rig))
@@ -275,8 +333,7 @@ class Checker:
         fail(f"{a.state} -> {b.state} is not a Table I edge")
 
     @staticmethod
-    def _move_done(seq: int, nxt: int, move: int, pegs: dict[int, int], held: int | None,
-                   boards: list[frozenset[int]], fail: Fail) -> int:
+    def _move_done(seq: int, nxt: int, move: int, ledger: PegLedger, boards: list[frozenset[int]], fail: Fail) -> int:
         """The stream left move ``seq``: its board must be the solver's after that move."""
         if seq == 0:
             return move
@@ -286,9 +343,9 @@ class Checker:
             fail(f"move {seq} follows move {move}")
         if seq >= len(boards):
             fail(f"move {seq} is past the solver's {len(boards) - 1} moves")
-        if held is not None:
-            fail(f"move {seq} ends with peg {held} still in hand")
-        implied = frozenset(pegs)
+        if ledger.held is not None:
+            fail(f"move {seq} ends with peg {ledger.held} still in hand")
+        implied = ledger.occupied
         want = boards[seq]
         if implied != want:
             extra, missing = sorted(implied - want), sorted(want - implied)
@@ -319,4 +376,4 @@ def check_collected(col: Collector, game_id: str | None = None, machine: StateMa
     except (KeyError, ValueError) as exc:
         why = f"the scene's skeleton cannot be posed: {exc}"
         return [GameReport(g, violation=Violation(g, None, None, "scene", why)) for g in ids]
-    return [checker.check(g, col.games.get(g, _Game())) for g in ids]
+    return [checker.check(g, col.games.get(g, GameMessages())) for g in ids]

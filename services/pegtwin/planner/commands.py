@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import csv
 import os
 import re
 import sys
@@ -12,14 +11,13 @@ from ..boards import Board, load_board
 from ..checks.plan import check_plan
 from ..cli import CliError
 from ..contracts.base import GAME_ID_PATTERN
+from ..game.csvfile import CsvError, read_games
+from ..game.rules import Jump
 from ..runtime.serve import add_bus_args, serve
 from .games import PlanBook
 from .library import Library, load_library
 from .paths import walk_graph
-from .plan import GamePlanner, Jump, plan_game
-
-CSV_COLUMNS = ("game_id", "game_score", "move_index_1", "move_index_2", "move_index_3")
-
+from .plan import GamePlanner, plan_game
 
 def add_commands(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p = sub.add_parser("planner", help="run the planner service: moves in, plan segments out")
@@ -59,31 +57,24 @@ def _board_and_library(args: argparse.Namespace) -> tuple[Board, Library]:
 
 
 def read_csv(path: str) -> tuple[str, list[Jump]]:
-    """The game id and the (from, over, to) moves of a file in the paper's Table VI format."""
+    """The game id and the (from, over, to) moves of a file in the paper's Table VI format (one game)."""
     try:
         with open(path, newline="") as fh:
-            rows = list(csv.reader(fh))
+            text = fh.read()
     except OSError as exc:
         raise CliError(f"cannot read {path}: {exc.strerror}", 1) from None
-    except (UnicodeDecodeError, csv.Error) as exc:
+    except UnicodeDecodeError as exc:
         raise CliError(f"{path} is not a CSV text file: {exc}", 1) from None
-    rows = [r for r in rows if any(cell.strip() for cell in r)]
-    if rows and [c.strip() for c in rows[0]] == list(CSV_COLUMNS):
-        rows = rows[1:]
-    moves: list[Jump] = []
-    game_id = "csv"
-    for n, row in enumerate(rows, start=1):
-        where = f"{path}: move row {n}"
-        if len(row) != len(CSV_COLUMNS):
-            raise CliError(f"{where}: {len(row)} columns, expected {len(CSV_COLUMNS)} ({','.join(CSV_COLUMNS)})", 1)
-        try:
-            f, t, o = (int(v) for v in row[2:])
-        except ValueError:
-            raise CliError(f"{where}: move indexes must be integers, got {','.join(row[2:])}", 1) from None
-        moves.append((f, o, t))
-        if n == 1 and re.match(GAME_ID_PATTERN, row[0].strip()):
-            game_id = row[0].strip()
-    return game_id, moves
+    try:
+        games = read_games(text)
+    except CsvError as exc:
+        raise CliError(f"{path}: {exc}", 1) from None
+    if len(games) > 1:
+        ids = ", ".join(g.game_id for g in games)
+        raise CliError(f"{path} holds {len(games)} games ({ids}); pegtwin plan plans one", 1)
+    [game] = games
+    game_id = game.game_id if re.fullmatch(GAME_ID_PATTERN, game.game_id) else "csv"
+    return game_id, list(game.moves)
 
 
 def _plan(args: argparse.Namespace) -> int:

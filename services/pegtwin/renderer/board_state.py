@@ -6,7 +6,9 @@ the board surface, the same point a standing peg has at its cell.  Because
 live poses travel at QoS 0 and stale ones are skipped, the state also heals
 from what a pose says directly: a peg a pose holds is never left standing, and
 a held peg that vanishes without a ``release`` is put in the free hole nearest
-to where it was last held.
+to where it was last held.  Who stands where is the game's peg ledger
+(``pegtwin.game.ledger``), driven by its forcing operations: a viewer heals,
+the checkers judge.
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ import numpy.typing as npt
 
 from ..contracts.pose import Pose
 from ..contracts.scene import Scene
+from ..game.ledger import PegLedger
 
 F64 = npt.NDArray[np.float64]
 
@@ -31,6 +34,7 @@ class BoardState:
         unknown = self.start - self.cells.keys()
         if unknown:
             raise ValueError(f"start names cells {sorted(unknown)} that are not holes")
+        self.ledger = PegLedger(self.start)
         self.reset()
 
     @classmethod
@@ -40,12 +44,24 @@ class BoardState:
         return cls(b.start if start is None else start, {c.cell: np.array([c.x, c.y, c.z]) for c in b.cells})
 
     def reset(self) -> None:
-        self.standing: dict[int, int] = {p: p for p in sorted(self.start)}  # peg -> cell
-        self.held: int | None = None
+        self.ledger.reset()
         self.held_pos: F64 | None = None
         self.removed: set[int] = set()
         self.healed = 0  # releases inferred because their event never arrived
         self.last_frame = -1
+
+    @property
+    def standing(self) -> dict[int, int]:
+        """peg -> cell of every standing peg."""
+        return self.ledger.standing()
+
+    @property
+    def held(self) -> int | None:
+        return self.ledger.held
+
+    @held.setter
+    def held(self, peg: int | None) -> None:
+        self.ledger.held = peg
 
     def _check(self, pose: Pose) -> None:
         for ev in pose.events:
@@ -60,11 +76,11 @@ class BoardState:
         """Advance to ``pose``: its events in order, then what it says it holds. ValueError leaves state as it was."""
         self._check(pose)
         if pose.frame == 0 or pose.frame < self.last_frame:
-            self.reset()  # a new run of the game starts from the standard start
+            self.reset()  # a new run of the game starts from its start board
         self.last_frame = pose.frame
         for ev in pose.events:
             if ev.kind == "grab":
-                self.standing.pop(ev.peg, None)
+                self.ledger.take(ev.peg)
                 self._drop_held_unless(ev.peg)
                 self.held = ev.peg
                 self.held_pos = self.cells[ev.cell].copy()
@@ -73,12 +89,12 @@ class BoardState:
                     self.held, self.held_pos = None, None
                 self._stand(ev.peg, ev.cell)
             else:  # remove
-                self.standing.pop(ev.peg, None)
+                self.ledger.take(ev.peg)
                 if self.held == ev.peg:
                     self.held, self.held_pos = None, None
                 self.removed.add(ev.peg)
         if pose.held_peg is not None:
-            self.standing.pop(pose.held_peg, None)
+            self.ledger.take(pose.held_peg)
             self._drop_held_unless(pose.held_peg)
             self.held = pose.held_peg
             if pose.held_pos is not None:
@@ -87,10 +103,7 @@ class BoardState:
             self._drop_held_unless(None)
 
     def _stand(self, peg: int, cell: int) -> None:
-        for other, c in list(self.standing.items()):
-            if c == cell and other != peg:
-                del self.standing[other]  # a release into an occupied hole replaces what the state thought
-        self.standing[peg] = cell
+        self.ledger.put(peg, cell)  # a release into an occupied hole replaces what the state thought
         self.removed.discard(peg)
 
     def _drop_held_unless(self, peg: int | None) -> None:
@@ -99,7 +112,7 @@ class BoardState:
             return
         held, where = self.held, self.held_pos
         self.held, self.held_pos = None, None
-        taken = set(self.standing.values())
+        taken = self.ledger.occupied
         free = [c for c in self.cells if c not in taken]
         if not free:
             self.removed.add(held)
@@ -118,4 +131,4 @@ class BoardState:
 
     @property
     def occupied(self) -> frozenset[int]:
-        return frozenset(self.standing.values())
+        return self.ledger.occupied

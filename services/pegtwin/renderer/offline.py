@@ -17,7 +17,7 @@ from pathlib import Path
 from PIL import Image as PILImage
 from PIL import ImageDraw
 
-from ..contracts import DecodeError, decode, topics
+from ..contracts import DecodeError, Solution, decode, topics
 from ..contracts.pose import Pose
 from ..contracts.scene import Scene
 from ..recording import read_recording
@@ -52,9 +52,18 @@ class OfflineResult:
     skipped: int  # records on the game's pose topic that were not valid poses
 
 
-def _scan(path: Path, game_id: str | None) -> tuple[Scene | None, dict[str, list[_PoseInfo]], int]:
+@dataclass
+class _Scan:
+    scene: Scene | None
+    games: dict[str, list[_PoseInfo]]  # game id -> its poses
+    starts: dict[str, frozenset[int]]  # game id -> its start board, from the game's solution
+    bad: int  # records that were not valid messages
+
+
+def _scan(path: Path, game_id: str | None) -> _Scan:
     scene: Scene | None = None
     games: dict[str, list[_PoseInfo]] = {}
+    starts: dict[str, frozenset[int]] = {}
     bad = 0
     for rec in read_recording(path):
         if rec.topic == topics.SCENE and scene is None:
@@ -64,7 +73,15 @@ def _scan(path: Path, game_id: str | None) -> tuple[Scene | None, dict[str, list
                 bad += 1
             continue
         gid = topics.game_id_of(rec.topic)
-        if gid is None or not rec.topic.endswith("/pose") or (game_id is not None and gid != game_id):
+        if gid is None or (game_id is not None and gid != game_id):
+            continue
+        if rec.topic.endswith("/solution") and gid not in starts:
+            try:
+                starts[gid] = frozenset(decode(rec.payload, Solution).start)
+            except DecodeError:
+                bad += 1
+            continue
+        if not rec.topic.endswith("/pose"):
             continue
         try:
             pose = decode(rec.payload, Pose)
@@ -72,7 +89,7 @@ def _scan(path: Path, game_id: str | None) -> tuple[Scene | None, dict[str, list
             bad += 1
             continue
         games.setdefault(gid, []).append(_PoseInfo(pose.frame, pose.t, pose.state, len(pose.events)))
-    return scene, games, bad
+    return _Scan(scene, games, starts, bad)
 
 
 def _poses(path: Path, game_id: str) -> Iterator[Pose]:
@@ -127,9 +144,10 @@ def render_recording(recording: str | Path, video: str | Path, strip: str | Path
     if not path.is_file():
         raise RecordingError(f"no recording at {path}")
     try:
-        scene, games, bad = _scan(path, game_id)
+        scan = _scan(path, game_id)
     except (OSError, ValueError) as exc:
         raise RecordingError(f"cannot read {path}: {exc}") from None
+    scene, games, bad = scan.scene, scan.games, scan.bad
     if not games:
         which = f" of game {game_id!r}" if game_id else ""
         raise RecordingError(f"{path} holds no poses{which}")
@@ -143,7 +161,10 @@ def render_recording(recording: str | Path, video: str | Path, strip: str | Path
     infos = games[game_id]
     fps = stream_fps(infos)
     keys = pick_keyframes(infos, keyframes) if strip is not None else []
-    board = BoardState.from_scene(scene)
+    try:  # the game's own start board (a game may continue from any board), else the scene's standard start
+        board = BoardState.from_scene(scene, scan.starts.get(game_id))
+    except ValueError as exc:
+        raise RecordingError(f"game {game_id}'s solution does not fit the scene's board: {exc}") from None
     painter = Painter(scene, options)
     thumbs: list[tuple[PILImage.Image, _PoseInfo]] = []
     frames = 0

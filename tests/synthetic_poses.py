@@ -1,8 +1,8 @@
 """A synthetic pose stream of one move (run, pick, carry, place, with the jumped peg removed).
 
-For the bench, the tests and previews when no animator is running: it drives
-the renderer through every board event and a moving avatar, using only the
-contract (a ``Scene``) and shared kinematics.  It is not the animator.
+A test and bench fixture: it drives the renderer through every board event
+and a moving avatar, using only the contract (a ``Scene``), the board's rules
+and shared kinematics.  It is not the animator, so it is not shipped.
 """
 
 from __future__ import annotations
@@ -12,26 +12,22 @@ from collections.abc import Iterator
 
 import numpy as np
 
-from ..contracts.pose import BoardEvent, Pose
-from ..contracts.scene import Scene
-from ..kinematics import Rig, pack_rotations, quat_from_axis_angle, quat_mul
+from pegtwin.boards import load_board
+from pegtwin.contracts.pose import BoardEvent, Pose
+from pegtwin.contracts.scene import Scene
+from pegtwin.game.rules import legal_jumps
+from pegtwin.kinematics import Rig, pack_rotations, quat_from_axis_angle, quat_mul
 
 X = np.array([1.0, 0.0, 0.0])
 Y = np.array([0.0, 1.0, 0.0])
 
 
 def _first_jump(scene: Scene) -> tuple[int, int, int]:
-    """A legal first jump on the scene's board: (from, over, to) into the empty start hole."""
-    cols = scene.board.cols
-    cells = {c.cell for c in scene.board.cells}
-    start = set(scene.board.start)
-    for to in sorted(cells - start):
-        r, c = divmod(to, cols)
-        for dr, dc in ((-1, 0), (1, 0), (0, -1), (0, 1)):
-            over, frm = (r + dr) * cols + c + dc, (r + 2 * dr) * cols + c + 2 * dc
-            if over in start and frm in start and 0 <= r + 2 * dr < scene.board.rows and 0 <= c + 2 * dc < cols:
-                return frm, over, to
-    raise ValueError("the scene's board has no first jump")
+    """The first legal jump from the scene's start, by the rules of the board the scene names."""
+    jumps = legal_jumps(load_board(scene.board.name), frozenset(scene.board.start))
+    if not jumps:
+        raise ValueError("the scene's board has no first jump")
+    return jumps[0]
 
 
 def demo_poses(scene: Scene, game_id: str = "demo", fps: float = 30.0, seconds: float = 6.0,

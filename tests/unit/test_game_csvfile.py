@@ -6,25 +6,25 @@ from pathlib import Path
 
 import pytest
 
-from pegtwin.solver.bitboard import load_geometry
-from pegtwin.solver.csvio import HEADER, CsvError, to_csv, verify
-from pegtwin.solver.games import replay
+from pegtwin.boards import load_board
+from pegtwin.game.csvfile import HEADER, CsvError, read_games, to_csv, verify
+from pegtwin.game.rules import replay
 
 FIXTURE = Path(__file__).parent.parent / "fixtures" / "paper_table_vi.csv"
-GEOM = load_geometry()
+BOARD = load_board()
 
 
 def test_the_papers_table_vi_game_is_legal_and_ends_in_the_centre() -> None:
-    [game] = verify(GEOM, FIXTURE.read_text())
+    [game] = verify(BOARD, FIXTURE.read_text())
     assert (game.game_id, game.score, len(game.moves), game.dead_end) == ("101", 1, 31, True)
-    assert GEOM.cells(replay(GEOM, GEOM.board.start, game.moves)) == [24]
+    assert replay(BOARD, BOARD.start, game.moves) == {24}
 
 
 def test_export_then_import_gives_the_same_moves() -> None:
-    [game] = verify(GEOM, FIXTURE.read_text())
+    [game] = verify(BOARD, FIXTURE.read_text())
     text = to_csv("7", game.score, game.moves)
     assert text.splitlines()[0] == ",".join(HEADER)
-    [again] = verify(GEOM, text)
+    [again] = verify(BOARD, text)
     assert again.moves == game.moves and again.game_id == "7"
 
 
@@ -33,7 +33,7 @@ def _lines() -> list[str]:
 
 
 @pytest.mark.parametrize(("edit", "row", "needle"), [
-    (lambda ls: [*ls[:5], ls[6], *ls[5:6], *ls[7:]], 5, "no peg in cell 19 to jump over"),  # rows 5, 6 swapped
+    (lambda ls: [*ls[:5], ls[6], *ls[5:6], *ls[7:]], 5, "no peg at over_cell 19 to jump"),  # rows 5, 6 swapped
     (lambda ls: [*ls[:3], "101,1,11,25,17", *ls[4:]], 3, "is not a jump"),
     (lambda ls: [*ls[:2], "101,1,x,25,18", *ls[3:]], 2, "must be integers"),
     (lambda ls: [*ls[:2], "101,1,11,25", *ls[3:]], 2, "expected 5 fields"),
@@ -44,7 +44,7 @@ def _lines() -> list[str]:
 def test_the_first_illegal_row_is_named(edit: object, row: int, needle: str) -> None:
     text = "\n".join(edit(_lines())) + "\n"  # type: ignore[operator]
     with pytest.raises(CsvError) as err:
-        verify(GEOM, text)
+        verify(BOARD, text)
     assert err.value.row == row
     assert needle in str(err.value)
     if row:
@@ -54,14 +54,14 @@ def test_the_first_illegal_row_is_named(edit: object, row: int, needle: str) -> 
 def test_several_games_in_one_file_each_start_afresh() -> None:
     body = _lines()[1:]
     text = "\n".join([_lines()[0], *body, *(line.replace("101,", "102,", 1) for line in body)])
-    assert [g.game_id for g in verify(GEOM, text)] == ["101", "102"]
+    assert [g.game_id for g in verify(BOARD, text)] == ["101", "102"]
     resumed = "\n".join([_lines()[0], *body, body[0].replace("101,1,", "102,31,", 1), body[1]])
     with pytest.raises(CsvError, match=r"row 33 \(line 34\): game 101 continues after another game"):
-        verify(GEOM, resumed)
+        verify(BOARD, resumed)
 
 
 def test_an_empty_file_is_refused() -> None:
     with pytest.raises(CsvError, match="empty"):
-        verify(GEOM, "")
+        verify(BOARD, "")
     with pytest.raises(CsvError, match="no moves"):
-        verify(GEOM, ",".join(HEADER) + "\n")
+        verify(BOARD, ",".join(HEADER) + "\n")
