@@ -65,3 +65,29 @@ def test_an_empty_file_is_refused() -> None:
         verify(BOARD, "")
     with pytest.raises(CsvError, match="no moves"):
         verify(BOARD, ",".join(HEADER) + "\n")
+
+
+def test_one_reader_for_files_with_and_without_the_header() -> None:
+    with_header = read_games(FIXTURE.read_text())
+    without = read_games("\n".join(_lines()[1:]) + "\n")
+    assert [(g.game_id, g.score, g.moves) for g in with_header] == [(g.game_id, g.score, g.moves) for g in without]
+    assert with_header[0].rows[0] == (1, 2) and without[0].rows[0] == (1, 1)  # (data row, line)
+
+
+@pytest.mark.parametrize(("text", "message"), [
+    ("7,2,30,32\n", "row 1 (line 1): expected 5 fields"),
+    (",".join(HEADER) + "\n7,2,30,32,31\n7,2,30,32,x\n", "row 2 (line 3): game_score and move indices must be integers"),
+    ("game_id,score\n", "line 1: header must be"),
+    ("7,2,30,32,31\n8,2,1,2,3\n7,2,30,32,31\n", "row 3 (line 3): game 7 continues after another game's rows"),
+])
+def test_a_malformed_row_is_named(text: str, message: str) -> None:
+    with pytest.raises(CsvError) as err:
+        read_games(text)
+    assert str(err.value).startswith(message), err.value
+
+
+def test_verify_from_a_mid_game_board() -> None:
+    [game] = verify(BOARD, "7,2,30,32,31\n", start=[30, 31, 4])
+    assert (game.score, game.moves, game.dead_end) == (2, ((30, 31, 32),), True)
+    with pytest.raises(CsvError, match=r"row 1 \(line 1\): move 30 -> 32 over 31: to_cell 32 is not empty"):
+        verify(BOARD, "7,2,30,32,31\n")  # the standard start, where 32 holds a peg

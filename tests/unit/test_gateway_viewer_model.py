@@ -1,4 +1,7 @@
-"""The viewer's JavaScript forward kinematics and board replay agree with the Python ones (run with node)."""
+"""The viewer's JavaScript forward kinematics and board replay agree with the Python ones (run with node).
+
+node is installed by deploy/setup.sh, so a machine without it fails these tests rather than skipping them.
+"""
 
 from __future__ import annotations
 
@@ -10,19 +13,31 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pegtwin.contracts import Joint, Skeleton
+from pegtwin.animator.clips import load_clips
+from pegtwin.animator.evaluator import Evaluator, evaluate_plan
+from pegtwin.animator.skeleton import load_skeleton
+from pegtwin.boards import load_board
+from pegtwin.contracts import Joint, MoveStep, Pose, Skeleton, Solution, decode, encode
+from pegtwin.contracts import topics as tp
+from pegtwin.game.ledger import PegLedger
+from pegtwin.game.rules import replay
 from pegtwin.gateway.app import static_dir
 from pegtwin.kinematics import Rig, pack_rotations, quat_from_axis_angle
+from pegtwin.planner.plan import plan_game, random_game
+from pegtwin.recording import RecordingWriter, read_recording
+from pegtwin.statemachine import load_states
 
 NODE = shutil.which("node")
 MODEL = static_dir() / "js" / "model.js"
-pytestmark = pytest.mark.skipif(NODE is None, reason="node is not installed")
 
 
 def run_node(script: str, data: object) -> object:
-    code = f"import * as m from '{MODEL.as_uri()}';\nconst data = JSON.parse(process.argv[1]);\n{script}"
-    out = subprocess.run([NODE, "--input-type=module", "-e", code, json.dumps(data)],  # type: ignore[list-item]
-                         capture_output=True, text=True, timeout=30, check=True)
+    if NODE is None:
+        pytest.fail("node is not installed (deploy/setup.sh installs it)")
+    code = (f"import * as m from '{MODEL.as_uri()}';\nimport {{ readFileSync }} from 'node:fs';\n"
+            f"const data = JSON.parse(readFileSync(0, 'utf8'));\n{script}")
+    out = subprocess.run([NODE, "--input-type=module", "-e", code], input=json.dumps(data),
+                         capture_output=True, text=True, timeout=60, check=True)
     return json.loads(out.stdout)
 
 
@@ -94,3 +109,58 @@ def test_vendored_libraries_are_present_with_licences() -> None:
                  "LICENSE.msgpack.txt"):
         assert (vendor / name).stat().st_size > 500, name
     assert "sourceMappingURL" not in (vendor / "msgpack.min.js").read_text()
+
+
+def recorded_game(path: Path, start: frozenset[int], moves: list[tuple[int, int, int]]) -> tuple[Solution, list[Pose]]:
+    """Plan and animate a game, record its solution and poses as the demo does, and read them back."""
+    board = load_board()
+    skel = load_skeleton()
+    poses = [p for batch in evaluate_plan(Evaluator("g", 30, skel, load_clips(skel), load_states(), board),
+                                          plan_game("g", moves, board=board, start=start))
+             for p in batch.poses("g", ts=0.0)]
+    solution = Solution(game_id="g", start=sorted(start), score=len(start) - len(moves), source="search",
+                        moves=[MoveStep(from_cell=f, over_cell=o, to_cell=t) for f, o, t in moves])
+    with RecordingWriter(path) as rec:
+        rec.write(tp.game("g", "solution"), encode(solution))
+        for p in poses:
+            rec.write(tp.game("g", "pose"), encode(p))
+    records = list(read_recording(path))
+    return (decode(records[0].payload, Solution),
+            [decode(r.payload, Pose) for r in records if r.topic == tp.game("g", "pose")])
+
+
+@pytest.mark.parametrize("opening", [0, 9])  # the standard start, and a board nine moves into a game
+def test_the_viewer_ledger_equals_the_python_ledger_on_a_recorded_stream(tmp_path: Path, opening: int) -> None:
+    board = load_board()
+    game = random_game(3)
+    start = replay(board, board.start, game[:opening])
+    solution, poses = recorded_game(tmp_path / "game.mcap", start, game[opening:opening + 4])
+    ledger = PegLedger(solution.start)
+    expected = []  # after each pose: (cell, peg) of the board the viewer shows
+    lifted_from: int | None = None
+    for p in poses:
+        for ev in p.events:
+            ledger.apply(ev.kind, ev.peg, ev.cell)
+            lifted_from = ev.cell if ev.kind == "grab" else lifted_from
+        shown = dict(ledger.pegs)
+        if ledger.held is not None and lifted_from is not None:
+            shown[lifted_from] = ledger.held  # the viewer keeps a lifted peg on the board until it is placed
+        expected.append(sorted([c, peg] for c, peg in shown.items()))
+    got = run_node("""
+        const pb = new m.Playback();
+        pb.reset(data.start);
+        const out = [];
+        for (const pose of data.poses) {
+          pb.advance(pose, data.moves.length);
+          out.push([...pb.occupancy(data.moves).entries()].sort((a, b) => a[0] - b[0]));
+        }
+        console.log(JSON.stringify(out));
+    """, {"start": solution.start, "moves": [m.model_dump() for m in solution.moves],
+          "poses": [{"seq": p.seq, "last": p.last, "events": [e.model_dump() for e in p.events]} for p in poses]})
+    assert isinstance(got, list) and len(got) == len(poses)
+    events = sum(len(p.events) for p in poses)
+    assert events == 3 * len(solution.moves)
+    for i, (js, py) in enumerate(zip(got, expected, strict=True)):
+        assert js == py, f"pose {i} (frame {poses[i].frame}): the viewer shows {js}, the Python ledger {py}"
+    assert {c for c, _ in expected[-1]} == replay(board, solution.start, [(m.from_cell, m.over_cell, m.to_cell)
+                                                                          for m in solution.moves])
