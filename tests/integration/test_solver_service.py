@@ -13,9 +13,9 @@ import pytest
 from pegtwin.bus import Bus
 from pegtwin.contracts import topics
 from pegtwin.contracts.game import GameRequest, GameStatus, Move, Solution
+from pegtwin.game.rules import replay
 from pegtwin.solver import table as tbl
 from pegtwin.solver.bitboard import load_geometry
-from pegtwin.game.rules import replay
 from pegtwin.solver.service import SolverService
 
 from .busutil import Collector

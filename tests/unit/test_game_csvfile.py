@@ -76,7 +76,8 @@ def test_one_reader_for_files_with_and_without_the_header() -> None:
 
 @pytest.mark.parametrize(("text", "message"), [
     ("7,2,30,32\n", "row 1 (line 1): expected 5 fields"),
-    (",".join(HEADER) + "\n7,2,30,32,31\n7,2,30,32,x\n", "row 2 (line 3): game_score and move indices must be integers"),
+    (",".join(HEADER) + "\n7,2,30,32,31\n7,2,30,32,x\n",
+     "row 2 (line 3): game_score and move indices must be integers"),
     ("game_id,score\n", "line 1: header must be"),
     ("7,2,30,32,31\n8,2,1,2,3\n7,2,30,32,31\n", "row 3 (line 3): game 7 continues after another game's rows"),
 ])

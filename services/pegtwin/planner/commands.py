@@ -19,6 +19,7 @@ from .library import Library, load_library
 from .paths import walk_graph
 from .plan import GamePlanner, plan_game
 
+
 def add_commands(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p = sub.add_parser("planner", help="run the planner service: moves in, plan segments out")
     add_bus_args(p)
