@@ -18,7 +18,7 @@ from ..contracts.plan import PlanEvent, PlanSegment
 from ..game.ledger import LedgerError, PegLedger
 from ..game.rules import Jump
 from ..planner.library import Library, load_library
-from ..planner.paths import Point, segment_distance, walk_graph
+from ..planner.paths import Point, WalkGraph, segment_distance, walk_graph
 from ..statemachine import StateMachine, load_states
 
 TIME_TOL = 1e-6
@@ -108,12 +108,10 @@ def _board(segments: Sequence[PlanSegment], moves: Sequence[Jump], board: Board,
     out: list[str] = []
     graph = walk_graph(board, library)
     clearance = board.geometry.peg_radius + library.body_radius
-    top = board.geometry.peg_height
     ledger = PegLedger(board.start if start is None else start)
     done: dict[int, list[str]] = {}  # move -> kinds of its events, in order
     release_at: dict[int, float] = {}
-    prev_end: tuple[float, float, float] | None = None
-    fastest = library.max_root_speed * SPEED_TOL
+    prev: PlanSegment | None = None
     for i, seg in enumerate(segments):
         where = f"segment {i}"
         if seg.held != ledger.held:
@@ -122,44 +120,69 @@ def _board(segments: Sequence[PlanSegment], moves: Sequence[Jump], board: Board,
         if not seg.path:
             out.append(f"{where}: has no path")
             continue
-        first = seg.path[0]
-        if prev_end is not None and (math.hypot(first.x - prev_end[0], first.z - prev_end[1]) > SPACE_TOL
-                                     or abs(first.heading - prev_end[2]) > 1e-6):
-            out.append(f"{where}: the root jumps from the previous segment's end")
-        prev_end = (seg.path[-1].x, seg.path[-1].z, seg.path[-1].heading)
-        moving = library[seg.primitive].locomotion is not None
-        for a, b in zip(seg.path, seg.path[1:], strict=False):
-            dist = math.hypot(b.x - a.x, b.z - a.z)
-            if not moving and dist > SPACE_TOL:
-                out.append(f"{where}: the root moves during {seg.primitive} at t={a.t:.3f}s")
-                break
-            if dist > SPACE_TOL and (b.t - a.t <= 0 or dist / (b.t - a.t) > fastest):
-                out.append(f"{where}: the root moves at {dist / max(b.t - a.t, 1e-12):.2f} m/s at t={a.t:.3f}s, "
-                           f"faster than {library.max_root_speed} m/s")
-                break
-        for p in seg.path:
-            if not graph.inside(p.x, p.z):
-                out.append(f"{where}: the root leaves the walk area at ({p.x:.3f}, {p.z:.3f})")
-                break
+        problems = [_continuity(prev, seg), _root_speed(seg, library), _walk_area(seg, graph)]
+        prev = seg
         for ev in sorted(seg.events, key=lambda e: e.t):
-            problem = _event(ev, seg, moves, ledger, release_at)
-            if problem:
-                out.append(f"{where}: {problem}")
+            problems += [_event(ev, seg, moves, ledger, release_at), *_hand_at_cell(ev, seg, board, library)]
             done.setdefault(seg.seq, []).append(ev.kind)
-            if ev.kind in ("grab", "release"):
-                cx, _, cz = board.world(ev.cell)
-                expect = (cx, board.geometry.top_y + top, cz)
-                if seg.target is None or max(abs(u - v) for u, v in zip(seg.target, expect, strict=True)) > 1e-6:
-                    out.append(f"{where}: {ev.kind} at cell {ev.cell} but the hand target is {seg.target}")
-                x, z = _root_at(seg, ev.t)
-                reach = math.hypot(x - cx, z - cz)
-                lo, hi = library.reach
-                if not lo - 1e-6 <= reach <= hi + 1e-6:
-                    out.append(f"{where}: {ev.kind} at cell {ev.cell} from {reach:.3f} m away, outside reach {lo}-{hi}")
-        obstacles = [graph.cell_pos[c] for c in standing_before | ledger.occupied]
-        hit = _collision(seg, obstacles, clearance)
-        if hit:
-            out.append(f"{where}: {hit}")
+        problems.append(_collision(seg, [graph.cell_pos[c] for c in standing_before | ledger.occupied], clearance))
+        out += [f"{where}: {problem}" for problem in problems if problem]
+    return out + _every_move_played(segments, moves, done, complete)
+
+
+def _continuity(prev: PlanSegment | None, seg: PlanSegment) -> str | None:
+    """A segment starts where (and facing as) the one before it ends."""
+    if prev is None or not prev.path:
+        return None
+    first, end = seg.path[0], prev.path[-1]
+    if math.hypot(first.x - end.x, first.z - end.z) > SPACE_TOL or abs(first.heading - end.heading) > 1e-6:
+        return "the root jumps from the previous segment's end"
+    return None
+
+
+def _root_speed(seg: PlanSegment, library: Library) -> str | None:
+    """The root stands still in a primitive without locomotion and is never faster than the fastest primitive."""
+    moving = library[seg.primitive].locomotion is not None
+    fastest = library.max_root_speed * SPEED_TOL
+    for a, b in itertools.pairwise(seg.path):
+        dist = math.hypot(b.x - a.x, b.z - a.z)
+        if not moving and dist > SPACE_TOL:
+            return f"the root moves during {seg.primitive} at t={a.t:.3f}s"
+        if dist > SPACE_TOL and (b.t - a.t <= 0 or dist / (b.t - a.t) > fastest):
+            return (f"the root moves at {dist / max(b.t - a.t, 1e-12):.2f} m/s at t={a.t:.3f}s, "
+                    f"faster than {library.max_root_speed} m/s")
+    return None
+
+
+def _walk_area(seg: PlanSegment, graph: WalkGraph) -> str | None:
+    """The root stays inside the walk area."""
+    for p in seg.path:
+        if not graph.inside(p.x, p.z):
+            return f"the root leaves the walk area at ({p.x:.3f}, {p.z:.3f})"
+    return None
+
+
+def _hand_at_cell(ev: PlanEvent, seg: PlanSegment, board: Board, library: Library) -> list[str]:
+    """At a grab or release the hand targets the peg top of the event's cell, from within reach."""
+    if ev.kind not in ("grab", "release"):
+        return []
+    out = []
+    cx, _, cz = board.world(ev.cell)
+    expect = (cx, board.geometry.top_y + board.geometry.peg_height, cz)
+    if seg.target is None or max(abs(u - v) for u, v in zip(seg.target, expect, strict=True)) > 1e-6:
+        out.append(f"{ev.kind} at cell {ev.cell} but the hand target is {seg.target}")
+    x, z = _root_at(seg, ev.t)
+    reach = math.hypot(x - cx, z - cz)
+    lo, hi = library.reach
+    if not lo - 1e-6 <= reach <= hi + 1e-6:
+        out.append(f"{ev.kind} at cell {ev.cell} from {reach:.3f} m away, outside reach {lo}-{hi}")
+    return out
+
+
+def _every_move_played(segments: Sequence[PlanSegment], moves: Sequence[Jump], done: dict[int, list[str]],
+                       complete: bool) -> list[str]:
+    """Each move of the game (of the prefix, when not ``complete``) is a grab, a release and a removal."""
+    out = []
     planned = max(s.seq for s in segments)
     expected = len(moves) if complete else planned
     if planned > len(moves):

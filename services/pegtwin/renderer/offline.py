@@ -132,6 +132,27 @@ def pick_keyframes(infos: list[_PoseInfo], count: int) -> list[int]:
     return sorted({telling[round(k * step)] for k in range(count)})
 
 
+def _scan_for_game(path: Path, game_id: str | None) -> tuple[_Scan, Scene, str]:
+    """The recording's scan, its scene and the game to render: ``game_id``, or the only game with poses."""
+    if not path.is_file():
+        raise RecordingError(f"no recording at {path}")
+    try:
+        scan = _scan(path, game_id)
+    except (OSError, ValueError) as exc:
+        raise RecordingError(f"cannot read {path}: {exc}") from None
+    if not scan.games:
+        which = f" of game {game_id!r}" if game_id else ""
+        raise RecordingError(f"{path} holds no poses{which}")
+    if game_id is None:
+        if len(scan.games) > 1:
+            names = ", ".join(sorted(scan.games))
+            raise RecordingError(f"{path} holds {len(scan.games)} games ({names}): choose one with --game")
+        game_id = next(iter(scan.games))
+    if scan.scene is None:
+        raise RecordingError(f"{path} holds no scene message ({topics.SCENE}); record from before the game starts")
+    return scan, scan.scene, game_id
+
+
 def render_recording(recording: str | Path, video: str | Path, strip: str | Path | None = None,
                      game_id: str | None = None, options: ViewOptions | None = None,
                      keyframes: int = 6) -> OfflineResult:
@@ -141,23 +162,8 @@ def render_recording(recording: str | Path, video: str | Path, strip: str | Path
     options = options or ViewOptions()
 
     path = Path(recording)
-    if not path.is_file():
-        raise RecordingError(f"no recording at {path}")
-    try:
-        scan = _scan(path, game_id)
-    except (OSError, ValueError) as exc:
-        raise RecordingError(f"cannot read {path}: {exc}") from None
-    scene, games, bad = scan.scene, scan.games, scan.bad
-    if not games:
-        which = f" of game {game_id!r}" if game_id else ""
-        raise RecordingError(f"{path} holds no poses{which}")
-    if game_id is None:
-        if len(games) > 1:
-            names = ", ".join(sorted(games))
-            raise RecordingError(f"{path} holds {len(games)} games ({names}): choose one with --game")
-        game_id = next(iter(games))
-    if scene is None:
-        raise RecordingError(f"{path} holds no scene message ({topics.SCENE}); record from before the game starts")
+    scan, scene, game_id = _scan_for_game(path, game_id)
+    games, bad = scan.games, scan.bad
     infos = games[game_id]
     fps = stream_fps(infos)
     keys = pick_keyframes(infos, keyframes) if strip is not None else []
