@@ -29,9 +29,10 @@ from typing import Any
 from pegtwin.boards import load_board
 from pegtwin.checks.plan import check_plan
 from pegtwin.contracts import PlanSegment
+from pegtwin.game.rules import Jump
 from pegtwin.planner.library import load_library
 from pegtwin.planner.paths import walk_graph
-from pegtwin.planner.plan import GamePlanner, Jump, plan_game, random_game
+from pegtwin.planner.plan import GamePlanner, plan_game, random_game
 
 ROOT = Path(__file__).resolve().parents[1]
 TABLE_VI_CSV = ROOT / "tests" / "fixtures" / "paper_table_vi.csv"
@@ -40,9 +41,9 @@ TABLE_VI_CSV = ROOT / "tests" / "fixtures" / "paper_table_vi.csv"
 def table_vi() -> list[Jump]:
     """The paper's game: from the solver's fixture when it is there, else the copy in the planner's tests."""
     if TABLE_VI_CSV.exists():
-        from pegtwin.planner.commands import read_csv
+        from pegtwin.game.csvfile import read_games
 
-        return read_csv(str(TABLE_VI_CSV))[1]
+        return list(read_games(TABLE_VI_CSV.read_text())[0].moves)
     import sys
 
     sys.path.insert(0, str(ROOT))

@@ -13,7 +13,7 @@ from pegtwin.bus import Bus, rendezvous
 from pegtwin.checks.plan import check_plan
 from pegtwin.contracts import DeadLetter, GameStatus, Move, PlanSegment
 from pegtwin.contracts import topics as t
-from pegtwin.planner.plan import Jump
+from pegtwin.game.rules import Jump
 from pegtwin.planner.service import PlannerService
 
 from ..unit.test_planner_games import moves_of

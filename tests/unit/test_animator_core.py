@@ -22,11 +22,10 @@ from pegtwin.checks.poses import check_messages
 from pegtwin.contracts import MoveStep, Pose, Solution, encode
 from pegtwin.contracts import topics as tp
 from pegtwin.contracts.plan import PlanSegment
+from pegtwin.game.rules import Jump
 from pegtwin.kinematics import Rig, quat_from_axis_angle, quat_mul, unpack_rotations
 from pegtwin.planner.plan import plan_game, random_game
 from pegtwin.statemachine import load_states
-
-Jump = tuple[int, int, int]
 
 
 def greedy_game(board: Board, moves: int, seed: int = 1) -> list[Jump]:

@@ -7,8 +7,9 @@ import random
 from pegtwin.boards import load_board
 from pegtwin.checks.plan import check_plan
 from pegtwin.contracts import GameRequest, GameStatus, Move, MoveStep, PlanSegment, Solution
+from pegtwin.game.rules import Jump
 from pegtwin.planner.games import IDLE_EXPIRY_S, PlanBook
-from pegtwin.planner.plan import Jump, random_game
+from pegtwin.planner.plan import random_game
 
 from .test_planner_plan import TABLE_VI
 

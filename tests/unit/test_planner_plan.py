@@ -10,8 +10,9 @@ import pytest
 from pegtwin.boards import load_board
 from pegtwin.checks.plan import check_plan
 from pegtwin.contracts import PlanSegment, decode, encode
+from pegtwin.game.rules import Jump
 from pegtwin.planner.library import load_library
-from pegtwin.planner.plan import GamePlanner, IllegalMove, Jump, plan_game, random_game
+from pegtwin.planner.plan import GamePlanner, IllegalMove, plan_game, random_game
 
 # The paper's Table VI (game 101, score 1): move_index_1 (from), move_index_2 (to), move_index_3 (over).
 TABLE_VI_ROWS = (
