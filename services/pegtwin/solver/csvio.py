@@ -1,5 +1,5 @@
-"""The paper's CSV now lives in :mod:`pegtwin.game.csvfile`; this name stays only for ``gateway/demo.py``,
-which another change moves to ``runtime/`` (its import goes there, then this module goes)."""
+"""An alias of :func:`pegtwin.game.csvfile.to_csv` for ``gateway/demo.py``'s import; once that module moves
+to ``runtime/`` and imports the CSV from ``pegtwin.game``, this one has no caller and goes."""
 
 from ..game.csvfile import to_csv
 
