@@ -15,7 +15,7 @@ from pegtwin.animator.skeleton import load_skeleton
 from pegtwin.boards import load_board
 from pegtwin.contracts import Pose, Scene, encode, topics
 from pegtwin.planner.plan import plan_game, random_game
-from pegtwin.planner.states import load_states
+from pegtwin.statemachine import load_states
 from pegtwin.recording import RecordingWriter
 
 GAME_ID = "export-g1"

@@ -14,7 +14,7 @@ from pegtwin.boards import load_board
 from pegtwin.bus.memory import MemoryBroker
 from pegtwin.contracts import GameClaim, PlanResend, PlanSegment, Pose, Scene, encode
 from pegtwin.contracts import topics as tp
-from pegtwin.planner.states import load_states
+from pegtwin.statemachine import load_states
 
 from ..memorybus import Watch, dead_letters, publisher, sent, wait_until
 from .test_animator_core import game, played, solution_of

@@ -167,7 +167,7 @@ def _recorded_stream() -> tuple[Any, list[Pose]]:
     from pegtwin.animator.skeleton import load_skeleton
     from pegtwin.boards import load_board
     from pegtwin.planner.plan import plan_game, random_game
-    from pegtwin.planner.states import load_states
+    from pegtwin.statemachine import load_states
 
     board, skel = load_board(), load_skeleton()
     segments = plan_game("fk", random_game(3)[:3], board=board)

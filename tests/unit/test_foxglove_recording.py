@@ -30,7 +30,7 @@ from pegtwin.contracts import topics as tp
 from pegtwin.foxglove.twin import GameTwin, move_line
 from pegtwin.kinematics import Rig, quat_mul, quat_rotate, unpack_rotations
 from pegtwin.planner.plan import plan_game, random_game
-from pegtwin.planner.states import load_states
+from pegtwin.statemachine import load_states
 from pegtwin.recording import RecordingWriter, read_recording
 
 GAME = "fx1"

@@ -9,7 +9,7 @@ from pegtwin.bus import rendezvous
 from pegtwin.bus.memory import MemoryBroker
 from pegtwin.contracts import GameClaim, Move, PlanResend, PlanSegment
 from pegtwin.contracts import topics as t
-from pegtwin.planner.checker import check_plan
+from pegtwin.checks.plan import check_plan
 from pegtwin.planner.service import PlannerService
 
 from ..memorybus import dead_letters, publisher, retained, sent
