@@ -15,8 +15,8 @@ from pegtwin.animator.skeleton import load_skeleton
 from pegtwin.boards import load_board
 from pegtwin.contracts import Pose, Scene, encode, topics
 from pegtwin.planner.plan import plan_game, random_game
-from pegtwin.statemachine import load_states
 from pegtwin.recording import RecordingWriter
+from pegtwin.statemachine import load_states
 
 GAME_ID = "export-g1"
 FPS = 30

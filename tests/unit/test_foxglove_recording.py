@@ -30,8 +30,8 @@ from pegtwin.contracts import topics as tp
 from pegtwin.foxglove.twin import GameTwin, move_line
 from pegtwin.kinematics import Rig, quat_mul, quat_rotate, unpack_rotations
 from pegtwin.planner.plan import plan_game, random_game
-from pegtwin.statemachine import load_states
 from pegtwin.recording import RecordingWriter, read_recording
+from pegtwin.statemachine import load_states
 
 GAME = "fx1"
 FPS = 30

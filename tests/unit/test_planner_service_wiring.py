@@ -7,9 +7,9 @@ import random
 
 from pegtwin.bus import rendezvous
 from pegtwin.bus.memory import MemoryBroker
+from pegtwin.checks.plan import check_plan
 from pegtwin.contracts import GameClaim, Move, PlanResend, PlanSegment
 from pegtwin.contracts import topics as t
-from pegtwin.checks.plan import check_plan
 from pegtwin.planner.service import PlannerService
 
 from ..memorybus import dead_letters, publisher, retained, sent

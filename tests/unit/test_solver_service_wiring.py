@@ -17,9 +17,9 @@ from pegtwin.boards import parse_board
 from pegtwin.bus.memory import MemoryBroker
 from pegtwin.contracts import GameRequest, GameStatus, Move, Solution
 from pegtwin.contracts import topics as t
+from pegtwin.game.rules import replay
 from pegtwin.solver import table as tbl
 from pegtwin.solver.bitboard import geometry_of
-from pegtwin.solver.games import replay
 from pegtwin.solver.service import SolverService
 
 from ..memorybus import dead_letters, publisher, retained, sent
@@ -70,8 +70,8 @@ def test_a_score_request_streams_status_moves_in_order_and_a_retained_solution(
     pegs = len(list(GEOM.cells(GEOM.start)))
     assert [m.seq for m in moves] == list(range(1, pegs - 3 + 1))
     assert [m.pegs_left for m in moves] == list(range(pegs - 1, 2, -1))
-    end = replay(GEOM, GEOM.cells(GEOM.start), [(m.from_cell, m.over_cell, m.to_cell) for m in moves])
-    assert bin(end).count("1") == 3
+    end = replay(GEOM.board, GEOM.cells(GEOM.start), [(m.from_cell, m.over_cell, m.to_cell) for m in moves])
+    assert len(end) == 3
     solution = retained(broker, t.game("g1", "solution"), Solution)
     assert solution is not None and solution.score == 3 and solution.source == "table"
     assert [(s.from_cell, s.over_cell, s.to_cell) for s in solution.moves] == \
