@@ -257,7 +257,7 @@ def test_without_autodrain_nothing_is_delivered_until_drain() -> None:
     assert broker.drain() == 1 and len(got.items) == 1
 
 
-def test_a_burst_goes_out_without_properties_and_is_counted_unsent_while_disconnected() -> None:
+def test_a_burst_carries_the_channel_properties_and_is_counted_unsent_while_disconnected() -> None:
     broker = MemoryBroker()
     raw: list[tuple[str, bytes]] = []
     sub = broker.bus("renderer", "r", announce=False)
@@ -267,7 +267,9 @@ def test_a_burst_goes_out_without_properties_and_is_counted_unsent_while_disconn
     pub.start()
     items = [(t.game("g1", "pose"), b"x"), (t.game("g2", "pose"), b"y")]
     pub.publish_burst(items)
-    assert raw == items and all(m.content_type is None for m in broker.published)
+    assert raw == items
+    assert all(m.content_type == "application/vnd.pegtwin.pose.v1+msgpack"
+               and ("type", "pegtwin.pose") in m.user_properties for m in broker.published)
     assert pub.stats.per_channel_out == {"pose": 2}
     pub.crash()
     pub.publish_burst(items)

@@ -35,6 +35,7 @@ from ..contracts import DeadLetter, DecodeError, Message, ServiceStatus, decode,
 from ..contracts import encode as _encode
 from ..contracts import topics as t
 from .direct import DirectClient
+from .expiry import RetainedExpiry, expiry_from_env
 from .url import BrokerURL, parse_broker_url
 
 log = logging.getLogger("pegtwin.bus")
@@ -127,7 +128,11 @@ class Bus:
         announce: bool = True,
         protocol: str | None = None,
         share_group: str | None = None,
+        retained_expiry_s: float | None = None,
+        clock: Callable[[], float] = time.time,
     ) -> None:
+        """``retained_expiry_s``: how long brokers keep retained game state (default PEGTWIN_RETAINED_EXPIRY_S,
+        else a day): the MQTT 5 message expiry, or on 3.1.1 this bus clears what it published that long ago."""
         self.url = parse_broker_url(broker) if isinstance(broker, str) else broker
         self.service = service
         self.instance = instance or f"{socket.gethostname()}-{os.getpid()}"
@@ -154,7 +159,12 @@ class Bus:
         self._closing = False
         self._lock = threading.Lock()
         self._dispatcher: threading.Thread | None = None
-        self._props_cache: dict[str, Properties] = {}
+        self._props_cache: dict[tuple[str, str, int | None], Properties] = {}
+        self._burst_props: dict[str, bytes] = {}  # channel name -> packed PUBLISH properties of a burst item
+        self.clock = clock
+        self.expiry = RetainedExpiry(retained_expiry_s if retained_expiry_s is not None else expiry_from_env())
+        self._expiry_lock = threading.Lock()
+        self._janitor: threading.Thread | None = None
         self._last_publish: mqtt.MQTTMessageInfo | None = None
         self.client_id = f"pegtwin-{service}-{self.instance}"[:120] if persistent else (
             f"pegtwin-{service}-{self.instance}-{uuid.uuid4().hex[:6]}"[:120]
@@ -250,6 +260,10 @@ class Bus:
             if rc is not None and not rc.is_failure and not outcome.get("dropped"):
                 self.protocol = "5" if proto == MQTTProtocolVersion.MQTTv5 else "3.1.1"
                 self._client = client
+                if self.protocol == "3.1.1" and self._janitor is None:  # MQTT 5 brokers expire messages themselves
+                    self._janitor = threading.Thread(target=self._expire_retained, name=f"expiry-{self.service}",
+                                                     daemon=True)
+                    self._janitor.start()
                 client.on_connect = self._on_connect
                 client.on_disconnect = self._on_disconnect
                 client.on_subscribe = self._on_subscribe
@@ -356,9 +370,7 @@ class Bus:
     def publish_view(self, topic: str, body: bytes, *, type_name: str, content_type: str, qos: int = 1,
                      retain: bool = False) -> None:
         """Publish a payload that is no pegtwin message (the dashboards' JSON) with its own MQTT 5 properties."""
-        props = self._props_for(type_name, content_type) if self.protocol == "5" else None
-        self._transmit(topic, body, qos, retain, props)
-        self._count_out(_channel_name(topic))
+        self._publish_bytes(topic, body, qos, retain, None, (type_name, content_type))
 
     def publish_burst(self, items: list[tuple[str, bytes]], *, qos: int = 0) -> None:
         """Publish payloads as they are, back to back (a realtime tick's poses, say); QoS 0 leaves in one write."""
@@ -369,7 +381,7 @@ class Bus:
         client = self._client
         if client is None:
             raise BusError("publish before start()")
-        if not client.publish_burst(items):
+        if not client.publish_burst([(topic, payload, self._burst_properties(topic)) for topic, payload in items]):
             self.stats.unsent += len(items)  # not connected: QoS 0 telemetry is not kept for later
             return
         for topic, _ in items:
@@ -378,10 +390,60 @@ class Bus:
     def clear_retained(self, topic: str) -> None:
         self._publish_bytes(topic, b"", 1, True, None)
 
-    def _publish_bytes(self, topic: str, payload: bytes, qos: int, retain: bool, message: Message | None) -> None:
-        """The one publish path: every publish but a QoS 0 burst goes out and is counted here."""
-        self._transmit(topic, payload, qos, retain, self._props(message) if self.protocol == "5" else None)
-        self._count_out(_channel_name(topic))
+    def _publish_bytes(self, topic: str, payload: bytes, qos: int, retain: bool, message: Message | None,
+                       view: tuple[str, str] | None = None) -> None:
+        """The one publish path: every publish but a QoS 0 burst goes out and is counted here.
+
+        MQTT 5 properties come from the message, else (a raw payload: replays, views) from ``view`` or the
+        topic's channel; retained game state also carries the message expiry.
+        """
+        ch = t.channel_for(topic)
+        expires = retain and ch is not None and ch.expires
+        if self.protocol == "5":
+            self._transmit(topic, payload, qos, retain, self._properties(ch, payload, message, view, expires))
+        else:
+            self._transmit(topic, payload, qos, retain, None)
+            if expires:
+                with self._expiry_lock:
+                    self.expiry.published(topic, not payload, self.clock())
+        self._count_out(ch.name if ch else "other")
+
+    def _properties(self, ch: t.Channel | None, payload: bytes, message: Message | None,
+                    view: tuple[str, str] | None, expires: bool) -> Properties | None:
+        if not payload:
+            return None  # clearing a retained message: there is nothing to describe
+        if message is not None:
+            type_name, content_type = message.TYPE, message.content_type()
+        elif view is not None:
+            type_name, content_type = view
+        elif ch is not None and (model := model_for(ch.message)) is not None:
+            type_name, content_type = model.TYPE, model.content_type()
+        else:
+            return None
+        return self._props_for(type_name, content_type, round(self.expiry.expiry_s) if expires else None)
+
+    def _burst_properties(self, topic: str) -> bytes:
+        """Packed PUBLISH properties for a burst item (packed once per channel); b"" on 3.1.1."""
+        if self.protocol != "5":
+            return b""
+        name = _channel_name(topic)
+        packed = self._burst_props.get(name)
+        if packed is None:
+            props = self._properties(t.channel_for(topic), b"x", None, None, False)
+            packed = props.pack() if props is not None else b"\x00"
+            self._burst_props[name] = packed
+        return packed
+
+    def _expire_retained(self) -> None:
+        """3.1.1 only (no message expiry there): clear the retained game state this bus published long ago."""
+        interval = min(60.0, self.expiry.expiry_s / 4)
+        while not self._closing:
+            time.sleep(interval)
+            with self._expiry_lock:
+                due = self.expiry.due(self.clock())
+            for topic in due:
+                with contextlib.suppress(BusError):
+                    self.clear_retained(topic)
 
     def _transmit(self, topic: str, payload: bytes, qos: int, retain: bool, props: Properties | None) -> None:
         """Hand one PUBLISH to the transport (overridden by the in-memory bus)."""
@@ -423,11 +485,12 @@ class Bus:
             return None
         return self._props_for(message.TYPE, message.content_type())
 
-    def _props_for(self, type_name: str, content_type: str) -> Properties:
-        cached = self._props_cache.get(type_name)
+    def _props_for(self, type_name: str, content_type: str, expiry_s: int | None = None) -> Properties:
+        key = (type_name, content_type, expiry_s)
+        cached = self._props_cache.get(key)
         if cached is None:
-            cached = _PackedProperties(content_type, type_name)
-            self._props_cache[type_name] = cached
+            cached = _PackedProperties(content_type, type_name, expiry_s)
+            self._props_cache[key] = cached
         return cached
 
     def _on_connect(self, client: mqtt.Client, userdata: Any, flags: Any, rc: ReasonCode, props: Any) -> None:
@@ -546,10 +609,12 @@ class Bus:
 class _PackedProperties(Properties):  # type: ignore[misc]
     """PUBLISH properties packed once: paho would re-pack them on every publish, on the hot path."""
 
-    def __init__(self, content_type: str, type_name: str) -> None:
+    def __init__(self, content_type: str, type_name: str, expiry_s: int | None = None) -> None:
         super().__init__(PacketTypes.PUBLISH)  # type: ignore[no-untyped-call]
         self.ContentType = content_type
         self.UserProperty = [("type", type_name)]
+        if expiry_s is not None:
+            self.MessageExpiryInterval = expiry_s
         # Properties refuses unknown attribute names through __setattr__; keep the bytes beside them.
         self.__dict__["packed_once"] = super().pack()  # type: ignore[no-untyped-call]
 

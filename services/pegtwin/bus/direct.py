@@ -47,13 +47,20 @@ class DirectClient(mqtt.Client):  # type: ignore[misc]
         self.direct_writes = 0  # packets that left from the sending thread (tests read it)
         self.handed_over = 0  # packets left for the network thread
 
-    def publish_burst(self, items: list[tuple[str, bytes]]) -> bool:
-        """QoS 0, no retain: every (topic, payload) in one write; False (nothing sent) while disconnected."""
+    def publish_burst(self, items: list[tuple[str, bytes, bytes]]) -> bool:
+        """QoS 0, no retain: every (topic, payload, packed properties) in one write; False while disconnected.
+
+        The properties are PUBLISH properties packed with their length (MQTT 5), or b"" on 3.1.1.
+        """
         if self._sock is None:
             return False
-        props = b"\x00" if self._protocol == MQTTProtocolVersion.MQTTv5 else b""  # v5: no properties
+        v5 = self._protocol == MQTTProtocolVersion.MQTTv5
         out = bytearray()
-        for topic, payload in items:
+        for topic, payload, props in items:
+            if v5 and not props:
+                props = b"\x00"  # MQTT 5 always carries a properties length
+            elif not v5:
+                props = b""
             name = topic.encode()
             if not 0 < len(name) <= 65535 or b"+" in name or b"#" in name:
                 raise ValueError(f"cannot publish to {topic!r}")

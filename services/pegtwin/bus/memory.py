@@ -264,7 +264,7 @@ class MemoryBus(Bus):
         self.broker.pump()
 
     def publish_burst(self, items: list[tuple[str, bytes]], *, qos: int = 0) -> None:
-        """Like the real burst: QoS 0 without properties, counted as unsent while disconnected."""
+        """Like the real burst: QoS 0 with each channel's properties, counted as unsent while disconnected."""
         if qos != 0:
             for topic, payload in items:
                 self._publish_bytes(topic, payload, qos, False, None)

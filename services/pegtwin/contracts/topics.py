@@ -95,6 +95,7 @@ class Channel:
     retain: bool
     description: str
     encoding: str = "msgpack"  # msgpack (a pegtwin message), json or text (the dashboard projection)
+    expires: bool = False  # retained game state: carries the message expiry, so brokers do not keep it forever
 
 
 CHANNELS: tuple[Channel, ...] = (
@@ -103,9 +104,9 @@ CHANNELS: tuple[Channel, ...] = (
     Channel("moves", f"{ROOT}/games/{{game_id}}/moves", "pegtwin.move", "solver", 1, False,
             "Each move as soon as it is known, in seq order."),
     Channel("solution", f"{ROOT}/games/{{game_id}}/solution", "pegtwin.solution", "solver", 1, True,
-            "The whole game; replaces the paper's CSV file."),
+            "The whole game; replaces the paper's CSV file.", expires=True),
     Channel("status", f"{ROOT}/games/{{game_id}}/status", "pegtwin.game_status", "solver", 1, True,
-            "Where the game stands: accepted, solving, streaming, done or failed."),
+            "Where the game stands: accepted, solving, streaming, done or failed.", expires=True),
     Channel("plan", f"{ROOT}/games/{{game_id}}/plan", "pegtwin.plan_segment", "planner", 1, False,
             "Motion primitives with parameters, path and events."),
     Channel("pose", f"{ROOT}/games/{{game_id}}/pose", "pegtwin.pose", "animator", 0, False,
@@ -127,9 +128,10 @@ CHANNELS: tuple[Channel, ...] = (
     Channel("deadletter", f"{ROOT}/deadletter/{{service}}", "pegtwin.dead_letter", "any", 1, False,
             "Every rejected input, with the reason and the original topic."),
     Channel("json_game", f"{JSON_ROOT}/games/{{game_id}}", "pegtwin.json.game_summary", "gateway", 1, True,
-            "JSON for dashboards: where one game stands, at most two updates a second.", "json"),
+            "JSON for dashboards: where one game stands, at most two updates a second.", "json", expires=True),
     Channel("json_current", JSON_CURRENT, "pegtwin.json.game_summary", "gateway", 1, True,
-            "JSON for dashboards: the summary of the most recently started game, on one fixed topic.", "json"),
+            "JSON for dashboards: the summary of the most recently started game, on one fixed topic.", "json",
+            expires=True),
     Channel("json_moves", f"{JSON_ROOT}/games/{{game_id}}/moves", "pegtwin.json.move", "gateway", 1, False,
             "JSON for dashboards: each move of a game.", "json"),
     Channel("json_availability", f"{JSON_ROOT}/availability/{{service}}", "pegtwin.json.availability", "gateway",
