@@ -23,8 +23,8 @@ COMMANDS: dict[str, tuple[str, ...]] = {
     "pegtwin.planner.commands": ("planner", "plan"),
     "pegtwin.animator.commands": ("animator", "check"),
     "pegtwin.renderer.commands": ("renderer", "render"),
-    "pegtwin.gateway.commands": ("gateway", "demo", "replay"),
-    "pegtwin.runtime.commands": ("up", "watch"),
+    "pegtwin.gateway.commands": ("gateway",),
+    "pegtwin.runtime.commands": ("up", "demo", "replay", "watch"),
     "pegtwin.contracts.commands": ("schemas",),
 }
 COMMAND_MODULES = tuple(COMMANDS)

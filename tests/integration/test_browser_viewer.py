@@ -139,11 +139,6 @@ def test_viewer_shows_the_reason_for_a_bad_score(gateway: GatewayService, page: 
     assert page.evaluate("window.pegtwin.state.gameId") is None
 
 
-SERVICES_ON_DISK = all((Path(__file__).resolve().parents[2] / "services" / "pegtwin" / s / "service.py").exists()
-                       for s in ("solver", "planner", "animator", "renderer"))
-
-
-@pytest.mark.skipif(not SERVICES_ON_DISK, reason="the full stack is not built yet")
 def test_browser_full_stack(broker_url: str, page: Any, artifacts: Path, tmp_path: Path) -> None:
     """Every service as its own process (pegtwin.runtime.stack): the page asks for a score and watches it played."""
     import json

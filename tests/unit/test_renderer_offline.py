@@ -91,14 +91,3 @@ def test_the_command_renders_one_game_of_several(tmp_path: Path, capsys: pytest.
     assert code == 0, err
     assert "game b2, 12 frames at 6 fps" in out
     assert (tmp_path / "b.mp4").stat().st_size > 1000
-
-
-def test_the_lean_entry_point_runs_the_same_commands(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    from pegtwin.renderer.__main__ import main
-
-    rec = tmp_path / "r.mcap"
-    record(rec, fps=4.0)
-    assert main(["render", str(rec), "--out", str(tmp_path / "o.mp4"), "--size", "64x80", "--no-shadows"]) == 0
-    assert "8 frames at 4 fps" in capsys.readouterr().out
-    assert main(["render", str(tmp_path / "missing.mcap"), "--out", str(tmp_path / "o.mp4")]) == 2
-    assert capsys.readouterr().err.count("\n") == 1

@@ -113,7 +113,8 @@ def choose_backend(requested: str | None = None) -> str:
     """The backend to use: ``requested``, else ``$PEGTWIN_GL``, else EGL when it works, else OSMesa."""
     want = (requested or os.environ.get(ENV) or "auto").strip().lower()
     if want not in (*BACKENDS, "auto"):
-        raise GLError(f"unknown GL backend {want!r} (choose egl, osmesa or auto)")
+        source = "" if requested else f" in ${ENV}"
+        raise GLError(f"unknown GL backend {want!r}{source} (choose egl, osmesa or auto)")
     already = os.environ.get("PYOPENGL_PLATFORM") if "OpenGL" in sys.modules else None
     if already is not None:
         if want not in ("auto", already):

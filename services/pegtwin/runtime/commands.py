@@ -1,4 +1,4 @@
-"""``pegtwin up`` (every service, one process each) and ``pegtwin watch`` (print every message)."""
+"""``pegtwin up`` (every service, one process each), ``demo`` (one game end to end), ``replay`` and ``watch``."""
 
 from __future__ import annotations
 
@@ -13,7 +13,8 @@ from typing import Any
 from ..cli import CliError
 from ..contracts import DecodeError, unpack
 from ..contracts import topics as t
-from .serve import add_bus_args, bus_from_args
+from ..gateway.commands import DEFAULT_PORT
+from .serve import add_bus_args, bus_from_args, port_number, positive_number
 from .stack import SERVICES, Stack
 
 
@@ -23,6 +24,35 @@ def add_commands(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-
     up.add_argument("--only", default=",".join(SERVICES), help="comma-separated services to run")
     up.add_argument("--log-dir", default=None, help="write each service's log here")
     up.set_defaults(handler=_up)
+
+    d = sub.add_parser("demo", help="start a broker and every service, play a game live, write CSV, MP4, MCAP")
+    what = d.add_mutually_exclusive_group()
+    what.add_argument("--score", type=int, default=None, help="target number of pegs left (default 1)")
+    what.add_argument("--board", default=None,
+                      help="comma-separated occupied cells of a board to continue from, e.g. 10,17,24")
+    d.add_argument("--out", default="pegtwin-demo", help="directory for game.csv, game.mp4, recording.mcap")
+    d.add_argument("--no-browser", action="store_true", help="do not open the viewer in a browser")
+    d.add_argument("--broker", default=None, help="mqtt://host:port; without it an embedded broker is started")
+    d.add_argument("--port", type=port_number, default=DEFAULT_PORT,
+                   help="gateway port (a free one when this is taken)")
+    d.add_argument("--fps", type=int, default=30, help="pose and frame rate of the game (1..240)")
+    d.add_argument("--fast", action="store_true", help="play as fast as possible instead of in real time")
+    d.add_argument("--timeout", type=positive_number, default=900.0, help="give up after this many seconds")
+    d.add_argument("--video", choices=("auto", "stream", "render"), default="auto",
+                   help="game.mp4 from the frames streamed live (quick), or rendered again from every recorded "
+                        "pose with pegtwin render (every frame, slower); auto: stream in real time, render "
+                        "with --fast (the live renderer skips poses that arrive faster than it draws)")
+    d.set_defaults(handler=_demo)
+
+
+    r = sub.add_parser("replay", help="publish a recording again at its original pace")
+    r.add_argument("recording", help="an MCAP file written by pegtwin demo")
+    add_bus_args(r, instance=False)
+    r.add_argument("--speed", type=positive_number, default=1.0, help="pace multiplier (2 = twice as fast)")
+    r.add_argument("--as-game", default=None, help="publish under this game id instead of the recorded one")
+    r.add_argument("--channels", default=None,
+                   help="comma-separated channels to publish (default: scene and every game channel)")
+    r.set_defaults(handler=_replay)
 
     watch = sub.add_parser("watch", help="print every decoded message as a JSON line")
     add_bus_args(watch, instance=False)
@@ -43,8 +73,23 @@ def _up(args: argparse.Namespace) -> int:
     with Stack(args.broker, services, log_dir=args.log_dir) as stack:
         print(f"pegtwin: {len(stack.procs)} service processes on {stack.broker_url}; Ctrl-C stops them",
               flush=True)
-        stop.wait()
+        while not stop.wait(0.1) and stack.failure is None:
+            pass
+    if stack.failure is not None:
+        raise CliError(stack.failure, code=1)
     return 0
+
+
+def _demo(args: argparse.Namespace) -> int:
+    from .demo import DemoOptions, run_demo
+
+    return run_demo(DemoOptions.from_args(args))
+
+
+def _replay(args: argparse.Namespace) -> int:
+    from .replay import replay_command
+
+    return replay_command(args)
 
 
 def jsonable(value: Any, full_bytes: bool = False) -> Any:

@@ -19,9 +19,6 @@ from pegtwin.recording import read_recording
 from pegtwin.runtime.broker import free_port, wait_port
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
-SERVICES_ON_DISK = all((Path(__file__).resolve().parents[2] / "services" / "pegtwin" / s / "service.py").exists()
-                       for s in ("solver", "planner", "animator", "renderer"))
-needs_stack = pytest.mark.skipif(not SERVICES_ON_DISK, reason="the full stack is not built yet")
 
 
 def processes_on(broker_url: str) -> list[int]:
@@ -38,7 +35,6 @@ def processes_on(broker_url: str) -> list[int]:
     return pids
 
 
-@needs_stack
 def test_demo_plays_a_game_and_writes_csv_mp4_and_mcap(tmp_path: Path) -> None:
     out = tmp_path / "demo"
     proc = subprocess.run([sys.executable, "-m", "pegtwin", "demo", "--score", "26", "--no-browser", "--fast",
@@ -60,7 +56,6 @@ def test_demo_plays_a_game_and_writes_csv_mp4_and_mcap(tmp_path: Path) -> None:
     assert (out / "game.mp4").stat().st_size > 10_000
 
 
-@needs_stack
 def test_ctrl_c_stops_every_process_and_keeps_the_recording(tmp_path: Path) -> None:
     out = tmp_path / "demo"
     proc = subprocess.Popen([sys.executable, "-m", "pegtwin", "demo", "--score", "1", "--no-browser",

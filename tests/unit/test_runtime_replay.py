@@ -7,8 +7,8 @@ from pathlib import Path
 
 from pegtwin.contracts import GameRequest, GameStatus, Move, ServiceStatus, decode, encode
 from pegtwin.contracts import topics as t
-from pegtwin.gateway.replay import Outgoing, plan_replay, publish_paced
 from pegtwin.recording import RecordingWriter, read_recording
+from pegtwin.runtime.replay import Outgoing, plan_replay, publish_paced
 
 
 def write(path: Path) -> None:

@@ -21,7 +21,7 @@ from ..cli import CliError
 from ..contracts import DecodeError, Message, decode, encode
 from ..contracts import topics as t
 from ..recording import Record, read_recording
-from ..runtime.serve import bus_from_args
+from .serve import bus_from_args
 
 REPLAYABLE = frozenset({"scene", *t.GAME_CHANNELS})
 

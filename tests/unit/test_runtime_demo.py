@@ -13,9 +13,10 @@ from PIL import Image
 from pegtwin.cli import CliError, build_parser
 from pegtwin.contracts import Frame, GameRequest, GameStatus, Pose, encode
 from pegtwin.contracts import topics as t
-from pegtwin.gateway import demo
-from pegtwin.gateway.demo import DemoOptions, GameWatcher, frames_to_mp4
 from pegtwin.recording import RecordingWriter, read_recording
+from pegtwin.runtime.options import DemoOptions
+from pegtwin.runtime.recorder import FRAMES_IDLE_S, GameWatcher
+from pegtwin.runtime.transcode import frames_to_mp4
 
 
 def args(*argv: str) -> argparse.Namespace:
@@ -59,7 +60,7 @@ def test_watcher_records_only_its_game_and_knows_when_it_is_over(tmp_path: Path,
         w.on_raw(t.game("mine", "pose"), encode(pose("mine", 1, 2, last=True)))
         assert w.animated == 2 and w.total == 2
         assert not w.finished(time.monotonic())  # the renderer may still be catching up
-        assert w.finished(time.monotonic() + demo.FRAMES_IDLE_S + 0.1)
+        assert w.finished(time.monotonic() + FRAMES_IDLE_S + 0.1)
         w.on_raw(t.game("mine", "status"), encode(GameStatus(game_id="mine", phase="failed", error="no way",
                                                              achievable=[1, 2])))
         assert w.failed == "solver: no way (reachable scores: 1, 2)"

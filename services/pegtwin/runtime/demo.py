@@ -1,0 +1,158 @@
+"""``pegtwin demo``: broker, every service as its own process, one game played live, and its files.
+
+The demo is a client like any other: it asks the gateway for the game over
+HTTP (so a bad score gets the gateway's reason), records every message of the
+game from the bus into MCAP (:mod:`.recorder`), shows progress with rich
+(:mod:`.progress`), and at the end writes the paper's CSV from the solution and
+an MP4 from the frames the renderer streamed (:mod:`.transcode`). The
+supervisor (:mod:`.stack`) names a service that keeps crashing, and the demo
+stops with its reason. Ctrl-C stops every process and still leaves a readable
+recording.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import time
+from collections.abc import Callable
+
+from rich.console import Console
+
+from ..bus import Bus, BusError
+from ..cli import CliError
+from ..contracts import topics as t
+from ..recording import RecordingWriter
+from .gateway_client import healthy, http, open_browser, usable_port
+from .options import DemoOptions
+from .progress import follow
+from .recorder import GameWatcher
+from .stack import SERVICES, Stack
+from .transcode import write_outputs
+
+SERVICES_TIMEOUT_S = 120.0  # the renderer compiles shaders and the solver may build its table on first start
+
+
+def run_demo(opts: DemoOptions) -> int:
+    console = Console(soft_wrap=True)
+    port = usable_port(opts.port)
+    if port != opts.port:
+        console.print(f"port {opts.port} is taken; the gateway uses {port}")
+    demo = _Demo(opts, console, port)
+    try:
+        code = demo.play()
+    except KeyboardInterrupt:
+        console.print("\n[yellow]stopped[/]: closing every service…")
+        code = 130
+    finally:
+        demo.close()
+    if code == 130:
+        console.print(f"partial recording kept in {demo.rec_path}")
+    return code
+
+
+class _Demo:
+    """One run: the stack, the recording bus client, and the files it leaves."""
+
+    def __init__(self, opts: DemoOptions, console: Console, port: int) -> None:
+        self.opts = opts
+        self.console = console
+        self.base = f"http://127.0.0.1:{port}"
+        self.logs = opts.out / "logs"
+        self.logs.mkdir(exist_ok=True)
+        # Library logs (bus reconnects, paho) go to a file: the terminal shows progress only.
+        logging.basicConfig(filename=self.logs / "demo.log", level=logging.INFO,
+                            format="%(asctime)s demo %(levelname)s %(name)s: %(message)s")
+        self.stack = Stack(opts.broker, SERVICES, {"gateway": ["--host", "127.0.0.1", "--port", str(port)]},
+                           log_dir=self.logs, quiet=True, notify=self._supervisor_says)
+        self.rec_path = opts.out / "recording.mcap"
+        self.recording: RecordingWriter | None = None
+        self.bus: Bus | None = None
+
+    def _supervisor_says(self, text: str) -> None:
+        self.console.print(text, markup=False, highlight=False)
+
+    def play(self) -> int:
+        watcher = self._start()
+        self._open_viewer()
+        self._request()
+        code = follow(watcher, self.console, self.opts.timeout, str(self.logs), self._gave_up)
+        if code == 0:
+            self._finish(watcher)
+        return code
+
+    def _start(self) -> GameWatcher:
+        with self.console.status("starting the broker and five services…"):
+            self.stack.start()
+            self.recording = RecordingWriter(self.rec_path)
+            watcher = GameWatcher(self.opts.game_id, self.recording)
+            self.bus = Bus(self.stack.broker_url, service="gateway", instance=f"demo-{os.getpid()}", announce=False)
+            self.bus.subscribe_raw(f"{t.ROOT}/#", watcher.on_raw)
+            try:
+                self.bus.start()
+            except BusError as exc:
+                raise CliError(str(exc), code=1) from None
+            ready = _wait(lambda: self._gave_up() is not None or (watcher.online >= set(SERVICES)
+                                                                  and healthy(self.base)), SERVICES_TIMEOUT_S)
+        gave_up = self._gave_up()
+        if gave_up is not None:
+            raise CliError(gave_up, code=1)
+        if not ready:
+            missing = sorted(set(SERVICES) - watcher.online)
+            raise CliError(f"services not online after {SERVICES_TIMEOUT_S:.0f} s: {', '.join(missing) or 'gateway'}"
+                           f" (logs in {self.logs})", code=1)
+        self.console.print(f"broker [bold]{self.stack.broker_url}[/] ({self.stack.broker_kind}) · services online: "
+                           + ", ".join(SERVICES))
+        return watcher
+
+    def _gave_up(self) -> str | None:
+        failure = self.stack.failure
+        return f"{failure} (logs in {self.logs})" if failure is not None else None
+
+    def _open_viewer(self) -> None:
+        viewer = f"{self.base}/?game={self.opts.game_id}"
+        self.console.print(f"viewer: [link={viewer}]{viewer}[/link]")
+        if self.opts.browser and open_browser(viewer):
+            time.sleep(1.5)  # let the page connect so it sees the game from its first message
+        elif self.opts.browser:
+            self.console.print("no graphical display here: open the viewer URL in a browser yourself")
+
+    def _request(self) -> None:
+        body = self.opts.request.model_dump(exclude={"type", "version", "ts"}, exclude_none=True)
+        status, answer = http("POST", f"{self.base}/api/games", body)
+        if status != 202:
+            raise CliError(f"the gateway refused the game ({status}): {answer.get('error')}", code=1)
+
+    def _finish(self, watcher: GameWatcher) -> None:
+        """Close the recording, then write the files from it and list them."""
+        self._close_recording()
+        written = [*write_outputs(self.rec_path, self.opts, watcher.solution, self.console), self.rec_path]
+        s = watcher.solution
+        if s is not None:
+            self.console.print(f"[green]done[/]: {len(s.moves)} moves, {s.score} peg(s) left"
+                               + (f" (best possible {s.best})" if s.best else ""))
+        for path in written:
+            self.console.print(f"  {path}")
+
+    def _close_recording(self) -> None:
+        if self.bus is not None:
+            self.bus.close()
+            self.bus = None
+        if self.recording is not None:
+            self.recording.close()
+            self.recording = None
+
+    def close(self) -> None:
+        self._close_recording()
+        self.stack.close()
+
+
+def _wait(cond: Callable[[], bool], timeout: float, step: float = 0.2) -> bool:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if cond():
+            return True
+        time.sleep(step)
+    return False
+
+
