@@ -180,15 +180,19 @@ class Stack:
                 instance = f"{service}-{i}"
                 argv = [sys.executable, "-m", "pegtwin", service, "--broker", self.broker_url,
                         "--instance", instance, *self.extra_args.get(service, [])]
-                log = self.log_dir / f"{instance}.log" if self.log_dir else None
-                proc = _Proc(service, instance, argv, env, log)
-                proc.start()
-                self.procs.append(proc)
-                self.supervisors[instance] = Supervisor(instance)
+                self.launch(service, instance, argv, env)
         if self.restart:
             self._monitor = threading.Thread(target=self._watch, name="stack-monitor", daemon=True)
             self._monitor.start()
         return self
+
+    def launch(self, service: str, instance: str, argv: list[str], env: dict[str, str] | None = None) -> None:
+        """Start one supervised process (its log in ``log_dir``, when there is one)."""
+        log = self.log_dir / f"{instance}.log" if self.log_dir else None
+        proc = _Proc(service, instance, argv, dict(os.environ) if env is None else env, log)
+        proc.start()
+        self.procs.append(proc)
+        self.supervisors[instance] = Supervisor(instance)
 
     def _watch(self) -> None:
         while not self._stop.wait(POLL_S):
