@@ -59,8 +59,6 @@ services:
   gateway:
     <<: *service
     command: ["gateway", "--broker", "mqtt://mosquitto:1883", "--host", "0.0.0.0", "--port", "8080"]
-    volumes:
-      - solver-cache:/data  # the census (GET /api/census) is read from the solver's table
     ports:
       - "8080:8080"
     healthcheck:

@@ -105,6 +105,12 @@ channels:
     messages:
       scene:
         $ref: '#/components/messages/scene'
+  census:
+    address: pegtwin/v1/census
+    description: The solver's census of its board (positions per level, games per score), once its table is built.
+    messages:
+      census:
+        $ref: '#/components/messages/census'
   services:
     address: pegtwin/v1/services/{service}/{instance}
     description: Birth (online) and last will (offline) of every service instance.
@@ -269,6 +275,18 @@ operations:
         qos: 1
         retain: true
         bindingVersion: 0.2.0
+  censusPublish:
+    action: send
+    channel:
+      $ref: '#/channels/census'
+    summary: published by solver
+    messages:
+    - $ref: '#/channels/census/messages/census'
+    bindings:
+      mqtt:
+        qos: 1
+        retain: true
+        bindingVersion: 0.2.0
   servicesPublish:
     action: send
     channel:
@@ -307,6 +325,37 @@ operations:
         bindingVersion: 0.2.0
 components:
   messages:
+    census:
+      name: pegtwin.census
+      title: BoardCensus
+      summary: 'Retained: how many positions each level holds and how many games end with each score.'
+      contentType: application/vnd.pegtwin.census.v1+msgpack
+      payload:
+        schemaFormat: application/schema+json;version=draft-2020-12
+        schema:
+          $ref: ./pegtwin.census.schema.json
+      examples:
+      - name: census-example
+        payload:
+          version: 1
+          ts: 1760000000.0
+          type: pegtwin.census
+          board: english
+          layers:
+          - moves: 0
+            pegs: 32
+            positions: 1
+            canonical: 1
+            sequences: '1'
+          dead_ends:
+          - score: 1
+            positions: 1
+            canonical: 1
+            games: '40861647040079968'
+          seconds: 4.3
+          phases:
+            census: 2.1
+            fold: 2.2
     dead_letter:
       name: pegtwin.dead_letter
       title: DeadLetter

@@ -111,8 +111,6 @@ services:
               "--host", "0.0.0.0", "--port", "8080"]
     deploy:
       replicas: 2
-    volumes:
-      - solver-cache:/data
     ports:
       - "8080-8081:8080"
     networks: [pegtwin]

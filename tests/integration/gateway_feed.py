@@ -182,11 +182,11 @@ class SyntheticGame:
 
 
 @contextmanager
-def running_gateway(broker_url: str, census: object,
+def running_gateway(broker_url: str, census: dict[str, object] | None,
                     rate_limit: RateLimit | None = DEFAULT_RATE_LIMIT) -> Iterator[GatewayService]:
     """A gateway on its own port (chosen by the OS), connected to the test broker."""
     bus = Bus(broker_url, service="gateway", instance=f"test-{time.monotonic_ns()}")
-    gw = GatewayService(bus, port=0, census=Census(lambda: census), rate_limit=rate_limit)
+    gw = GatewayService(bus, port=0, census=Census(census), rate_limit=rate_limit)
     gw.start()
     bus.start()
     try:

@@ -61,7 +61,15 @@ def test_anonymous_is_read_only_on_public_channels() -> None:
     for ch in t.CHANNELS:
         topic = concrete(ch.address, "solver")
         assert not can(rules, None, "write", topic)
-    for name in ("moves", "solution", "status", "pose", "frame", "scene"):
+    for name in ("moves", "solution", "status", "pose", "frame", "scene", "census"):
         ch = next(c for c in t.CHANNELS if c.name == name)
         assert can(rules, None, "read", concrete(ch.address, "solver"))
     assert not can(rules, None, "read", t.REQUESTS_GAME)
+
+
+def test_the_census_is_written_by_the_solver_and_read_by_the_gateway_and_viewers() -> None:
+    rules = parse_acl()
+    assert [ch.publisher for ch in t.CHANNELS if ch.address == t.CENSUS] == ["solver"]
+    assert can(rules, "solver", "write", t.CENSUS)
+    assert can(rules, "gateway", "read", t.CENSUS) and can(rules, None, "read", t.CENSUS)
+    assert not any(can(rules, svc, "write", t.CENSUS) for svc in SERVICES if svc != "solver")

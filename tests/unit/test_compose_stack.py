@@ -105,6 +105,20 @@ def test_gateway_port_is_the_published_one(path: Path) -> None:
         assert f":{args.port}/healthz" in test
 
 
+@pytest.mark.parametrize("path", [COMPOSE, CLUSTER], ids=["compose", "cluster"])
+def test_only_the_solver_mounts_its_table(path: Path) -> None:
+    """The census reaches the gateway as a retained message, so no other service shares the solver's volume."""
+    def named_volumes(svc: dict[str, Any]) -> set[str]:
+        return {v.split(":")[0] for v in svc.get("volumes", []) if not v.startswith((".", "/"))}
+
+    services = pegtwin_services(load(path))
+    solver = named_volumes(services["solver"])
+    assert solver, "the solver keeps its table on a volume"
+    for name, svc in services.items():
+        if name != "solver":
+            assert not named_volumes(svc) & solver, f"{name} mounts the solver's {named_volumes(svc) & solver}"
+
+
 def test_dockerfile_exposes_the_gateway_port_and_runs_the_cli() -> None:
     text = DOCKERFILE.read_text()
     assert re.search(r'^ENTRYPOINT \["pegtwin"\]$', text, re.M)

@@ -108,31 +108,18 @@ def test_request_is_published_once_and_a_reused_id_is_refused() -> None:
     assert hub.games.get("g").phase == "requested"  # type: ignore[union-attr]
 
 
-def test_census_is_computed_once_and_a_failure_is_retried() -> None:
-    from pegtwin.gateway.census import Census
+def test_the_census_is_the_solvers_as_published_and_says_why_before_it_arrives() -> None:
+    from pegtwin.contracts import BoardCensus, decode, encode
+    from pegtwin.gateway.census import Census, CensusNotReady
+    from pegtwin.solver.census import Census as SolverCensus
+    from pegtwin.solver.census import DeadEnds, Layer
+    from pegtwin.solver.service import census_message
 
-    calls: list[int] = []
-
-    def provider() -> dict[str, int]:
-        calls.append(1)
-        if len(calls) == 1:
-            raise RuntimeError("table not built yet")
-        return {"calls": len(calls)}
-
-    async def run() -> list[object]:
-        census = Census(provider)
-        with pytest.raises(RuntimeError, match="not built"):
-            await census.get()
-        return list(await asyncio.gather(*(census.get() for _ in range(5))))
-
-    assert asyncio.run(run()) == [{"calls": 2}] * 5
-    assert len(calls) == 2
-
-
-def test_solver_census_says_why_before_the_solver_built_its_table(tmp_path: object,
-                                                                  monkeypatch: pytest.MonkeyPatch) -> None:
-    from pegtwin.gateway.census import CensusNotReady, solver_census
-
-    monkeypatch.setenv("PEGTWIN_CACHE_DIR", str(tmp_path))
-    with pytest.raises(CensusNotReady, match="has not built its table"):
-        solver_census()
+    big = 577_116_156_815_309_849_672  # more games than a 64-bit integer holds
+    solver = SolverCensus(board="english", layers=[Layer(0, 32, 1, 1, 1), Layer(31, 1, 1, 1, big)],
+                          dead_ends=[DeadEnds(1, 1, 1, big)], seconds=4.2519, phases={"census": 2.04})
+    census = Census()
+    with pytest.raises(CensusNotReady, match="no solver has published its census yet"):
+        census.get()
+    census.update(decode(encode(census_message(solver)), BoardCensus))  # what crosses the bus
+    assert census.get() == solver.to_json()

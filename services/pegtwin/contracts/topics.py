@@ -9,6 +9,7 @@ from functools import lru_cache
 ROOT = "pegtwin/v1"
 REQUESTS_GAME = f"{ROOT}/requests/game"
 SCENE = f"{ROOT}/scene"
+CENSUS = f"{ROOT}/census"
 GAME_CHANNELS = ("moves", "solution", "plan", "pose", "frame", "status", "stats", "resend")
 _GAME_ID = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
 
@@ -94,6 +95,8 @@ CHANNELS: tuple[Channel, ...] = (
             "Plan segments sent again in answer to a resend request; never the live plan stream."),
     Channel("scene", SCENE, "pegtwin.scene", "animator", 1, True,
             "Skeleton, board geometry and units."),
+    Channel("census", CENSUS, "pegtwin.census", "solver", 1, True,
+            "The solver's census of its board (positions per level, games per score), once its table is built."),
     Channel("services", f"{ROOT}/services/{{service}}/{{instance}}", "pegtwin.service_status", "any", 1, True,
             "Birth (online) and last will (offline) of every service instance."),
     Channel("claims", f"{ROOT}/claims/{{service}}/{{game_id}}", "pegtwin.game_claim", "any", 1, True,

@@ -25,7 +25,7 @@ from aiohttp import WSMsgType, web
 from ..boards import load_board
 from ..contracts import GAME_ID_PATTERN
 from .api import MAX_BODY, InvalidRequest, parse_game_request
-from .census import Census
+from .census import Census, CensusNotReady
 from .hub import ALL_VIEWER_CHANNELS, DEFAULT_VIEWER_CHANNELS, GameExists, Hub
 from .ratelimit import RateLimiter, retry_after_header
 
@@ -131,9 +131,9 @@ async def get_game(request: web.Request) -> web.Response:
 
 async def census(request: web.Request) -> web.Response:
     try:
-        table = await request.app[CENSUS].get()
-    except Exception as exc:  # the census is optional: say why it is missing
-        return _error(503, f"census not available: {type(exc).__name__}: {exc}")
+        table = request.app[CENSUS].get()
+    except CensusNotReady as exc:  # the census is optional: say why it is missing
+        return _error(503, f"census not available: {exc}")
     return web.json_response(table)
 
 

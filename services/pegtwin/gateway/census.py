@@ -1,53 +1,45 @@
-"""The census table (how many games end with each score), read once, on first request.
+"""The census (how many games end with each score), as the solver last published it.
 
-The solver owns the computation and caches its table on disk; the gateway only
-opens that table off the event loop the first time someone asks and keeps the
-answer. It never builds the table itself: on a fresh machine the solver is doing
-that already, and two builds would fight over the same cores. Until the table
-exists the census is unavailable, with the reason, and asked again next time.
+The solver owns the computation and publishes its census, retained, on
+``pegtwin/v1/census`` once its table is built; the gateway keeps the latest one
+and serves it on ``GET /api/census``. It never opens the solver's files, so the
+two need no shared volume. Until the census arrives it is unavailable, with the
+reason.
 """
 
 from __future__ import annotations
 
-import asyncio
-from collections.abc import Callable
 from typing import Any
 
-Provider = Callable[[], Any]
+from ..contracts import BoardCensus
 
 
 class CensusNotReady(RuntimeError):
-    """The solver has not finished its table yet."""
+    """No solver has published its census yet."""
 
 
-def solver_census() -> Any:
-    """The solver's census (layers, dead ends per score, build time) as JSON-ready data."""
-    from ..solver.bitboard import load_geometry  # late: the solver pulls in numba
-    from ..solver.table import cache_root, open_table
-
-    table = open_table(load_geometry())
-    if table is None:
-        raise CensusNotReady(f"the solver has not built its table under {cache_root()} yet; try again shortly")
-    return table.census.to_json()
-
+def census_json(message: BoardCensus) -> dict[str, Any]:
+    """The census as the HTTP API serves it: counts as JSON numbers (JSON has no 64-bit limit)."""
+    return {
+        "board": message.board,
+        "layers": [{**x.model_dump(), "sequences": int(x.sequences)} for x in message.layers],
+        "dead_ends": [{**d.model_dump(), "games": int(d.games)} for d in message.dead_ends],
+        "seconds": message.seconds,
+        "phases": dict(message.phases),
+    }
 
 
 class Census:
-    """Computes ``provider()`` at most once, in a worker thread; concurrent callers wait for the same result."""
+    """The latest census as JSON-ready data; written on the web loop, read by its handlers."""
 
-    def __init__(self, provider: Provider = solver_census) -> None:
-        self._provider = provider
-        self._result: Any = None
-        self._done = False
-        self._lock: asyncio.Lock | None = None
+    def __init__(self, initial: dict[str, Any] | None = None) -> None:
+        self._json = initial
 
-    async def get(self) -> Any:
-        if self._done:
-            return self._result
-        if self._lock is None:
-            self._lock = asyncio.Lock()
-        async with self._lock:
-            if not self._done:
-                self._result = await asyncio.get_running_loop().run_in_executor(None, self._provider)
-                self._done = True
-        return self._result
+    def update(self, message: BoardCensus) -> None:
+        self._json = census_json(message)
+
+    def get(self) -> dict[str, Any]:
+        if self._json is None:
+            raise CensusNotReady("no solver has published its census yet (it does once its table is built); "
+                                 "try again shortly")
+        return self._json

@@ -16,7 +16,7 @@ from collections.abc import Callable
 from aiohttp import web
 
 from ..bus import Bus
-from ..contracts import DecodeError, GameRequest, decode, model_for
+from ..contracts import BoardCensus, DecodeError, GameRequest, decode, model_for
 from ..contracts import topics as t
 from ..loopthread import LoopThread
 from .app import make_app
@@ -32,6 +32,7 @@ DEFAULT_RATE_LIMIT = RateLimit(5.0, DEFAULT_BURST)  # game requests per client: 
 SUBSCRIPTIONS = (
     f"{t.ROOT}/games/+/+",
     t.SCENE,
+    t.CENSUS,
     t.service_status("+", "+"),
     t.dead_letter("+"),
 )
@@ -116,6 +117,9 @@ class GatewayService:
                 return  # never answer a bad dead letter with another
             self.bus.reject(topic, payload, str(exc))
             self._hand_over(loop, hub.count_invalid)
+            return
+        if isinstance(msg, BoardCensus):
+            self._hand_over(loop, self.census.update, msg)
             return
         self._hand_over(loop, hub.deliver, topic, msg, payload)
 

@@ -81,7 +81,8 @@ def _up(args: argparse.Namespace) -> int:
 
 
 def _demo(args: argparse.Namespace) -> int:
-    from .demo import DemoOptions, run_demo
+    from .demo import run_demo
+    from .options import DemoOptions
 
     return run_demo(DemoOptions.from_args(args))
 

@@ -5,6 +5,7 @@ is a score, walks the table and publishes right away (well under a millisecond: 
 hand-off would cost more than the work).  Anything slower (a search, a wait for the table)
 goes to one worker thread, so it never stalls delivery.  Until the table is
 built (on its own thread, at start) a score is answered by a search from the start;
+once it is there, its census goes out as a retained message for the gateway to serve;
 a request the solver cannot serve gets a failed status with the reason and a dead
 letter.  Nothing a client sends can stop the worker.
 """
@@ -22,10 +23,11 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 
 from ..bus import Bus
-from ..contracts import codec, topics
+from ..contracts import BoardCensus, CensusDeadEnds, CensusLayer, codec, topics
 from ..contracts.base import GAME_ID_PATTERN
 from ..contracts.game import GameRequest, GameStatus, Move, MoveStep, Phase, Solution
 from .bitboard import Geometry, load_geometry
+from .census import Census
 from .games import (
     Game,
     GameError,
@@ -72,6 +74,8 @@ class SolverService:
         self.tables.start()
         self._worker = threading.Thread(target=self._work, name="solver-worker", daemon=True)
         self._worker.start()
+        self._closed = threading.Event()
+        threading.Thread(target=self._publish_census, name="solver-census-out", daemon=True).start()
 
     # ------------------------------------------------------------ intake
     def _on_request(self, topic: str, req: GameRequest) -> None:
@@ -191,6 +195,16 @@ class SolverService:
         self._status(job.game_id, "done", score=pegs, moves_total=len(done))
 
     # ------------------------------------------------------------ output
+    def _publish_census(self) -> None:
+        """Once the table is there and the bus is up, publish its census, retained, for every later reader."""
+        while not self._closed.is_set():
+            table = self.tables.wait(0.5)
+            if table is not None and self.bus.wait_connected(0.5):
+                self.bus.publish(topics.CENSUS, census_message(table.census))
+                return
+            if table is None and self.tables.ready.is_set():
+                return  # the table failed; requests report why
+
     def _status(self, game_id: str, phase: Phase, **fields: object) -> None:
         self.bus.publish(topics.game(game_id, "status"), GameStatus(game_id=game_id, phase=phase,
                                                                      instance=self.bus.instance[:128], **fields))  # type: ignore[arg-type]
@@ -202,8 +216,22 @@ class SolverService:
         self.bus.reject(topics.REQUESTS_GAME, payload, reason)
 
     def close(self) -> None:
+        self._closed.set()
         self._jobs.put(None)
         self._worker.join(timeout=5)
+
+
+def census_message(census: Census) -> BoardCensus:
+    """The census in the contract's form (its big counts as digits)."""
+    return BoardCensus(
+        board=census.board,
+        layers=[CensusLayer(moves=int(x.moves), pegs=int(x.pegs), positions=int(x.positions),
+                            canonical=int(x.canonical), sequences=str(int(x.sequences))) for x in census.layers],
+        dead_ends=[CensusDeadEnds(score=int(d.score), positions=int(d.positions), canonical=int(d.canonical),
+                                  games=str(int(d.games))) for d in census.dead_ends],
+        seconds=round(census.seconds, 3),
+        phases={name: round(s, 3) for name, s in census.phases.items()},
+    )
 
 
 def _valid_id(game_id: str) -> bool:
