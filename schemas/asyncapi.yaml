@@ -354,8 +354,10 @@ components:
             games: '40861647040079968'
           seconds: 4.3
           phases:
-            census: 2.1
-            fold: 2.2
+          - name: census
+            seconds: 2.1
+          - name: fold
+            seconds: 2.2
     dead_letter:
       name: pegtwin.dead_letter
       title: DeadLetter

@@ -1,7 +1,7 @@
 """The message contract: pydantic models are the source of truth for every payload."""
 
 from .base import GAME_ID_PATTERN, Message, Part
-from .census import BoardCensus, CensusDeadEnds, CensusLayer
+from .census import BoardCensus, CensusDeadEnds, CensusLayer, CensusPhase
 from .codec import DecodeError, decode, encode, unpack
 from .frame import Frame, RenderStats
 from .game import GameRequest, GameStatus, Move, MoveStep, Phase, Solution
@@ -14,8 +14,8 @@ from .service import DeadLetter, GameClaim, ServiceStatus
 
 __all__ = [
     "GAME_ID_PATTERN", "MODELS", "AnimState", "BoardCell", "BoardCensus", "BoardEvent", "BoardGeometry",
-    "CensusDeadEnds", "CensusLayer", "DeadLetter", "DecodeError", "Frame", "GameClaim", "GameRequest", "GameStatus",
-    "Joint", "Message", "Move", "MoveStep", "ParamKey", "Part", "PathPoint", "Phase", "PlanEvent", "PlanResend",
-    "PlanSegment", "Pose", "Primitive", "RenderStats", "Scene", "ServiceStatus", "Skeleton", "Solution", "decode",
-    "encode", "model_for", "unpack",
+    "CensusDeadEnds", "CensusLayer", "CensusPhase", "DeadLetter", "DecodeError", "Frame", "GameClaim", "GameRequest",
+    "GameStatus", "Joint", "Message", "Move", "MoveStep", "ParamKey", "Part", "PathPoint", "Phase", "PlanEvent",
+    "PlanResend", "PlanSegment", "Pose", "Primitive", "RenderStats", "Scene", "ServiceStatus", "Skeleton", "Solution",
+    "decode", "encode", "model_for", "unpack",
 ]

@@ -34,6 +34,13 @@ class CensusDeadEnds(Part):
                                         "as decimal digits (exact; may exceed 64 bits)")
 
 
+class CensusPhase(Part):
+    """Time one phase of the computation took."""
+
+    name: str = Field(max_length=32, description="the phase, e.g. census (levels forward) or fold (scores back)")
+    seconds: float = Field(ge=0, description="wall-clock seconds the phase took")
+
+
 class BoardCensus(Message):
     """Retained: how many positions each level holds and how many games end with each score.
 
@@ -44,6 +51,6 @@ class BoardCensus(Message):
     board: str = Field(max_length=64, description="name of the board the census is of, e.g. english")
     layers: list[CensusLayer] = Field(max_length=64, description="one entry per number of moves, from 0 up")
     dead_ends: list[CensusDeadEnds] = Field(max_length=64, description="one entry per achievable score, ascending")
-    seconds: float = Field(ge=0, description="wall-clock seconds the census took to compute, in seconds")
-    phases: dict[str, float] = Field(default_factory=dict, max_length=32,
-                                     description="seconds spent in each phase of the computation, by phase name")
+    seconds: float = Field(ge=0, description="wall-clock seconds the whole computation took")
+    phases: list[CensusPhase] = Field(default_factory=list, max_length=32,
+                                      description="the phases of the computation in the order they ran")

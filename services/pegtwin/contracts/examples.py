@@ -5,7 +5,7 @@ from __future__ import annotations
 import struct
 
 from .base import Message
-from .census import BoardCensus, CensusDeadEnds, CensusLayer
+from .census import BoardCensus, CensusDeadEnds, CensusLayer, CensusPhase
 from .frame import Frame, RenderStats
 from .game import GameRequest, GameStatus, Move, MoveStep, Solution
 from .plan import ParamKey, PathPoint, PlanEvent, PlanSegment
@@ -57,6 +57,7 @@ def examples() -> dict[str, Message]:
         BoardCensus(ts=_TS, board="english", layers=[CensusLayer(moves=0, pegs=32, positions=1, canonical=1,
                                                                  sequences="1")],
                     dead_ends=[CensusDeadEnds(score=1, positions=1, canonical=1, games="40861647040079968")],
-                    seconds=4.3, phases={"census": 2.1, "fold": 2.2}),
+                    seconds=4.3, phases=[CensusPhase(name="census", seconds=2.1),
+                                            CensusPhase(name="fold", seconds=2.2)]),
     ]
     return {m.TYPE: m for m in items}

@@ -25,7 +25,7 @@ def census_json(message: BoardCensus) -> dict[str, Any]:
         "layers": [{**x.model_dump(), "sequences": int(x.sequences)} for x in message.layers],
         "dead_ends": [{**d.model_dump(), "games": int(d.games)} for d in message.dead_ends],
         "seconds": message.seconds,
-        "phases": dict(message.phases),
+        "phases": {p.name: p.seconds for p in message.phases},
     }
 
 

@@ -23,7 +23,7 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 
 from ..bus import Bus
-from ..contracts import BoardCensus, CensusDeadEnds, CensusLayer, codec, topics
+from ..contracts import BoardCensus, CensusDeadEnds, CensusLayer, CensusPhase, codec, topics
 from ..contracts.base import GAME_ID_PATTERN
 from ..contracts.game import GameRequest, GameStatus, Move, MoveStep, Phase, Solution
 from .bitboard import Geometry, load_geometry
@@ -230,7 +230,7 @@ def census_message(census: Census) -> BoardCensus:
         dead_ends=[CensusDeadEnds(score=int(d.score), positions=int(d.positions), canonical=int(d.canonical),
                                   games=str(int(d.games))) for d in census.dead_ends],
         seconds=round(census.seconds, 3),
-        phases={name: round(s, 3) for name, s in census.phases.items()},
+        phases=[CensusPhase(name=name, seconds=round(s, 3)) for name, s in census.phases.items()],
     )
 
 
