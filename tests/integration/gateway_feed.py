@@ -184,7 +184,10 @@ class SyntheticGame:
 @contextmanager
 def running_gateway(broker_url: str, census: dict[str, object] | None,
                     rate_limit: RateLimit | None = DEFAULT_RATE_LIMIT) -> Iterator[GatewayService]:
-    """A gateway on its own port (chosen by the OS), connected to the test broker."""
+    """A gateway on its own port (chosen by the OS), connected to the test broker.
+
+    It serves ``census`` until a census published on the bus (retained) replaces it.
+    """
     bus = Bus(broker_url, service="gateway", instance=f"test-{time.monotonic_ns()}")
     gw = GatewayService(bus, port=0, census=Census(census), rate_limit=rate_limit)
     gw.start()

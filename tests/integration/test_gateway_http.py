@@ -16,8 +16,10 @@ import aiohttp
 import pytest
 
 from pegtwin.bus import Bus
-from pegtwin.contracts import Frame, GameRequest, Message, Move, Pose, decode
+from pegtwin.contracts import BoardCensus, Frame, GameRequest, Message, Move, Pose, decode
 from pegtwin.contracts import topics as t
+from pegtwin.contracts.examples import examples
+from pegtwin.gateway.census import census_json
 from pegtwin.gateway.service import GatewayService
 from pegtwin.runtime.broker import free_port, wait_port
 
@@ -133,7 +135,16 @@ def test_game_state_websocket_late_joiner_and_metrics(gateway: GatewayService, f
     assert metric(text, 'pegtwin_gateway_lag_seconds_count{channel="moves"}') == len(game.moves)
     assert metric(text, "pegtwin_gateway_bus_connected") == 1
     assert json.loads(http("GET", gateway.url + "/healthz")[1])["status"] == "ok"
-    assert json.loads(http("GET", gateway.url + "/api/census")[1]) == {"scores": [1, 2, 3]}
+    published = examples()["pegtwin.census"]
+    assert isinstance(published, BoardCensus)
+    feeder.publish(t.CENSUS, published)  # retained, as the solver does
+    try:
+        deadline = time.monotonic() + 5
+        while json.loads(http("GET", gateway.url + "/api/census")[1]) != census_json(published):
+            assert time.monotonic() < deadline, "the gateway never served the published census"
+            time.sleep(0.02)
+    finally:
+        feeder.clear_retained(t.CENSUS)
 
 
 def test_live_viewer_receives_moves_in_order(gateway: GatewayService, feeder: Bus, game_id: str) -> None:
