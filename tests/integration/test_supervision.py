@@ -19,7 +19,7 @@ import pytest
 from pegtwin.runtime.broker import free_port
 from pegtwin.runtime.stack import CRASH_LIMIT
 
-pytestmark = pytest.mark.integration
+pytestmark = [pytest.mark.integration, pytest.mark.slow]
 BOUND_S = 60.0
 REASON = "unknown GL backend 'bogus' in $PEGTWIN_GL"
 
