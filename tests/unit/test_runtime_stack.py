@@ -57,17 +57,17 @@ def test_a_crashing_process_is_named_restarted_then_given_up_on(tmp_path: Path) 
         if crash < CRASH_LIMIT - 1:
             assert f"restarting it in {RESTART_BACKOFF_S[crash]:.1f} s" in said[-1]
             stack.check(now[0] + RESTART_BACKOFF_S[crash] / 2)  # not due yet: nothing restarts
-            assert stack.supervisors["renderer-0"].restarts == crash
+            assert stack.procs[0].restarts == crash
             now[0] += RESTART_BACKOFF_S[crash]
             stack.check(now[0])
-            assert stack.supervisors["renderer-0"].restarts == crash + 1
+            assert stack.procs[0].restarts == crash + 1
     assert len(said) == CRASH_LIMIT
     assert stack.failed.is_set() and stack.failure is not None
     assert stack.failure.startswith(f"renderer-0 crashed {CRASH_LIMIT} times within {CRASH_WINDOW_S:.0f} s")
     assert stack.failure.endswith("its last error: GLError: unknown GL backend")
     now[0] += 60
     stack.check(now[0])  # given up: never started again
-    assert stack.supervisors["renderer-0"].restarts == CRASH_LIMIT - 1 and len(said) == CRASH_LIMIT
+    assert stack.procs[0].restarts == CRASH_LIMIT - 1 and len(said) == CRASH_LIMIT
     log = (tmp_path / "renderer-0.log").read_text()
     assert log.count("GLError: unknown GL backend") == CRASH_LIMIT  # stderr still reaches the log
     stack.close()

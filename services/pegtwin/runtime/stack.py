@@ -82,9 +82,14 @@ class _Proc:
         self.env = env
         self.log = log
         self.popen: subprocess.Popen[bytes] | None = None
+        self.supervisor = Supervisor(instance)
         self.next_start = 0.0
         self.tail: collections.deque[str] = collections.deque(maxlen=STDERR_TAIL_LINES)
         self._reader: threading.Thread | None = None
+
+    @property
+    def restarts(self) -> int:
+        return self.supervisor.restarts
 
     def start(self) -> None:
         self.tail.clear()
@@ -151,7 +156,6 @@ class Stack:
         self.broker: MosquittoBroker | AmqttBroker | None = None
         self.broker_url = broker_url or ""
         self.procs: list[_Proc] = []
-        self.supervisors: dict[str, Supervisor] = {}
         self.failure: str | None = None  # set once a service is given up on: which, and its last error
         self.failed = threading.Event()
         self._stop = threading.Event()
@@ -192,7 +196,6 @@ class Stack:
         proc = _Proc(service, instance, argv, dict(os.environ) if env is None else env, log)
         proc.start()
         self.procs.append(proc)
-        self.supervisors[instance] = Supervisor(instance)
 
     def _watch(self) -> None:
         while not self._stop.wait(POLL_S):
@@ -201,7 +204,7 @@ class Stack:
     def check(self, now: float) -> None:
         """One supervision pass: report and schedule exited processes, restart those that are due."""
         for proc in self.procs:
-            sup = self.supervisors[proc.instance]
+            sup = proc.supervisor
             if sup.given_up or proc.popen is None or proc.popen.poll() is None:
                 continue
             if proc.next_start == 0.0:
