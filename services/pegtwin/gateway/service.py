@@ -19,7 +19,7 @@ from aiohttp import web
 
 from .. import __version__
 from ..bus import Bus
-from ..contracts import DeadLetter, DecodeError, GameRequest, Message, Scene, ServiceStatus, decode
+from ..contracts import BoardCensus, DeadLetter, DecodeError, GameRequest, Message, Scene, ServiceStatus, decode
 from ..contracts import topics as t
 from ..foxglove.live import FoxgloveEndpoint
 from ..loopthread import LoopThread
@@ -89,6 +89,7 @@ class GatewayService:
         self.bus.subscribe(t.SCENE, self._on_message, Scene, on_reject=self._on_invalid)
         self.bus.subscribe(t.service_status("+", "+"), self._on_message, ServiceStatus, on_reject=self._on_invalid)
         self.bus.subscribe_raw(t.dead_letter("+"), self._on_dead_letter)
+        self.bus.subscribe(t.CENSUS, self._on_census, BoardCensus, on_reject=self._on_invalid)
         if loop is not None:
             loop.call_soon_threadsafe(self._dashboard_tick)
         log.info("gateway serving %s", self.url)
@@ -149,6 +150,12 @@ class GatewayService:
         if self.foxglove is not None:
             self.foxglove.feed(topic, msg)
         self._hand_over(loop, hub.deliver, topic, msg, self.bus.current_payload)
+
+    def _on_census(self, topic: str, census: BoardCensus) -> None:
+        """Bus thread: the solver's retained census, served by GET /api/census."""
+        loop = self._loop
+        if loop is not None and not self._closing:
+            self._hand_over(loop, self.census.update, census)
 
     def _on_invalid(self, topic: str, payload: bytes, reason: str) -> None:
         """Bus thread: the bus dead-lettered this input; the web side counts it."""
