@@ -430,7 +430,7 @@ class Bus:
         packed = self._burst_props.get(name)
         if packed is None:
             props = self._properties(t.channel_for(topic), b"x", None, None, False)
-            packed = props.pack() if props is not None else b"\x00"
+            packed = props.pack() if props is not None else b"\x00"  # type: ignore[no-untyped-call]
             self._burst_props[name] = packed
         return packed
 

@@ -6,7 +6,7 @@ from typing import Annotated, Literal
 
 from pydantic import Field, StringConstraints
 
-from .base import Message, Part
+from .base import TYPE_DOC, Message, Part
 
 # Counts of move sequences outgrow msgpack's 64-bit integers on the English board, so they travel as digits.
 BigCount = Annotated[str, StringConstraints(pattern=r"^[0-9]{1,60}$")]
@@ -47,7 +47,7 @@ class BoardCensus(Message):
     The solver publishes it when its table is built or opened; the gateway serves it on ``GET /api/census``.
     """
 
-    type: Literal["pegtwin.census"] = "pegtwin.census"
+    type: Literal["pegtwin.census"] = Field(default="pegtwin.census", description=TYPE_DOC)
     board: str = Field(max_length=64, description="name of the board the census is of, e.g. english")
     layers: list[CensusLayer] = Field(max_length=64, description="one entry per number of moves, from 0 up")
     dead_ends: list[CensusDeadEnds] = Field(max_length=64, description="one entry per achievable score, ascending")
