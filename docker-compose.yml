@@ -1,6 +1,8 @@
 # pegtwin on one machine: the broker and one container per service, all from deploy/Dockerfile.
 #   docker compose up --build        then open http://localhost:8080
 #   docker compose up --scale animator=3 --scale renderer=2    (instances split games by claims)
+# Ports are published on 127.0.0.1 only; PEGTWIN_BIND=0.0.0.0 docker compose up publishes them on every
+# interface (an anonymous read-write broker on the LAN: see the README's Deployment section).
 # tests/unit/test_compose_stack.py checks every command, port and variable here against the CLI.
 name: pegtwin
 
@@ -25,8 +27,8 @@ services:
       - ./deploy/mosquitto:/mosquitto/config:ro
       - mosquitto-data:/mosquitto/data
     ports:
-      - "1883:1883"
-      - "9001:9001"
+      - "${PEGTWIN_BIND:-127.0.0.1}:1883:1883"
+      - "${PEGTWIN_BIND:-127.0.0.1}:9001:9001"
     healthcheck:
       test: ["CMD", "mosquitto_sub", "-t", "$$SYS/broker/uptime", "-C", "1", "-W", "3"]
       interval: 5s
@@ -62,7 +64,7 @@ services:
     volumes:
       - solver-cache:/data  # the census (GET /api/census) is read from the solver's table
     ports:
-      - "8080:8080"
+      - "${PEGTWIN_BIND:-127.0.0.1}:8080:8080"
     healthcheck:
       test: ["CMD", "python", "-c",
              "import sys, urllib.request; sys.exit(urllib.request.urlopen('http://127.0.0.1:8080/healthz', timeout=3).status != 200)"]

@@ -15,9 +15,10 @@ applied) for a fixed time after a warm-up:
 
 At 554x703 (the paper's screen) and 1280x720, shadows on and off.  ``fps`` is frames per wall
 second of pose-to-pixels; ``cpu_ms`` is process CPU per frame (the render threads of llvmpipe
-included); ``encode_ms`` is the JPEG of a frame (twin only).  The machine is shared: ``load``
-records the 1-minute load average around each run.  No GPU machine is lent to this task, so the
-GPU target (EGL on a GPU, 1280x720 with shadows) is not measured here.
+included); ``encode_ms`` is the JPEG of a frame and ``jpeg_bytes`` its median size at the service's
+quality 80 (twin only).  The machine is shared: ``load`` records the 1-minute load average around
+each run.  No GPU machine is lent to this task, so the GPU target (EGL on a GPU, 1280x720 with
+shadows) is not measured here.
 
     python bench/renderer.py [--seconds 4] [--gl egl|osmesa] [--only twin|naive]
 """
@@ -56,6 +57,7 @@ def child(cfg: dict[str, Any]) -> dict[str, Any]:
     board = BoardState.from_scene(scene)
     draw, close, extra = (_twin if cfg["kind"] == "twin" else _naive)(scene, w, h, shadows)
     encode_ms: list[float] = []
+    jpeg_bytes: list[int] = []
     frames = 0
     i = 0
 
@@ -75,7 +77,7 @@ def child(cfg: dict[str, Any]) -> dict[str, Any]:
         frames += 1
         if cfg["kind"] == "twin" and frames % 10 == 0:
             e0 = time.perf_counter()
-            encode.jpeg(img, 80)
+            jpeg_bytes.append(len(encode.jpeg(img, 80)))
             encode_ms.append((time.perf_counter() - e0) * 1000)
     wall = time.perf_counter() - t0
     cpu = time.process_time() - c0
@@ -87,6 +89,7 @@ def child(cfg: dict[str, Any]) -> dict[str, Any]:
     }
     if encode_ms:
         out["encode_ms"] = round(float(np.median(encode_ms)), 2)
+        out["jpeg_bytes"] = int(np.median(jpeg_bytes))
     close()
     return out
 

@@ -15,11 +15,10 @@ RUN apt-get update \
 WORKDIR /app
 COPY pyproject.toml README.md ./
 COPY services ./services
-# pyrender pins PyOpenGL 3.1.0, whose OSMesa binding is broken; 3.1.10 works (see deploy/setup.sh).
 # Numba's compiled kernels go into the image (python -m pegtwin.precompile), so no container pays the JIT.
 ENV NUMBA_CACHE_DIR=/opt/pegtwin/numba-cache
 RUN pip install . \
- && pip install --no-deps "PyOpenGL==3.1.10" \
+ && pip check \
  && python -m pegtwin.precompile \
  && chmod -R a+rX /opt/pegtwin
 

@@ -1,14 +1,27 @@
 #!/usr/bin/env bash
 # Install what pegtwin needs on a Debian/Ubuntu machine: system packages (when missing) and the package itself.
 # Idempotent: a second run installs nothing new.
+#
+# Where the system Python is externally managed (PEP 668, e.g. Debian 12+ without pyenv), the package goes into
+# ./.venv instead, and both README commands keep working as written: `pegtwin` is linked into /usr/local/bin
+# (root) or ~/.local/bin, and a .pth file in the user's site directory (deploy/pep668.py) puts the venv's
+# packages first on the system python3's path, so `python3 -m pytest -q` runs with them.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export DEBIAN_FRONTEND=noninteractive PIP_DISABLE_PIP_VERSION_CHECK=1
 SUDO=""; [ "$(id -u)" -eq 0 ] || SUDO="sudo"
+PY=${PYTHON:-python3}
 
 # mosquitto (broker for the demo and the tests), Mesa for offscreen pyrender (EGL and OSMesa),
-# Chromium for the browser test.
-pkgs=(mosquitto libosmesa6 libegl1 libegl-mesa0 libgl1-mesa-dri libgles2 chromium chromium-driver)
+# Chromium for the browser test, node/npm for the interop tests, prometheus for promtool.
+pkgs=(mosquitto libosmesa6 libegl1 libegl-mesa0 libgl1-mesa-dri libgles2 chromium chromium-driver prometheus)
+command -v node >/dev/null 2>&1 || pkgs+=(nodejs)
+command -v npm >/dev/null 2>&1 || pkgs+=(npm)
+MANAGED=0
+if $PY deploy/pep668.py managed; then
+  MANAGED=1
+  $PY -c "import ensurepip" >/dev/null 2>&1 || pkgs+=(python3-venv)
+fi
 missing=()
 for p in "${pkgs[@]}"; do dpkg -s "$p" >/dev/null 2>&1 || missing+=("$p"); done
 if [ ${#missing[@]} -gt 0 ]; then
@@ -17,10 +30,23 @@ if [ ${#missing[@]} -gt 0 ]; then
   $SUDO apt-get install -y -qq --no-install-recommends "${missing[@]}" >/dev/null
 fi
 
-PY=${PYTHON:-python3}
-$PY -m pip install -q -e ".[test]"
-# pyrender pins PyOpenGL 3.1.0, whose OSMesa binding is broken; 3.1.10 works (see shared notes).
-$PY -m pip install -q --no-deps "PyOpenGL==3.1.10"
+if [ "$MANAGED" -eq 1 ]; then
+  echo "setup: $PY is externally managed (PEP 668): installing into .venv"
+  [ -x .venv/bin/python ] || $PY -m venv .venv
+  VENV_PY="$PWD/.venv/bin/python"
+  "$VENV_PY" -m pip install -q -e ".[test]"
+  if [ "$(id -u)" -eq 0 ]; then BIN=/usr/local/bin; else BIN="$HOME/.local/bin"; fi
+  mkdir -p "$BIN"
+  ln -sf "$PWD/.venv/bin/pegtwin" "$BIN/pegtwin"
+  case ":$PATH:" in *":$BIN:"*) ;; *) echo "setup: add $BIN to PATH for the pegtwin command";; esac
+  USER_SITE=$($PY -m site --user-site)
+  mkdir -p "$USER_SITE"
+  $PY deploy/pep668.py pth "$("$VENV_PY" -c 'import sysconfig; print(sysconfig.get_path("purelib"))')" \
+    > "$USER_SITE/pegtwin-venv.pth"
+  PY="$VENV_PY"
+else
+  $PY -m pip install -q -e ".[test]"
+fi
 # Compile the numba kernels into numba's cache now, not at a service's first request.
 $PY -m pegtwin.precompile
 echo "setup: pegtwin $($PY -c 'import pegtwin; print(pegtwin.__version__)') installed"

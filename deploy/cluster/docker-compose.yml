@@ -3,7 +3,9 @@
 # Each service group talks to a different EMQX node; the cluster routes messages between nodes,
 # shared subscriptions ($share/<service>/...) split game requests across solvers on any node, and
 # retained claims (bus.ownership) keep each game on exactly one instance of every service.
-# tests/unit/test_compose_stack.py checks this file against the CLI too.
+# Ports are published on 127.0.0.1 only unless PEGTWIN_BIND=0.0.0.0 is set (see README.md here).
+# tests/unit/test_compose_stack.py checks this file against the CLI too, and every EMQX_* setting
+# against deploy/cluster/emqx-keys.txt (EMQX 5's documented configuration keys).
 name: pegtwin-cluster
 
 x-emqx: &emqx
@@ -16,6 +18,7 @@ x-emqx: &emqx
     retries: 20
 
 x-emqx-env: &emqx-env
+  EMQX_NODE__COOKIE: "${PEGTWIN_EMQX_COOKIE:-pegtwin-cluster}"
   EMQX_CLUSTER__DISCOVERY_STRATEGY: static
   EMQX_CLUSTER__STATIC__SEEDS: "[emqx@node1.emqx.pegtwin, emqx@node2.emqx.pegtwin, emqx@node3.emqx.pegtwin]"
   EMQX_MQTT__MAX_MQUEUE_LEN: "100000"
@@ -52,8 +55,8 @@ services:
       pegtwin:
         aliases: [node1.emqx.pegtwin]
     ports:
-      - "1883:1883"
-      - "18083:18083"
+      - "${PEGTWIN_BIND:-127.0.0.1}:1883:1883"
+      - "${PEGTWIN_BIND:-127.0.0.1}:18083:18083"
 
   emqx2:
     <<: *emqx
@@ -114,7 +117,7 @@ services:
     volumes:
       - solver-cache:/data
     ports:
-      - "8080-8081:8080"
+      - "${PEGTWIN_BIND:-127.0.0.1}:8080-8081:8080"
     networks: [pegtwin]
 
 networks:

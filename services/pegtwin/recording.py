@@ -78,11 +78,15 @@ class RecordingWriter:
         self.close()
 
 
+class NotARecording(ValueError):
+    """The path holds no readable MCAP recording (missing, or not MCAP)."""
+
+
 def read_recording(path: str | Path) -> Iterator[Record]:
-    """Every message of a recording in log-time order; raises ValueError for a file that is not MCAP."""
+    """Every message of a recording in log-time order; raises :class:`NotARecording` for a file that is not MCAP."""
     p = Path(path)
     if not p.is_file():
-        raise ValueError(f"no recording at {p}")
+        raise NotARecording(f"no recording at {p}")
     with open(p, "rb") as fh:
         try:
             reader = make_reader(fh)
@@ -91,4 +95,4 @@ def read_recording(path: str | Path) -> Iterator[Record]:
         except ValueError:
             raise
         except Exception as exc:  # mcap raises its own error types for a bad file
-            raise ValueError(f"{p} is not a readable MCAP recording: {exc}") from None
+            raise NotARecording(f"{p} is not a readable MCAP recording: {exc}") from None

@@ -23,6 +23,7 @@ COMPOSE = ROOT / "docker-compose.yml"
 CLUSTER = ROOT / "deploy" / "cluster" / "docker-compose.yml"
 DOCKERFILE = ROOT / "deploy" / "Dockerfile"
 MOSQUITTO_CONF = ROOT / "deploy" / "mosquitto" / "mosquitto.conf"
+README = (ROOT / "README.md").read_text()
 
 
 def load(path: Path) -> dict[str, Any]:
@@ -159,3 +160,89 @@ def test_mosquitto_config_sets_what_the_stack_needs() -> None:
     compose = load(COMPOSE)["services"]["mosquitto"]
     assert "./deploy/mosquitto:/mosquitto/config:ro" in compose["volumes"]
     assert {int(p.split(":")[-1]) for p in compose["ports"]} <= mosquitto_listeners()
+
+
+# -- safe by default: published ports stay on loopback unless PEGTWIN_BIND opts in ----------------------------
+
+BIND_OPT_IN = "PEGTWIN_BIND"
+EMQX_KEYS = ROOT / "deploy" / "cluster" / "emqx-keys.txt"
+_INTERPOLATION = re.compile(r"\$\{([A-Za-z_][A-Za-z0-9_]*)(?::?-([^}]*))?\}")
+
+
+def interpolate(text: str, env: dict[str, str]) -> str:
+    """Compose's ``${VAR}`` / ``${VAR:-default}`` substitution (``$$`` is a literal dollar)."""
+    return _INTERPOLATION.sub(lambda m: env.get(m.group(1)) or (m.group(2) or ""), text).replace("$$", "$")
+
+
+def published(compose: dict[str, Any], env: dict[str, str]) -> list[tuple[str, str, str]]:
+    """(service, host address, port spec) for every published port; an address left out means all interfaces."""
+    out: list[tuple[str, str, str]] = []
+    for name, svc in compose["services"].items():
+        for port in svc.get("ports", []):
+            if isinstance(port, dict):  # long syntax
+                out.append((name, interpolate(str(port.get("host_ip", "")), env), str(port.get("published"))))
+                continue
+            spec = interpolate(str(port), env)
+            parts = spec.rsplit(":", 2) if spec.count(":") >= 2 else ["", *spec.split(":")]
+            out.append((name, parts[0].strip("[]"), ":".join(parts[1:])))
+    return out
+
+
+@pytest.mark.parametrize("path", [COMPOSE, CLUSTER], ids=["compose", "cluster"])
+def test_no_port_is_published_on_every_interface_by_default(path: Path) -> None:
+    ports = published(load(path), env={})
+    assert ports, f"{path.name} publishes nothing"
+    for service, host, spec in ports:
+        assert host in ("127.0.0.1", "::1"), f"{path.name}: {service} publishes {spec} on {host or 'every interface'}"
+
+
+@pytest.mark.parametrize("path", [COMPOSE, CLUSTER], ids=["compose", "cluster"])
+def test_open_mode_is_the_explicit_bind_opt_in(path: Path) -> None:
+    ports = published(load(path), env={BIND_OPT_IN: "0.0.0.0"})
+    assert {host for _, host, _ in ports} == {"0.0.0.0"}, f"{BIND_OPT_IN} must open every published port"
+    deployment = README.split("## Deployment", 1)[1]
+    assert f"{BIND_OPT_IN}=0.0.0.0" in deployment, "the README's Deployment section must document the open mode"
+
+
+def test_the_port_parser_sees_an_unbound_port_as_every_interface() -> None:
+    compose = {"services": {"a": {"ports": ["1883:1883", "127.0.0.1:8080:8080", {"published": 9001}]}}}
+    assert [host for _, host, _ in published(compose, {})] == ["", "127.0.0.1", ""]
+
+
+@pytest.mark.parametrize("path", [COMPOSE, CLUSTER], ids=["compose", "cluster"])
+def test_every_interpolated_variable_is_documented(path: Path) -> None:
+    docs = README + (ROOT / "deploy" / "cluster" / "README.md").read_text()
+    for var in set(_INTERPOLATION.findall(path.read_text())):
+        assert var[0] in docs, f"{path.name} reads ${{{var[0]}}}, which no README documents"
+
+
+# -- the EMQX cluster: every setting is a documented EMQX 5 configuration key --------------------------------
+
+def emqx_keys() -> dict[str, str]:
+    keys: dict[str, str] = {}
+    for line in EMQX_KEYS.read_text().splitlines():
+        if line.strip() and not line.startswith("#"):
+            key, _, where = (part.strip() for part in line.partition("|"))
+            keys[key] = where
+    return keys
+
+
+def test_every_emqx_setting_is_a_documented_emqx5_key() -> None:
+    keys = emqx_keys()
+    assert keys and all("https://docs.emqx.com/" in where for where in keys.values()), "each key names its doc page"
+    used: set[str] = set()
+    for name, svc in load(CLUSTER)["services"].items():
+        for var in svc.get("environment") or {}:
+            if var.startswith("EMQX_"):
+                key = var.removeprefix("EMQX_").lower().replace("__", ".")
+                assert key in keys, f"{name}: {var} sets {key}, which is not in {EMQX_KEYS.name}"
+                used.add(key)
+    assert used == set(keys), f"{EMQX_KEYS.name} lists keys the cluster file no longer sets: {set(keys) - used}"
+
+
+def test_cluster_nodes_share_a_cookie_and_only_mqtt_and_dashboard_are_published() -> None:
+    compose = load(CLUSTER)
+    nodes = [svc for svc in compose["services"].values() if svc.get("image", "").startswith("emqx/")]
+    assert len({svc["environment"]["EMQX_NODE__COOKIE"] for svc in nodes}) == 1
+    for _, _, spec in published(compose, {}):
+        assert spec.split(":")[-1] in ("1883", "18083", "8080"), f"{spec}: Erlang distribution ports stay inside"

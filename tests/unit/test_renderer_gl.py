@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 
@@ -71,3 +72,70 @@ def test_the_backend_cannot_switch_once_chosen() -> None:
     with pytest.raises(gl.GLError):
         gl.init(other)
     assert gl.init(chosen) == chosen
+
+
+def _resolve(dotted: str) -> object:
+    """A module, or a class inside one, by its dotted name."""
+    import importlib
+
+    parts = dotted.split(".")
+    for cut in range(len(parts), 0, -1):
+        try:
+            obj: object = importlib.import_module(".".join(parts[:cut]))
+        except ImportError:
+            continue
+        for name in parts[cut:]:
+            obj = getattr(obj, name)
+        return obj
+    raise ImportError(dotted)
+
+
+def test_every_private_pyrender_and_pyopengl_name_we_rely_on_exists() -> None:
+    """gl.PRIVATE_NAMES lists what renderer/gl.py and frame_renderer.py patch, override or read.
+
+    A class attribute must exist on the class; an instance attribute must be assigned in the class's own
+    source (``self.<name> =``), which is where pyrender sets them.  Run on every install, so an upgrade that
+    renames one fails here, not mid-frame.
+    """
+    import inspect
+
+    gl.init(None)
+    missing = []
+    for owner, names in gl.PRIVATE_NAMES.items():
+        obj = _resolve(owner)
+        source = inspect.getsource(obj) if inspect.isclass(obj) else ""
+        for name in names:
+            if not (hasattr(obj, name) or f"self.{name} =" in source):
+                missing.append(f"{owner}.{name}")
+    assert not missing, f"pyrender/PyOpenGL no longer have: {missing}"
+
+
+def test_pyrender_and_pyopengl_are_pinned_exactly_to_what_pyrender_itself_requires() -> None:
+    import importlib.metadata as md
+    import tomllib
+    from pathlib import Path
+
+    deps = tomllib.loads((Path(__file__).resolve().parents[2] / "pyproject.toml").read_text())["project"][
+        "dependencies"]
+    pins = {d.split("==")[0].lower(): d.split("==")[1] for d in deps if "==" in d}
+    assert pins.get("pyrender") == "0.1.45", "renderer/gl.py patches pyrender 0.1.45: pin it exactly"
+    wanted = [re.sub(r"[\s()]", "", r) for r in md.requires("pyrender") or [] if r.lower().startswith("pyopengl")]
+    assert wanted == [f"PyOpenGL=={pins.get('pyopengl')}"], f"pyproject's PyOpenGL pin must be pyrender's: {wanted}"
+
+
+def test_str_prefixed_extension_queriers_are_made_bytes() -> None:
+    """PyOpenGL 3.1.0's EGL querier compares a str prefix with bytes names (TypeError at the first query)."""
+    from OpenGL import extensions
+
+    class StrQuerier(extensions.ExtensionQuerier):  # type: ignore[misc]
+        prefix = "PEGTWIN_"
+        version_prefix = "PEGTWIN_VERSION_PEGTWIN_"
+
+    querier = StrQuerier()  # registers itself, like PyOpenGL's own queriers
+    try:
+        gl._bytes_extension_prefixes()
+        assert StrQuerier.prefix == b"PEGTWIN_" and StrQuerier.version_prefix == b"PEGTWIN_VERSION_PEGTWIN_"
+        assert querier("GL_ARB_fake") is None  # a bytes name is compared without TypeError
+        assert all(isinstance(type(q).prefix, bytes) for q in extensions.ExtensionQuerier.registered)
+    finally:
+        extensions.ExtensionQuerier.registered.remove(querier)

@@ -5,9 +5,11 @@ has to be made here, before anything imports ``OpenGL`` or ``pyrender``.  The
 order is: an explicit argument (``--gl``), then ``$PEGTWIN_GL``, then the first
 of EGL and OSMesa that can make a context on this machine.
 
-The compatibility fixes pyrender 0.1.45 needs on numpy 2 and OSMesa live in
-:func:`_apply_compat`, the one place they are applied; site-packages is never
-edited.
+The compatibility fixes pyrender 0.1.45 and the PyOpenGL 3.1.0 it pins need on
+numpy 2, EGL and OSMesa live in :func:`_apply_compat`, the one place they are
+applied; site-packages is never edited.  ``PRIVATE_NAMES`` lists every private
+pyrender/PyOpenGL name this package relies on (a unit test checks they exist in
+the pinned versions).
 """
 
 from __future__ import annotations
@@ -86,27 +88,15 @@ def egl_works() -> bool:
 
 @cache
 def osmesa_works() -> bool:
-    """True when libOSMesa loads and PyOpenGL is new enough to create a core context with it."""
+    """True when libOSMesa loads and can create a core context (``OSMesaCreateContextAttribs``)."""
     name = ctypes.util.find_library("OSMesa")
     for candidate in ([name] if name else []) + ["libOSMesa.so.8", "libOSMesa.so.6"]:
         try:
             lib = ctypes.CDLL(candidate)
         except OSError:
             continue
-        return hasattr(lib, "OSMesaCreateContextAttribs") and _pyopengl_has_osmesa_attribs()
+        return hasattr(lib, "OSMesaCreateContextAttribs")
     return False
-
-
-def _pyopengl_has_osmesa_attribs() -> bool:
-    # PyOpenGL 3.1.0 (pyrender's pin) lacks OSMesaCreateContextAttribs; 3.1.10 has it.
-    from importlib.metadata import PackageNotFoundError, version
-
-    try:
-        parts = version("PyOpenGL").split(".")
-    except PackageNotFoundError:
-        return False
-    nums = tuple(int(p) for p in parts[:3] if p.isdigit())
-    return nums >= (3, 1, 1)
 
 
 def choose_backend(requested: str | None = None) -> str:
@@ -127,7 +117,7 @@ def choose_backend(requested: str | None = None) -> str:
         return "egl"
     if want == "osmesa":
         if not osmesa_works():
-            raise GLError("OSMesa is not usable here (install libosmesa6 and PyOpenGL>=3.1.1)")
+            raise GLError("OSMesa is not usable here (install libosmesa6)")
         return "osmesa"
     if egl_works():
         return "egl"
@@ -154,7 +144,7 @@ def init(requested: str | None = None) -> str:
         # frame here); the flag is read as OpenGL.GL is imported, just below.  PEGTWIN_GL_DEBUG=1
         # keeps the checks (the tests run each backend with it).
         OpenGL.ERROR_CHECKING = os.environ.get("PEGTWIN_GL_DEBUG", "") not in ("", "0")
-        _apply_compat()
+        _apply_compat(backend)
         _import_pyrender()
         _backend = backend
         return backend
@@ -193,8 +183,44 @@ def _import_pyrender() -> None:
             del sys.modules["scipy"]
 
 
-def _apply_compat() -> None:
-    """Two small, idempotent patches pyrender 0.1.45 needs here.
+# Private pyrender / PyOpenGL names this package reads, overrides or patches, by module.
+# pyproject.toml pins both packages exactly; tests/unit/test_renderer_gl.py checks each name.
+PRIVATE_NAMES: dict[str, tuple[str, ...]] = {
+    "OpenGL.contextdata": ("getContext",),
+    "OpenGL.extensions": ("ExtensionQuerier",),
+    "OpenGL.extensions.ExtensionQuerier": ("registered", "prefix", "version_prefix"),
+    "OpenGL.platform": ("createFunction", "types", "PLATFORM"),
+    "OpenGL.raw.osmesa._types": ("OSMesaContext",),
+    "pyrender.shader_program": ("ShaderProgramCache",),
+    "pyrender.shader_program.ShaderProgramCache": ("_program_cache",),
+    "pyrender.platforms.egl": ("EGLPlatform", "get_device_by_index"),
+    "pyrender.platforms.osmesa": ("OSMesaPlatform",),
+    "pyrender.Primitive": ("_add_to_context", "_in_context", "_buffers", "_bounds"),
+    "pyrender.Texture": ("_in_context", "_bind", "_unbind"),
+    "pyrender.Renderer": (
+        "_program_cache", "_shadow_textures", "_update_context", "_bind_lighting", "_bind_texture",
+        "_bind_and_draw_primitive", "_shadow_mapping_pass", "_sorted_mesh_nodes",
+        "_configure_shadow_mapping_viewport", "_get_light_cam_matrices", "_configure_main_framebuffer",
+        "_delete_main_framebuffer", "_read_main_framebuffer", "_main_fb", "_main_fb_ms", "_main_fb_dims",
+        "_main_cb", "_main_db", "_main_cb_ms", "_main_db_ms",
+    ),
+}
+
+# The OSMesa attributes PyOpenGL 3.1.0 does not define (values from Mesa's GL/osmesa.h).
+_OSMESA_ATTRIBS = {
+    "OSMESA_DEPTH_BITS": 0x30,
+    "OSMESA_STENCIL_BITS": 0x31,
+    "OSMESA_ACCUM_BITS": 0x32,
+    "OSMESA_PROFILE": 0x33,
+    "OSMESA_CORE_PROFILE": 0x34,
+    "OSMESA_COMPAT_PROFILE": 0x35,
+    "OSMESA_CONTEXT_MAJOR_VERSION": 0x36,
+    "OSMESA_CONTEXT_MINOR_VERSION": 0x37,
+}
+
+
+def _apply_compat(backend: str) -> None:
+    """Small, idempotent patches pyrender 0.1.45 and PyOpenGL 3.1.0 need here.
 
     1. numpy 2 removed ``np.infty``; pyrender's ``Mesh.bounds`` uses it (reached
        when directional shadows are on), so the old alias is restored.
@@ -203,11 +229,19 @@ def _apply_compat() -> None:
        its per-context storage), so every draw recompiled shaders and memory grew
        by gigabytes.  The wrapper turns a pointer into its integer address, which
        is stable for the context's lifetime; EGL already returns an integer.
+    3. PyOpenGL 3.1.0's EGL extension querier has ``str`` prefixes where every
+       other querier (and every name it is asked about) is ``bytes``; once
+       ``OpenGL.EGL`` is imported, the first extension check raises ``TypeError``.
+    4. PyOpenGL 3.1.0 binds no ``OSMesaCreateContextAttribs``, which pyrender's
+       OSMesa platform calls to get a core-profile context.
     """
     import numpy as np
 
     if "infty" not in np.__dict__:
         np.infty = np.inf  # type: ignore[attr-defined]
+    _bytes_extension_prefixes()
+    if backend == "osmesa":
+        _bind_osmesa_attribs()
 
     import OpenGL.contextdata as contextdata
 
@@ -224,3 +258,40 @@ def _apply_compat() -> None:
     get_context._pegtwin_int_key = True  # type: ignore[attr-defined]
     get_context.__doc__ = original.__doc__
     contextdata.getContext = get_context
+
+
+def _bytes_extension_prefixes() -> None:
+    """Make every registered extension querier's prefixes ``bytes``, as PyOpenGL compares them."""
+    from OpenGL import extensions
+
+    for querier in extensions.ExtensionQuerier.registered:
+        cls = type(querier)
+        for attr in ("prefix", "version_prefix"):
+            value = getattr(cls, attr, None)
+            if isinstance(value, str):
+                setattr(cls, attr, value.encode("ascii"))
+
+
+def _bind_osmesa_attribs() -> None:
+    """Add ``OSMesaCreateContextAttribs`` and its attribute names to PyOpenGL when it lacks them."""
+    import OpenGL.osmesa as osmesa
+    import OpenGL.raw.osmesa.mesa as mesa
+
+    if hasattr(mesa, "OSMesaCreateContextAttribs"):
+        return
+    from OpenGL import arrays, platform
+    from OpenGL.constant import Constant
+    from OpenGL.raw.osmesa._types import OSMesaContext
+
+    # PyOpenGL binds the C symbol named by the function's __name__, so the name is Mesa's own.
+    @platform.types(OSMesaContext, arrays.GLintArray, OSMesaContext)  # type: ignore[untyped-decorator]
+    def OSMesaCreateContextAttribs(attribList: Any, sharelist: Any) -> Any:
+        """Create a context from a zero-terminated attribute list (Mesa 11.2+)."""
+
+    bound = platform.createFunction(OSMesaCreateContextAttribs, platform.PLATFORM.OSMesa, None, error_checker=None)
+    names: dict[str, Any] = {"OSMesaCreateContextAttribs": bound}
+    names.update({name: Constant(name, value) for name, value in _OSMESA_ATTRIBS.items()})
+    for module in (mesa, osmesa):
+        for name, value in names.items():
+            if not hasattr(module, name):
+                setattr(module, name, value)
