@@ -47,6 +47,11 @@ if [ "$MANAGED" -eq 1 ]; then
 else
   $PY -m pip install -q -e ".[test]"
 fi
+# The other side's own software for the interop tests: Khronos' glTF validator, three.js, Foxglove's ws-protocol
+# client (tests/node) and MQTT.js with msgpack for the example clients (examples/node), at their locked versions.
+for dir in tests/node examples/node; do
+  npm ci --prefix "$dir" --no-audit --no-fund --loglevel=error
+done
 # Compile the numba kernels into numba's cache now, not at a service's first request.
 $PY -m pegtwin.precompile
 echo "setup: pegtwin $($PY -c 'import pegtwin; print(pegtwin.__version__)') installed"

@@ -1,7 +1,7 @@
 """The live Foxglove endpoint against the real stack, driven by the protocol's own client, and fuzzed.
 
 The real solver, planner, animator and gateway run as processes on the test mosquitto; node runs
-``tests/node/foxglove_client.js`` (``@foxglove/ws-protocol``, installed by ``tests/node/install.sh``).
+``tests/node/foxglove_client.js`` (``@foxglove/ws-protocol``, installed by ``deploy/setup.sh``).
 """
 
 from __future__ import annotations
@@ -42,7 +42,7 @@ def node() -> str:
     if exe is None:
         pytest.fail("node is not installed: run deploy/setup.sh (Debian package nodejs)")
     if not (NODE_DIR / "node_modules" / "@foxglove" / "ws-protocol").is_dir():
-        pytest.fail("@foxglove/ws-protocol is not installed: run tests/node/install.sh")
+        pytest.fail("@foxglove/ws-protocol is not installed: run deploy/setup.sh")
     return exe
 
 
