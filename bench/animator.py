@@ -171,16 +171,16 @@ def measure(port: int, prefix: str, warm: float, window: float, start_load: Any)
     return res
 
 
-def wait_online(url: str, instance: str, timeout: float = 20.0) -> None:
+def wait_online(url: str, instance: str, timeout: float = 20.0, service: str = "animator") -> None:
     seen = threading.Event()
     bus = Bus(url, "gateway", announce=False)
-    bus.subscribe(tp.service_status("animator", instance),
+    bus.subscribe(tp.service_status(service, instance),
                   lambda _t, s: seen.set() if s.state == "online" else None, ServiceStatus)
     bus.start()
     ok = seen.wait(timeout)
     bus.close()
     if not ok:
-        raise RuntimeError(f"animator {instance} did not come online")
+        raise RuntimeError(f"{service} {instance} did not come online")
 
 
 def run_animator(url: str, port: int, plan: list[PlanSegment], n: int, tag: str, warm: float,

@@ -29,9 +29,6 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import animator as anim_bench
 from pegtwin.boards import load_board
-from pegtwin.bus import Bus
-from pegtwin.contracts import ServiceStatus
-from pegtwin.contracts import topics as tp
 from pegtwin.planner.plan import plan_game
 from pegtwin.runtime.broker import MosquittoBroker, free_port, wait_port
 
@@ -44,20 +41,6 @@ def cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / CLK_TCK  # utime + stime
 
 
-def wait_service(url: str, service: str, instance: str, timeout: float = 60.0) -> None:
-    import threading
-
-    seen = threading.Event()
-    bus = Bus(url, "gateway", announce=False)
-    bus.subscribe(tp.service_status(service, instance),
-                  lambda _t, s: seen.set() if s.state == "online" else None, ServiceStatus)
-    bus.start()
-    ok = seen.wait(timeout)
-    bus.close()
-    if not ok:
-        raise RuntimeError(f"{service} {instance} did not come online")
-
-
 def one_round(url: str, port: int, plan: list[Any], n: int, tag: str, warm: float, window: float,
               endpoint: bool) -> dict[str, Any]:
     inst = f"bench-gw-{tag}-{os.getpid()}"
@@ -67,7 +50,7 @@ def one_round(url: str, port: int, plan: list[Any], n: int, tag: str, warm: floa
                            "--log-level", "WARNING"])
     node: subprocess.Popen[str] | None = None
     try:
-        wait_service(url, "gateway", inst)
+        anim_bench.wait_online(url, inst, 60.0, service="gateway")
         if endpoint:
             if not wait_port("127.0.0.1", fox_port, 10):
                 raise RuntimeError("the Foxglove endpoint did not listen")

@@ -55,7 +55,8 @@ Given the retained `Scene` (its `skeleton.joints`, in parent-before-child order)
 4. `Pose.held_pos`, when set, is the base of the carried peg: one `Scene.board.peg_height` below the grasping
    (right) hand's world position.
 
-`examples/` and `tests/node/fk_conformance.mjs` implement exactly these steps in other languages.
+`examples/` implements exactly these steps in Python and JavaScript; `tests/node/fk_conformance.mjs` holds the
+JavaScript one to pegtwin's own on a real pose stream.
 
 ## Byte layout of `Pose.rotations`
 
