@@ -57,7 +57,7 @@ PATH_HINT = "choose a path you can write (e.g. another --out)"
 HINTS: tuple[tuple[str, str, str], ...] = (
     ("pegtwin.bus", "BusError", BROKER_HINT),
     ("pegtwin.recording", "NotARecording", "pass an MCAP recording, such as the recording.mcap pegtwin demo writes"),
-    ("pegtwin.solver.csvio", "CsvError", "fix that row: game_id,game_score,move_index_1,move_index_2,move_index_3, "
+    ("pegtwin.game.csvfile", "CsvError", "fix that row: game_id,game_score,move_index_1,move_index_2,move_index_3, "
                                          "all integers (pegtwin solve writes such a file)"),
     ("pegtwin.solver.games", "UnknownScore", "ask for one of those scores"),
     ("pegtwin.solver.games", "IllegalBoard", "list each occupied hole once, as cells 0..48 row-major on the 7x7 "
