@@ -218,6 +218,87 @@ def canonical_children(x: np.uint64, holes: np.uint64, shifts: I64s, moved: U64s
     return _jumps(x, holes, shifts, moved, group, width, height, out, True)
 
 
+def make_codec(holes: int, rows: int) -> U64s:
+    """Lookup rows that turn a bitboard into its compact code (cell bits side by side, in cell order) and back.
+
+    Rows ``0..rows-1`` map row ``r``'s byte to its cells' bits, already at their place in the
+    code; rows ``rows..2*rows-1`` map a row's chunk of the code back to its byte in the word.
+    The last row holds ``rows``, ``drop``, the code's bits, then each row's code offset and chunk mask.  On a
+    board of 33 cells the code drops its lowest bit (the first cell): within a level the
+    peg count gives it back, so a code fits 32 bits and keeps the order of the words.
+    Byte tables, not ``pext``: ``pext`` is microcoded on some CPUs.
+    """
+    n_cells = bin(holes).count("1")
+    out = np.zeros((2 * rows + 1, 256), np.uint64)
+    off = 0
+    for r in range(rows):
+        row_holes = holes >> (STRIDE * r) & 0xFF
+        cols = [c for c in range(STRIDE) if row_holes >> c & 1]
+        for byte in range(256):
+            packed = sum(1 << (off + i) for i, c in enumerate(cols) if byte >> c & 1)
+            out[r, byte] = packed
+        for chunk in range(1 << len(cols)):
+            out[rows + r, chunk] = sum(1 << (STRIDE * r + c) for i, c in enumerate(cols) if chunk >> i & 1)
+        out[2 * rows, 3 + r] = off
+        out[2 * rows, 3 + rows + r] = (1 << len(cols)) - 1
+        off += len(cols)
+    out[2 * rows, 0] = rows
+    out[2 * rows, 1] = 1 if n_cells == 33 else 0
+    out[2 * rows, 2] = n_cells - int(out[2 * rows, 1])  # bits of a code
+    return out
+
+
+def code_bits(codec: U64s) -> int:
+    """How many bits a code of the codec takes."""
+    return int(codec[-1, 2])
+
+
+@jit(inline="always")
+def encode(x: np.uint64, codec: U64s) -> np.uint64:
+    """The compact code of bitboard ``x`` (see :func:`make_codec`)."""
+    rows = codec.shape[0] // 2
+    c = U64(0)
+    for r in range(rows):
+        c |= codec[r, (x >> U64(STRIDE * r)) & U64(0xFF)]
+    return c >> codec[2 * rows, 1]
+
+
+@jit(inline="always")
+def decode(c: np.uint64, pegs: int, codec: U64s) -> np.uint64:
+    """The bitboard of code ``c`` of a position with ``pegs`` pegs."""
+    rows = codec.shape[0] // 2
+    y = U64(c)
+    if codec[2 * rows, 1]:
+        y = (y << U64(1)) | U64(pegs - popcount(y))
+    x = U64(0)
+    for r in range(rows):
+        x |= codec[rows + r, (y >> codec[2 * rows, 3 + r]) & codec[2 * rows, 3 + rows + r]]
+    return x
+
+
+@jit()
+def encode_one(x: np.uint64, codec: U64s) -> np.uint64:
+    return encode(x, codec)
+
+
+@jit()
+def encode_many(xs: U64s, codec: U64s, out: Any) -> None:
+    for i in range(xs.shape[0]):
+        out[i] = encode(xs[i], codec)
+
+
+@jit()
+def decode_many(codes: Any, lo: int, hi: int, offsets: I64s, pegs0: int, codec: U64s) -> U64s:
+    """Bitboards of ``codes[lo:hi]``, a slice of a table whose level ``l`` spans ``offsets[l]..offsets[l+1]``."""
+    out = np.empty(max(0, hi - lo), np.uint64)
+    level = 0
+    for i in range(lo, hi):
+        while offsets[level + 1] <= i:
+            level += 1
+        out[i - lo] = decode(U64(codes[i]), pegs0 - level, codec)
+    return out
+
+
 @jit()
 def canonical_many(xs: U64s, group: int, width: int, height: int) -> U64s:
     out = np.empty_like(xs)

@@ -20,13 +20,16 @@ from dataclasses import asdict, dataclass, field
 from typing import Any, Protocol
 
 import numpy as np
+import numpy.typing as npt
 
+from . import bitboard as bb
 from . import kernels as k
 from .bitboard import MAX_MOVES, Geometry, I32s, I64s, U64s
 
 Progress = Callable[[str, int, int], None]  # (phase, done, total)
 TAIL = 2500  # levels of at most this many classes keep their per-class counts
 LOAD = 0.7  # target fill of the forward tables; a level is redone bigger past GROW_AT
+INDEX_LOAD = 0.7  # fill of the fold's index of the level below
 GROW_AT = 0.85
 HALVES = 2  # an expand's table is two halves, picked by a hash bit, each filled by its own thread
 M_MMAP_THRESHOLD = -3  # mallopt's parameter number in glibc
@@ -96,29 +99,44 @@ class Census:
         )
 
 
-class LevelStore(Protocol):
-    """Where the sorted canonical keys and score masks of each level go."""
+Codes = npt.NDArray[np.uint32] | U64s  # compact codes of positions (:func:`bitboard.make_codec`)
 
-    def put_keys(self, level: int, keys: U64s) -> None: ...
-    def keys(self, level: int) -> U64s: ...
-    def put_masks(self, level: int, masks: U64s) -> None: ...
+
+class LevelStore(Protocol):
+    """Where the sorted compact codes and the score masks of each level go."""
+
+    def begin(self, codec: U64s, pegs0: int) -> None: ...
+    def put_keys(self, level: int, codes: Codes) -> None: ...
+    def keys(self, level: int) -> Codes: ...
+    def put_masks(self, level: int, masks: Codes) -> None: ...
 
 
 class MemoryStore:
     """Levels kept in memory: fine for small boards and for tests."""
 
     def __init__(self) -> None:
-        self.level_keys: list[U64s] = []
-        self.level_masks: dict[int, U64s] = {}
+        self.level_codes: list[Codes] = []
+        self.level_masks: dict[int, Codes] = {}
+        self._codec = np.zeros((1, 256), np.uint64)
+        self._pegs0 = 0
 
-    def put_keys(self, level: int, keys: U64s) -> None:
-        assert level == len(self.level_keys)
-        self.level_keys.append(keys)
+    def begin(self, codec: U64s, pegs0: int) -> None:
+        self._codec, self._pegs0 = codec, pegs0
 
-    def keys(self, level: int) -> U64s:
-        return self.level_keys[level]
+    @property
+    def level_keys(self) -> list[U64s]:
+        """Each level's positions as bitboards, sorted."""
+        return [bb.decode_many(c, 0, len(c), np.array([0, len(c)], np.int64), self._pegs0 - lev, self._codec)
+                for lev, c in enumerate(self.level_codes)]
 
-    def put_masks(self, level: int, masks: U64s) -> None:
+    def put_keys(self, level: int, codes: Codes) -> None:
+        assert level == len(self.level_codes)
+        self.level_codes.append(codes)
+
+    def keys(self, level: int) -> Codes:
+        return self.level_codes[level]
+
+    def put_masks(self, level: int, masks: Codes) -> None:
         self.level_masks[level] = masks
 
 
@@ -140,14 +158,15 @@ def _pool_map(pool: ThreadPoolExecutor | None) -> Pool:
     return lambda job, parts: list(pool.map(job, range(parts)))
 
 
-def _fold_level(geom: Geometry, keys: U64s, index: U64s, out: U64s, run_parts: Pool, threads: int) -> int:
+def _fold_level(geom: Geometry, codec: U64s, codes: Codes, pegs: int, index: U64s, w: int, out: Codes,
+                run_parts: Pool, threads: int) -> int:
     """Fold one level, split over the threads (numba's own pool costs 60 MB)."""
-    n = len(keys)
+    n = len(codes)
     parts = threads if n >= PARALLEL_FROM else 1
     bounds = [n * i // parts for i in range(parts + 1)]
-    return sum(run_parts(lambda i: int(k.fold(keys, bounds[i], bounds[i + 1], np.uint64(geom.holes),
+    return sum(run_parts(lambda i: int(k.fold(codes, bounds[i], bounds[i + 1], pegs, codec, np.uint64(geom.holes),
                                               geom.shifts_array, geom.moved, geom.group, geom.width, geom.height,
-                                              index, out)), parts))
+                                              index, w, out)), parts))
 
 
 @dataclass
@@ -255,7 +274,20 @@ def _children(level: _Level) -> tuple[U64s, U64s, U64s]:
     return keys, lo, hi
 
 
-def _forward(geom: Geometry, store: LevelStore, progress: Progress | None, run_parts: Pool,
+def _sorted_codes(keys: U64s, codec: U64s) -> Codes:
+    """A level's codes, ascending (the code keeps the order of the words within a level)."""
+    codes = np.empty(len(keys), np.uint32 if codec_is_narrow(codec) else np.uint64)
+    bb.encode_many(keys, codec, codes)
+    codes.sort()
+    return codes
+
+
+def codec_is_narrow(codec: U64s) -> bool:
+    """Whether every code of the codec fits 32 bits."""
+    return bb.code_bits(codec) <= 32
+
+
+def _forward(geom: Geometry, store: LevelStore, codec: U64s, progress: Progress | None, run_parts: Pool,
              threads: int) -> _Forward:
     pegs0 = bin(geom.start).count("1")
     n_cells = len(geom.board.cells)
@@ -270,7 +302,7 @@ def _forward(geom: Geometry, store: LevelStore, progress: Progress | None, run_p
     for level in range(pegs0):
         keys, flo, fhi = parent
         parent = ()
-        store.put_keys(level, np.sort(keys))
+        store.put_keys(level, _sorted_codes(keys, codec))
         if len(keys) <= TAIL:
             counts[level] = {int(x): _u128(int(a), int(b)) for x, a, b in zip(keys, flo, fhi, strict=True)}
         lv = _expand_level(geom, keys, flo, fhi, growth, overflow, run_parts, threads)
@@ -292,27 +324,35 @@ def _forward(geom: Geometry, store: LevelStore, progress: Progress | None, run_p
     return _Forward(layers, dead_ends, counts)
 
 
-def _index(keys: U64s, masks: U64s, run_parts: Pool) -> U64s:
-    """The level's (key, mask) rows hashed into two halves, each built by its own thread."""
-    cap = max(16, int(len(keys) / LOAD / HALVES))  # slots per half
-    table = np.zeros(2 * HALVES * cap, np.uint64)
-    run_parts(lambda h: k.index_half(keys, masks, h, table), HALVES)
+def _index(codes: Codes, masks: Codes, w: int, run_parts: Pool) -> U64s:
+    """The level's (code, mask) rows hashed into two halves, each built by its own thread."""
+    cap = max(16, int(len(codes) / INDEX_LOAD / HALVES))  # slots per half
+    table = np.zeros(w * HALVES * cap, np.uint64)
+    run_parts(lambda h: k.index_half(codes, masks, h, table, w), HALVES)
     return table
 
 
-def _fold_all(geom: Geometry, store: LevelStore, last: int, progress: Progress | None, run_parts: Pool,
-              threads: int) -> None:
-    """Masks level by level from the last up, each from the level below it (hashed for the lookups)."""
+def _fold_all(geom: Geometry, store: LevelStore, codec: U64s, last: int, progress: Progress | None,
+              run_parts: Pool, threads: int) -> None:
+    """Masks level by level from the last up, each from the level below it (hashed for the lookups).
+
+    With 32-bit codes an index row is one word (code and mask side by side), else two.
+    """
     bad = 0
-    below = (np.zeros(0, np.uint64), np.zeros(0, np.uint64))  # (keys, masks) of the level under this one
+    pegs0 = bin(geom.start).count("1")
+    narrow = codec_is_narrow(codec) and pegs0 <= 32
+    w = 1 if narrow else 2
+    mask_type = np.uint32 if narrow else np.uint64
+    below: tuple[Codes, Codes] = (np.zeros(0, np.uint64), np.zeros(0, mask_type))  # the level under this one
     for lev in range(last, -1, -1):
-        index = _index(below[0], below[1], run_parts)
-        keys_here = store.keys(lev)
-        masks_here = np.empty(len(keys_here), np.uint64)
-        bad += _fold_level(geom, keys_here, index, masks_here, run_parts, threads)
+        index = _index(below[0], below[1], w, run_parts)
+        below = (np.zeros(0, np.uint64), np.zeros(0, mask_type))  # the index holds them now
+        codes_here = store.keys(lev)
+        masks_here = np.empty(len(codes_here), mask_type)
+        bad += _fold_level(geom, codec, codes_here, pegs0 - lev, index, w, masks_here, run_parts, threads)
         del index
         store.put_masks(lev, masks_here)
-        below = (keys_here, masks_here)
+        below = (codes_here, masks_here)
         if progress:
             progress("scores", last - lev + 1, last + 1)
     if bad:
@@ -340,9 +380,11 @@ def run(geom: Geometry, store: LevelStore, progress: Progress | None = None, thr
     t0, c0 = time.perf_counter(), time.process_time()
     with ThreadPoolExecutor(threads) if threads > 1 else contextlib.nullcontext() as pool:
         run_parts = _pool_map(pool)
-        fwd = _forward(geom, store, progress, run_parts, threads)
+        codec = bb.make_codec(geom.holes, geom.height)
+        store.begin(codec, bin(geom.start).count("1"))
+        fwd = _forward(geom, store, codec, progress, run_parts, threads)
         t_forward, c_forward = time.perf_counter() - t0, time.process_time() - c0
-        _fold_all(geom, store, len(fwd.layers) - 1, progress, run_parts, threads)
+        _fold_all(geom, store, codec, len(fwd.layers) - 1, progress, run_parts, threads)
     seconds, cpu = time.perf_counter() - t0, time.process_time() - c0
     return Census(geom.board.name, fwd.layers, fwd.dead_ends, seconds,
                   {"forward": t_forward, "scores": seconds - t_forward,

@@ -35,6 +35,8 @@ from .bitboard import (
     canonical,
     canonical_children,
     children,
+    decode,
+    encode,
     jit,
     orbit_size,
     popcount,
@@ -147,40 +149,6 @@ def _level_stats(
         add128(dead_f, 2 * p, dead_f, 2 * p + 1, f_lo, f_hi, overflow)
 
 
-@jit(inline="always")
-def _batch_buffers() -> tuple[U64s, I64s, U64s, I64s, I64s]:
-    """Scratch for :func:`_hash_batch`: one parent's children, move counts, children's keys, slots, parents."""
-    return (np.empty(MAX_MOVES, np.uint64), np.empty(BATCH, np.int64), np.empty(BATCH * MAX_MOVES, np.uint64),
-            np.empty(BATCH * MAX_MOVES, np.int64), np.empty(BATCH * MAX_MOVES, np.int64))
-
-
-@jit(inline="always")
-def _hash_batch(
-    keys: U64s, i: int, e: int, holes: np.uint64, shifts: I64s, moved: U64s, group: int, width: int, height: int,
-    table: U64s, moves: I64s, buf: U64s, ck: U64s, cs: I64s, cp: I64s,
-) -> int:
-    """Canonical children of parents ``i..e`` with their home rows in a halved ``table``, each row prefetched.
-
-    Hashing a batch before probing any of it lets the cache misses of the probes overlap
-    instead of queueing.  ``moves[p - i]`` gets each parent's move count; returns the child count.
-    """
-    cap = table.shape[0] // 4  # slots per half
-    q = 0
-    for p in range(i, e):
-        m = canonical_children(keys[p], holes, shifts, moved, group, width, height, buf)
-        moves[p - i] = m
-        for j in range(m):
-            c = buf[j]
-            h, home = half_slot(c, cap)
-            row = h * cap + home
-            prefetch(table, 2 * row)
-            ck[q] = c
-            cs[q] = row
-            cp[q] = p
-            q += 1
-    return q
-
-
 @jit(nogil=True)
 def spawn(
     keys: U64s, lo: int, hi: int, flo: U64s, fhi: U64s, holes: np.uint64, shifts: I64s, moved: U64s, group: int,
@@ -290,55 +258,131 @@ def index_table(keys: U64s, masks: U64s, cap: int) -> U64s:
     return table
 
 
+LOW32 = U64(0xFFFFFFFF)
+
+
+@jit(inline="always")
+def find_row(table: U64s, w: int, key: np.uint64, s: Word, base: Word, cap: Word) -> Word:
+    """The slot holding ``key`` (or the free one it would take) in a fold index of ``w``-word rows.
+
+    ``w == 1``: a row is ``code | mask << 32`` (a 32-bit code; a mask is never 0, so neither
+    is a used row); ``w == 2``: (code, mask) words, code 0 free (no position is the empty board).
+    """
+    while True:
+        row = table[w * (base + s)]
+        if row == EMPTY:
+            return base + s
+        if (row & LOW32 if w == 1 else row) == key:
+            return base + s
+        s += 1
+        if s == cap:
+            s = 0
+
+
+@jit(inline="always")
+def row_mask(table: U64s, w: int, t: Word) -> np.uint64:
+    return table[t] >> U64(32) if w == 1 else table[2 * t + 1]
+
+
 @jit(nogil=True)
-def index_half(keys: U64s, masks: U64s, half: int, table: U64s) -> None:
-    """Rows (key, score mask) of the keys whose hash picks ``half``, into that half of ``table``.
+def index_half(codes: Any, masks: Any, half: int, table: U64s, w: int) -> None:
+    """Rows (code, score mask) of the codes whose hash picks ``half``, into that half of ``table``.
 
     The children's side of the fold: the two halves share no row, so two threads build them at once.
     """
-    cap = table.shape[0] // 4
+    cap = table.shape[0] // (2 * w)
     base = half * cap
-    for i in range(keys.shape[0]):
-        k = keys[i]
-        h, home = half_slot(k, cap)
+    for i in range(codes.shape[0]):
+        c = U64(codes[i])
+        h, home = half_slot(c, cap)
         if h == half:
-            t = find_slot_in(table, k, home, base, cap)
-            table[2 * t] = k
-            table[2 * t + 1] = masks[i]
+            t = find_row(table, w, c, home, base, cap)
+            if w == 1:
+                table[t] = c | (U64(masks[i]) << U64(32))
+            else:
+                table[2 * t] = c
+                table[2 * t + 1] = U64(masks[i])
 
 
 @jit(nogil=True)
 def fold(
-    keys: U64s, lo: int, hi: int, holes: np.uint64, shifts: I64s, moved: U64s, group: int, width: int,
-    height: int, table: U64s, out: U64s,
+    codes: Any, lo: int, hi: int, pegs: int, codec: U64s, holes: np.uint64, shifts: I64s, moved: U64s, group: int,
+    width: int, height: int, table: U64s, w: int, out: Any,
 ) -> int:
     """Dead-end scores reachable from positions ``lo..hi``: a dead end's own peg count, else its children's union.
 
-    Bit ``p - 1`` of ``out[i]`` stands for ending with ``p`` pegs; ``table`` maps the next
-    level's keys to their masks, in two halves (:func:`index_half`).  Returns how many children
-    were missing from it (0, unless the census and the fold disagree).  Releases the GIL, so
-    blocks can run on threads.
+    ``codes`` are the level's compact codes (positions of ``pegs`` pegs).  Bit ``p - 1`` of
+    ``out[i]`` stands for ending with ``p`` pegs; ``table`` maps the next level's codes to
+    their masks, in two halves (:func:`index_half`).  Children of a batch of parents are
+    hashed and their rows prefetched before any is probed, so the cache misses overlap.
+    Returns how many children were missing from it (0, unless the census and the fold
+    disagree).  Releases the GIL, so blocks can run on threads.
     """
-    buf, moves, ck, cs, cp = _batch_buffers()
+    buf = np.empty(MAX_MOVES, np.uint64)
+    moves = np.empty(BATCH, np.int64)
+    ck = np.empty(BATCH * MAX_MOVES, np.uint64)
+    cs = np.empty(BATCH * MAX_MOVES, np.int64)
+    cp = np.empty(BATCH * MAX_MOVES, np.int64)
     missing = 0
-    cap = table.shape[0] // 4  # slots per half
+    cap = table.shape[0] // (2 * w)  # slots per half
+    dead_bit = U64(1) << U64(pegs - 1)
     for i in range(lo, hi, BATCH):
         e = min(hi, i + BATCH)
-        q = _hash_batch(keys, i, e, holes, shifts, moved, group, width, height, table, moves, buf, ck, cs, cp)
+        q = 0
         for p in range(i, e):
-            out[p] = (U64(1) << U64(popcount(keys[p]) - 1)) if moves[p - i] == 0 else U64(0)
+            m = canonical_children(decode(U64(codes[p]), pegs, codec), holes, shifts, moved, group, width, height,
+                                   buf)
+            moves[p - i] = m
+            for j in range(m):
+                c = encode(buf[j], codec)
+                h, home = half_slot(c, cap)
+                row = h * cap + home
+                prefetch(table, w * row)
+                ck[q] = c
+                cs[q] = row
+                cp[q] = p
+                q += 1
+        for p in range(i, e):
+            out[p] = dead_bit if moves[p - i] == 0 else U64(0)
         for r in range(q):
             base = cap if cs[r] >= cap else 0
-            s = find_slot_in(table, ck[r], cs[r] - base, base, cap)
-            if table[2 * s] == EMPTY:
+            s = find_row(table, w, ck[r], cs[r] - base, base, cap)
+            if table[w * s] == EMPTY:
                 missing += 1
             else:
-                out[cp[r]] |= table[2 * s + 1]
+                out[cp[r]] |= row_mask(table, w, s)
     return missing
 
 
+@jit(nogil=True)
+def palette_ids(masks: Any, slots: I64s, values: U64s, used: I64s, ids: Any) -> bool:
+    """Each mask's index in the palette ``values[:used[0]]`` into ``ids``, new masks appended; False once it is full.
+
+    ``slots`` is an open-addressing map (size a power of two, -1 free) from a mask's hash to its index.
+    """
+    room = slots.shape[0] - 1
+    for i in range(masks.shape[0]):
+        v = U64(masks[i])
+        s = np.int64(mix(v) & U64(room))
+        while True:
+            at = slots[s]
+            if at < 0:
+                if used[0] == values.shape[0]:
+                    return False
+                at = used[0]
+                values[at] = v
+                slots[s] = at
+                used[0] = at + 1
+                break
+            if values[at] == v:
+                break
+            s = (s + 1) & room
+        ids[i] = at
+    return True
+
+
 @jit()
-def search_sorted(keys: U64s, lo: int, hi: int, key: np.uint64) -> int:
+def search_sorted(keys: Any, lo: int, hi: int, key: np.uint64) -> int:
     """Index of ``key`` in the sorted slice ``keys[lo:hi]``, or -1."""
     while lo < hi:
         mid = (lo + hi) >> 1
@@ -355,11 +399,11 @@ def search_sorted(keys: U64s, lo: int, hi: int, key: np.uint64) -> int:
 @jit(nogil=True)
 def walk(
     x: np.uint64, bit: np.uint64, draws: Any, holes: np.uint64, shifts: I64s, group: int, width: int,
-    height: int, keys: U64s, masks: Any, offsets: I64s, pegs0: int,
+    height: int, codes: Any, ids: Any, palette: U64s, offsets: I64s, pegs0: int, codec: U64s,
 ) -> U64s:
     """Positions from ``x`` to a dead end in ``bit``'s score, each step a uniform pick among the children
-    whose table mask has ``bit`` (``draws[i]`` in [0, 1) makes pick ``i``).  Ends early if the table
-    has no such child (the caller checks the end)."""
+    whose table mask (``palette[ids[i]]``) has ``bit`` (``draws[i]`` in [0, 1) makes pick ``i``).  Ends
+    early if the table has no such child (the caller checks the end)."""
     path = np.zeros(draws.shape[0] + 1, np.uint64)
     buf = np.empty(MAX_MOVES, np.uint64)
     ok = np.empty(MAX_MOVES, np.uint64)
@@ -373,8 +417,8 @@ def walk(
         m = children(x, holes, shifts, buf)
         q = 0
         for j in range(m):
-            idx = search_sorted(keys, lo, hi, canonical(buf[j], group, width, height))
-            if idx >= 0 and U64(masks[idx]) & bit:
+            idx = search_sorted(codes, lo, hi, encode(canonical(buf[j], group, width, height), codec))
+            if idx >= 0 and palette[ids[idx]] & bit:
                 ok[q] = buf[j]
                 q += 1
         if q == 0:

@@ -2,10 +2,14 @@
 
 Layout of a cache entry ``<cache>/solver/<board>-<fingerprint>/``:
 
-* ``keys.u64``: canonical positions as bitboards, level after level, each level sorted;
-* ``masks.u32`` (``.u64`` on boards with more than 32 pegs): bit ``s - 1`` set when a dead
-  end with ``s`` pegs can still be reached, aligned with the keys;
-* ``meta.json``, written last: format, board fingerprint, level offsets and the census figures.
+* ``codes.u32`` (``.u64`` on boards of more than 33 cells): canonical positions as compact
+  codes (:func:`bitboard.make_codec`: the cells side by side, 32 bits on the English board),
+  level after level, each level sorted;
+* ``masks.u16``: for each code, the index of its score mask in the palette (a board has few
+  distinct masks); a mask has bit ``s - 1`` set when a dead end with ``s`` pegs can still
+  be reached;
+* ``meta.json``, written last: format, board fingerprint, level offsets, the palette of
+  masks and the census figures.
 
 The fingerprint hashes the board's data and the format version, so another board file
 or a new format gets its own entry and an old one is never read.  An entry is built
@@ -35,9 +39,11 @@ import platformdirs
 
 from . import census as cen
 from . import kernels as k
+from . import bitboard as bb
 from .bitboard import Geometry, U64s, load_geometry
 
-FORMAT = 4
+FORMAT = 5
+PALETTE = 1 << 16  # masks a u16 index can name
 ENV_DIR = "PEGTWIN_CACHE_DIR"
 
 
@@ -65,45 +71,61 @@ class TableError(RuntimeError):
 class FileStore:
     """A :class:`census.LevelStore` writing straight into the entry's files, so levels leave memory."""
 
-    def __init__(self, folder: Path, mask_dtype: type[np.unsignedinteger[Any]]) -> None:
+    def __init__(self, folder: Path) -> None:
         self.folder = folder
-        self.mask_dtype = mask_dtype
         self.offsets = [0]
-        self._keys: IO[bytes] = open(folder / "keys.u64", "wb")  # noqa: SIM115 - closed in finish()
+        self.code_dtype: type[np.unsignedinteger[Any]] = np.uint64
+        self.palette = np.zeros(PALETTE, np.uint64)
+        self._used = np.zeros(1, np.int64)
+        self._slots = np.full(2 * PALETTE, -1, np.int64)
+        self._keys: IO[bytes] | None = None
         self._masks: IO[bytes] | None = None
 
-    def put_keys(self, level: int, keys: U64s) -> None:
-        assert level == len(self.offsets) - 1
-        keys.tofile(self._keys)
-        self.offsets.append(self.offsets[-1] + len(keys))
+    def begin(self, codec: U64s, pegs0: int) -> None:
+        self.code_dtype = np.uint32 if bb.code_bits(codec) <= 32 else np.uint64
+        self._keys = open(self.folder / code_file(self.code_dtype), "wb")  # noqa: SIM115 - closed in finish()
 
-    def keys(self, level: int) -> U64s:
-        if not self._keys.closed:
+    def put_keys(self, level: int, codes: cen.Codes) -> None:
+        assert level == len(self.offsets) - 1 and self._keys is not None
+        codes.tofile(self._keys)
+        self.offsets.append(self.offsets[-1] + len(codes))
+
+    def keys(self, level: int) -> cen.Codes:
+        if self._keys is not None and not self._keys.closed:
             self._keys.close()
         a, b = self.offsets[level], self.offsets[level + 1]
-        return np.fromfile(self.folder / "keys.u64", dtype=np.uint64, count=b - a, offset=8 * a)
+        size = np.dtype(self.code_dtype).itemsize
+        return np.fromfile(self.folder / code_file(self.code_dtype), dtype=self.code_dtype, count=b - a,
+                           offset=size * a)
 
-    def put_masks(self, level: int, masks: U64s) -> None:
+    def put_masks(self, level: int, masks: cen.Codes) -> None:
         if self._masks is None:
-            path = self.folder / mask_file(self.mask_dtype)
+            path = self.folder / MASK_FILE
             with open(path, "wb") as f:
-                f.truncate(self.offsets[-1] * np.dtype(self.mask_dtype).itemsize)
+                f.truncate(self.offsets[-1] * 2)
             self._masks = open(path, "r+b")  # noqa: SIM115 - closed in finish()
-        self._masks.seek(self.offsets[level] * np.dtype(self.mask_dtype).itemsize)
-        masks.astype(self.mask_dtype).tofile(self._masks)
+        ids = np.empty(len(masks), np.uint16)
+        if not k.palette_ids(masks, self._slots, self.palette, self._used, ids):
+            raise TableError(f"the board has more than {PALETTE} distinct score masks; the table cannot index them")
+        self._masks.seek(self.offsets[level] * 2)
+        ids.tofile(self._masks)
+
+    @property
+    def masks_used(self) -> list[int]:
+        """The palette: the mask each index in the masks file stands for."""
+        return [int(x) for x in self.palette[: int(self._used[0])]]
 
     def finish(self) -> None:
-        self._keys.close()
-        if self._masks is not None:
-            self._masks.close()
+        for f in (self._keys, self._masks):
+            if f is not None:
+                f.close()
 
 
-def mask_file(dtype: type[np.unsignedinteger[Any]]) -> str:
-    return "masks.u32" if dtype is np.uint32 else "masks.u64"
+MASK_FILE = "masks.u16"
 
 
-def _mask_dtype(geom: Geometry) -> type[np.unsignedinteger[Any]]:
-    return np.uint32 if bin(geom.start).count("1") <= 32 else np.uint64
+def code_file(dtype: type[np.unsignedinteger[Any]]) -> str:
+    return "codes.u32" if dtype is np.uint32 else "codes.u64"
 
 
 def _map(path: Path, dtype: type[np.generic]) -> npt.NDArray[Any]:
@@ -120,6 +142,40 @@ def _touch_pages(a: npt.NDArray[Any]) -> None:
     int(a[::step].sum())
 
 
+class _Positions:
+    """The table's positions as bitboards, decoded from the codes on each read (``keys[i]``, ``keys[a:b]``)."""
+
+    def __init__(self, table: Table) -> None:
+        self._t = table
+
+    def __len__(self) -> int:
+        return len(self._t)
+
+    def __getitem__(self, i: int | slice) -> Any:
+        t = self._t
+        if isinstance(i, slice):
+            lo, hi, step = i.indices(len(t))
+            return t.decode(lo, hi)[::step]
+        at = i % len(t)
+        return int(t.decode(at, at + 1)[0])
+
+
+class _Masks:
+    """The table's score masks (``masks[i]``: of position ``i``), looked up in the palette."""
+
+    def __init__(self, table: Table) -> None:
+        self._t = table
+
+    def __len__(self) -> int:
+        return len(self._t)
+
+    def __getitem__(self, i: int | slice) -> Any:
+        t = self._t
+        if isinstance(i, slice):
+            return t.palette[t.mask_ids[i]]
+        return int(t.palette[t.mask_ids[i]])
+
+
 class Table:
     """A finished cache entry, mapped read-only."""
 
@@ -134,18 +190,22 @@ class Table:
             raise TableError(f"{folder} holds another format or board")
         self.offsets: list[int] = [int(x) for x in meta["offsets"]]
         self.census = cen.Census.from_json(meta["census"], meta.get("counts"))
-        dtype = np.uint32 if meta["mask_dtype"] == "uint32" else np.uint64
-        keys_path, masks_path = folder / "keys.u64", folder / mask_file(dtype)
+        code_dtype = np.uint32 if meta["code_dtype"] == "uint32" else np.uint64
+        self.palette: U64s = np.array([int(x) for x in meta["palette"]] or [0], np.uint64)
+        codes_path, masks_path = folder / code_file(code_dtype), folder / MASK_FILE
         total = self.offsets[-1]
-        for path, size in ((keys_path, 8), (masks_path, np.dtype(dtype).itemsize)):
+        for path, size in ((codes_path, np.dtype(code_dtype).itemsize), (masks_path, 2)):
             if not path.is_file() or path.stat().st_size != total * size:
                 raise TableError(f"{path} is missing or truncated")
-        self.keys: U64s = _map(keys_path, np.uint64)
-        self.masks: npt.NDArray[Any] = _map(masks_path, dtype)
+        self.codes: npt.NDArray[Any] = _map(codes_path, code_dtype)
+        self.mask_ids: npt.NDArray[Any] = _map(masks_path, np.uint16)
+        self.codec = bb.make_codec(geom.holes, geom.height)
         self.pegs0 = bin(geom.start).count("1")
         self._holes = np.uint64(geom.holes)
         self._shifts = geom.shifts_array
         self._offsets = np.array(self.offsets, np.int64)
+        self.keys = _Positions(self)  # bitboards, for checks; lookups use the codes
+        self.masks = _Masks(self)
 
     @property
     def scores(self) -> list[int]:
@@ -153,6 +213,10 @@ class Table:
 
     def __len__(self) -> int:
         return self.offsets[-1]
+
+    def decode(self, lo: int, hi: int) -> U64s:
+        """Positions ``lo..hi`` of the table as bitboards."""
+        return bb.decode_many(self.codes, lo, hi, self._offsets, self.pegs0, self.codec)
 
     def _span(self, position: int) -> tuple[int, int] | None:
         level = self.pegs0 - bin(position).count("1")
@@ -165,9 +229,9 @@ class Table:
         span = self._span(position)
         if span is None:
             return None
-        g = self.geom
-        idx = int(k.search_sorted(self.keys, span[0], span[1], np.uint64(g.canonical(position))))
-        return None if idx < 0 else int(self.masks[idx])
+        code = bb.encode_one(np.uint64(self.geom.canonical(position)), self.codec)
+        idx = int(k.search_sorted(self.codes, span[0], span[1], code))
+        return None if idx < 0 else int(self.palette[self.mask_ids[idx]])
 
     def warm(self) -> Table:
         """Load the walk's compiled code and map the table's pages in now, not on the first requests.
@@ -176,8 +240,8 @@ class Table:
         and the first move's p99 was 1.1 ms instead of 0.2 ms.  The pages are the page cache's,
         shared by every process that maps the table.
         """
-        _touch_pages(self.keys)
-        _touch_pages(self.masks)
+        _touch_pages(self.codes)
+        _touch_pages(self.mask_ids)
         if self.scores:
             self.walk(self.geom.start, self.scores[0], [0.5] * self.pegs0)
         return self
@@ -186,7 +250,8 @@ class Table:
         """Positions from a table position toward a dead end with ``score`` pegs, picking with ``draws``."""
         g = self.geom
         path = k.walk(np.uint64(position), np.uint64(1 << (score - 1)), np.array(draws, np.float64), self._holes,
-                      self._shifts, g.group, g.width, g.height, self.keys, self.masks, self._offsets, self.pegs0)
+                      self._shifts, g.group, g.width, g.height, self.codes, self.mask_ids, self.palette,
+                      self._offsets, self.pegs0, self.codec)
         return [int(x) for x in path]
 
 
@@ -216,8 +281,7 @@ def build(geom: Geometry, root: Path | None = None, progress: cen.Progress | Non
     final.parent.mkdir(parents=True, exist_ok=True)
     work = Path(tempfile.mkdtemp(prefix=f".build-{geom.board.name}-", dir=final.parent))
     try:
-        dtype = _mask_dtype(geom)
-        store = FileStore(work, dtype)
+        store = FileStore(work)
         bar: contextlib.AbstractContextManager[Any] = contextlib.nullcontext()
         if progress is None and show_progress:
             progress, bar = _progress_bar()
@@ -227,7 +291,8 @@ def build(geom: Geometry, root: Path | None = None, progress: cen.Progress | Non
             finally:
                 store.finish()
         meta = {"format": FORMAT, "fingerprint": fingerprint(geom), "board": geom.board.name,
-                "offsets": store.offsets, "mask_dtype": np.dtype(dtype).name, "census": result.to_json(),
+                "offsets": store.offsets, "code_dtype": np.dtype(store.code_dtype).name,
+                "palette": store.masks_used, "census": result.to_json(),
                 "counts": result.counts_json(),
                 "built": time.time()}
         (work / "meta.json").write_text(json.dumps(meta))
