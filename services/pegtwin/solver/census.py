@@ -12,12 +12,15 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import mmap
 import os
+import tempfile
 import time
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field
-from typing import Any, Protocol
+from pathlib import Path
+from typing import IO, Any, Protocol
 
 import numpy as np
 import numpy.typing as npt
@@ -28,12 +31,14 @@ from .bitboard import MAX_MOVES, Geometry, I32s, I64s, U64s
 
 Progress = Callable[[str, int, int], None]  # (phase, done, total)
 TAIL = 2500  # levels of at most this many classes keep their per-class counts
-LOAD = 0.7  # target fill of the forward tables; a level is redone bigger past GROW_AT
-INDEX_LOAD = 0.7  # fill of the fold's index of the level below
-GROW_AT = 0.85
+LOAD = 0.75  # target fill of the forward tables; a level is redone bigger past GROW_AT
+GROWTH_MARGIN = 1.04  # slack on the guessed children per parent
+SPOOL_BLOCK = 1 << 16  # table slots compacted into the spool at a time
+INDEX_LOAD = 0.8  # fill of the fold's index of the level below
+GROW_AT = 0.88
 HALVES = 2  # an expand's table is two halves, picked by a hash bit, each filled by its own thread
 M_MMAP_THRESHOLD = -3  # mallopt's parameter number in glibc
-ROOM = 1 << 18  # children a producer buffers per half before they are settled
+ROOM = 1 << 16  # children a producer buffers per half before they are settled
 PARALLEL_FROM = 65536  # smaller levels run on one thread: a thread hand-off costs more than they do
 FIRST_GROWTH = 8.0  # children per parent the first level's table is sized for
 
@@ -212,17 +217,20 @@ class _Level:
     dead_f: list[int]  # games per peg count
 
 
+Release = Callable[[int, int], None]  # (lo, hi): parents read and settled, whose pages can go
+
+
 def _expand_level(geom: Geometry, keys: U64s, flo: U64s, fhi: U64s, growth: float, overflow: U64s,
-                  run_parts: Pool, threads: int) -> _Level:
+                  run_parts: Pool, threads: int, release: Release) -> _Level:
     """One level's children in two half tables sized by ``growth`` (redone bigger when the guess was short)."""
     cap = max(64, int(len(keys) * growth / LOAD / HALVES))  # slots per half
-    while (level := _try_level(geom, keys, flo, fhi, cap, growth, overflow, run_parts, threads)) is None:
+    while (level := _try_level(geom, keys, flo, fhi, cap, growth, overflow, run_parts, threads, release)) is None:
         cap = int(cap * 1.6) + 64
     return level
 
 
 def _try_level(geom: Geometry, keys: U64s, flo: U64s, fhi: U64s, cap: int, growth: float, overflow: U64s,
-               run_parts: Pool, threads: int) -> _Level | None:
+               run_parts: Pool, threads: int, release: Release) -> _Level | None:
     """Expand into halves of ``cap`` slots; None once one fills past :data:`GROW_AT`.
 
     ``threads`` producers each take a slice of the parents and buffer their children by half
@@ -253,25 +261,84 @@ def _try_level(geom: Geometry, keys: U64s, flo: U64s, fhi: U64s, cap: int, growt
                    for sp in spawned)
 
     while any(a < b for a, b in zip(at, bounds[1:], strict=True)):
+        done = at
         at = run_parts(produce, producers)
         fill = [f + g for f, g in zip(fill, run_parts(settle, HALVES), strict=True)]
         if max(fill) > cap * GROW_AT:
             return None
+        for a, b in zip(done, at, strict=True):
+            release(a, b)
     return _Level(halves, sum(fill), sum(int(sp.stats[0]) for sp in spawned),
                   sum(_u128(sp.seq[0], sp.seq[1]) for sp in spawned), np.sum([sp.dead for sp in spawned], axis=0),
                   [sum(_u128(sp.dead_f[2 * p], sp.dead_f[2 * p + 1]) for sp in spawned) for p in range(n_cells + 1)])
 
 
-def _children(level: _Level) -> tuple[U64s, U64s, U64s]:
-    """The occupied rows of both halves, as (keys, count lo, count hi); the halves go as they are copied."""
-    keys, lo, hi = np.empty(level.count, np.uint64), np.empty(level.count, np.uint64), np.zeros(level.count, np.uint64)
-    at = 0
+class _Spool:
+    """A level's (keys, count lo, count hi) in scratch files, mapped read-only while it is expanded.
+
+    In memory, the level being expanded and the one being built would both sit beside the
+    expand's tables; on file, only the pages being read are resident, and :meth:`release`
+    hands back those already read (the page cache keeps them, this process does not).  Two
+    sets of files take turns, so a level is written while the one before is still mapped.
+    """
+
+    def __init__(self, folder: Path) -> None:
+        self._sets = [[folder / f"spool{i}.{name}" for name in ("keys", "lo", "hi")] for i in range(2)]
+        self._turn = 0
+        self._files: list[IO[bytes]] = []
+        self._maps: list[mmap.mmap | None] = []
+        self.count = 0
+
+    def start(self) -> None:
+        """Start writing the next level (into the set of files not mapped now)."""
+        self._turn ^= 1
+        self._files = [open(p, "wb") for p in self._sets[self._turn]]  # noqa: SIM115 - closed in read()
+        self.count = 0
+
+    def write(self, keys: U64s, lo: U64s, hi: U64s) -> None:
+        for f, a in zip(self._files, (keys, lo, hi), strict=True):
+            a.tofile(f)
+        self.count += len(keys)
+
+    def read(self) -> tuple[U64s, U64s, U64s]:
+        """The level just written, mapped."""
+        for f in self._files:
+            f.close()
+        self._files = []
+        self._maps = []
+        out = []
+        for path in self._sets[self._turn]:
+            if self.count == 0:
+                self._maps.append(None)
+                out.append(np.zeros(0, np.uint64))
+                continue
+            with open(path, "rb") as f:
+                mm = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)
+            self._maps.append(mm)
+            out.append(np.frombuffer(mm, np.uint64))
+        return out[0], out[1], out[2]
+
+    def release(self, lo: int, hi: int) -> None:
+        """Hand back the pages that hold only rows ``lo..hi`` of the mapped level."""
+        a = -(-8 * lo // mmap.PAGESIZE) * mmap.PAGESIZE
+        b = 8 * hi // mmap.PAGESIZE * mmap.PAGESIZE
+        if b > a:
+            for mm in self._maps:
+                if mm is not None:
+                    mm.madvise(mmap.MADV_DONTNEED, a, b - a)
+
+
+def _children(level: _Level, spool: _Spool) -> None:
+    """The occupied rows of both halves into the spool, a block of slots at a time; the halves go as they are copied."""
+    keys, lo, hi = (np.empty(SPOOL_BLOCK, np.uint64) for _ in range(3))
+    spool.start()
     while level.halves:
         table, thi = level.halves.pop(0)
-        at = int(k.compact(table, thi, at, keys, lo, hi))
+        for s0 in range(0, len(thi), SPOOL_BLOCK):
+            n = int(k.compact(table, thi, s0, min(len(thi), s0 + SPOOL_BLOCK), keys, lo, hi))
+            spool.write(keys[:n], lo[:n], hi[:n])
         del table, thi
-    assert at == level.count
-    return keys, lo, hi
+    assert spool.count == level.count
 
 
 def _sorted_codes(keys: U64s, codec: U64s) -> Codes:
@@ -287,25 +354,33 @@ def codec_is_narrow(codec: U64s) -> bool:
     return bb.code_bits(codec) <= 32
 
 
-def _forward(geom: Geometry, store: LevelStore, codec: U64s, progress: Progress | None, run_parts: Pool,
-             threads: int) -> _Forward:
+def _growth(ratios: list[float]) -> float:
+    """Children per parent to size the next table for: the last ratio times its last change (ratios drift smoothly)."""
+    r = ratios[-1]
+    trend = r / ratios[-2] if len(ratios) > 1 and ratios[-2] > 0 else 1.0
+    return min(16.0, max(0.25, r * min(1.5, trend) * GROWTH_MARGIN))
+
+
+def _forward(geom: Geometry, store: LevelStore, codec: U64s, spool: _Spool, progress: Progress | None,
+             run_parts: Pool, threads: int) -> _Forward:
     pegs0 = bin(geom.start).count("1")
     n_cells = len(geom.board.cells)
     dead_total = np.zeros(2 * (n_cells + 1), np.int64)
     games = [0] * (n_cells + 1)
     overflow = np.zeros(1, np.uint64)
-    parent: tuple[U64s, ...] = (np.array([geom.canonical(geom.start)], np.uint64), np.ones(1, np.uint64),
-                                np.zeros(1, np.uint64))  # the level being expanded: keys, counts lo, hi
+    spool.start()  # the level being expanded: keys, counts lo, hi
+    spool.write(np.array([geom.canonical(geom.start)], np.uint64), np.ones(1, np.uint64), np.zeros(1, np.uint64))
     layers: list[Layer] = []
     counts: dict[int, dict[int, int]] = {}
     growth = FIRST_GROWTH
+    ratios: list[float] = []
     for level in range(pegs0):
-        keys, flo, fhi = parent
-        parent = ()
+        keys, flo, fhi = spool.read()
         store.put_keys(level, _sorted_codes(keys, codec))
+        spool.release(0, len(keys))
         if len(keys) <= TAIL:
             counts[level] = {int(x): _u128(int(a), int(b)) for x, a, b in zip(keys, flo, fhi, strict=True)}
-        lv = _expand_level(geom, keys, flo, fhi, growth, overflow, run_parts, threads)
+        lv = _expand_level(geom, keys, flo, fhi, growth, overflow, run_parts, threads, spool.release)
         dead_total += lv.dead
         games = [a + b for a, b in zip(games, lv.dead_f, strict=True)]
         layers.append(Layer(level, pegs0 - level, lv.stats, len(keys), lv.seq))
@@ -314,9 +389,10 @@ def _forward(geom: Geometry, store: LevelStore, codec: U64s, progress: Progress 
         del keys, flo, fhi
         if lv.count == 0:
             break
-        parent = _children(lv)  # only ``parent`` holds the level, so it can go before the next
+        _children(lv, spool)
+        ratios.append(lv.count / max(1, layers[-1].canonical))
         del lv
-        growth = min(16.0, max(1.0, len(parent[0]) / max(1, layers[-1].canonical)) * 1.1)
+        growth = _growth(ratios)
     if overflow[0]:
         raise CountOverflow("a sequence count passed 2**128")
     dead_ends = [DeadEnds(p, int(dead_total[2 * p + 1]), int(dead_total[2 * p]), games[p])
@@ -344,9 +420,11 @@ def _fold_all(geom: Geometry, store: LevelStore, codec: U64s, last: int, progres
     w = 1 if narrow else 2
     mask_type = np.uint32 if narrow else np.uint64
     below: tuple[Codes, Codes] = (np.zeros(0, np.uint64), np.zeros(0, mask_type))  # the level under this one
+    codes_here = masks_here = below[1]
     for lev in range(last, -1, -1):
         index = _index(below[0], below[1], w, run_parts)
-        below = (np.zeros(0, np.uint64), np.zeros(0, mask_type))  # the index holds them now
+        none = np.zeros(0, mask_type)
+        below, codes_here, masks_here = (none, none), none, none  # the index holds them now
         codes_here = store.keys(lev)
         masks_here = np.empty(len(codes_here), mask_type)
         bad += _fold_level(geom, codec, codes_here, pegs0 - lev, index, w, masks_here, run_parts, threads)
@@ -382,7 +460,8 @@ def run(geom: Geometry, store: LevelStore, progress: Progress | None = None, thr
         run_parts = _pool_map(pool)
         codec = bb.make_codec(geom.holes, geom.height)
         store.begin(codec, bin(geom.start).count("1"))
-        fwd = _forward(geom, store, codec, progress, run_parts, threads)
+        with tempfile.TemporaryDirectory(prefix="pegtwin-census-") as scratch:
+            fwd = _forward(geom, store, codec, _Spool(Path(scratch)), progress, run_parts, threads)
         t_forward, c_forward = time.perf_counter() - t0, time.process_time() - c0
         _fold_all(geom, store, codec, len(fwd.layers) - 1, progress, run_parts, threads)
     seconds, cpu = time.perf_counter() - t0, time.process_time() - c0

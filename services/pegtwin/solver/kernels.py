@@ -230,18 +230,14 @@ def settle(table: U64s, thi: U64s, ck: U64s, cs: I32s, cp: I32s, n: int, flo: U6
 
 
 @jit(nogil=True)
-def compact(table: U64s, thi: U64s, at: int, keys: U64s, lo: U64s, hi: U64s) -> int:
-    """Copy the occupied rows of an expand table to ``keys``, ``lo``, ``hi`` from index ``at``; returns the next.
-
-    ``hi`` is written only where a high word is nonzero: given calloc'd, its pages mostly stay untouched.
-    """
-    j = at
-    for s in range(table.shape[0] // 2):
+def compact(table: U64s, thi: U64s, s0: int, s1: int, keys: U64s, lo: U64s, hi: U64s) -> int:
+    """Copy the occupied rows among slots ``s0..s1`` of an expand table to ``keys``, ``lo``, ``hi``; returns how many."""
+    j = 0
+    for s in range(s0, s1):
         if table[2 * s] != EMPTY:
             keys[j] = table[2 * s]
             lo[j] = table[2 * s + 1]
-            if thi[s] != U64(0):
-                hi[j] = thi[s]
+            hi[j] = thi[s]
             j += 1
     return j
 
