@@ -12,7 +12,8 @@ Prints one JSON object:
 - warm: request-to-first-move latency p50/p99 in ms with the table cached, for the core (lookup walk) and end to
   end over a private mosquitto (client publish -> the solver service in its own process -> first Move received by
   the client), beside raw paho echoing each request once from a process of its own (the two hops alone), and in
-  the service (request handed to its handler -> first move handed to the socket);
+  the service (request handed to its handler -> first move handed to the socket); the solver service's RSS and
+  PSS in MB with its table mapped and warm, and the table's size on disk;
 - cold: for every achievable score, seconds to the first move by search from the start with no table.
 """
 
@@ -107,6 +108,7 @@ def warm_core(n: int) -> dict[str, Any]:
 
     geom = load_geometry()
     tb = table.load(geom, show_progress=False).warm()  # as the service has it: compiled walk, pages mapped in
+    table_mb = sum(f.stat().st_size for f in tb.folder.iterdir()) / 2**20
     scores = tb.scores
     times = []
     for i in range(n):
@@ -120,7 +122,7 @@ def warm_core(n: int) -> dict[str, Any]:
         whole.append(time.perf_counter() - t)
     return {"requests": n, "first_move_p50_ms": round(_pct(times, 0.5) * 1e3, 3),
             "first_move_p99_ms": round(_pct(times, 0.99) * 1e3, 3),
-            "whole_game_p99_ms": round(_pct(whole, 0.99) * 1e3, 3)}
+            "whole_game_p99_ms": round(_pct(whole, 0.99) * 1e3, 3), "table_on_disk_mb": round(table_mb, 1)}
 
 
 def _echo(url: str, request_topic: str, ready: Any) -> None:
@@ -159,6 +161,17 @@ def _solver_process(url: str, stop: Any, out: Any) -> None:
     out.put(list(service.first_move_s))
     service.close()
     bus.close()
+
+
+def _memory_mb(pid: int) -> dict[str, float]:
+    """Resident and proportional set size of a process (PSS counts pages shared with others once)."""
+    out: dict[str, float] = {}
+    with open(f"/proc/{pid}/smaps_rollup") as f:
+        for line in f:
+            name, _, rest = line.partition(":")
+            if name in ("Rss", "Pss"):
+                out[f"{name.lower()}_mb"] = round(int(rest.split()[0]) / 1024, 1)
+    return out
 
 
 def warm_bus(n: int) -> dict[str, Any]:
@@ -216,6 +229,7 @@ def warm_bus(n: int) -> dict[str, Any]:
         if online is None:  # the service process is still loading: give it its time once
             with got:
                 got.wait_for(lambda: "warm-up" in first, 60)
+        memory = _memory_mb(proc.pid or 0)  # the solver with its table mapped and warm
         lat: list[float] = []
         raw: list[float] = []
         for i in range(n):
@@ -242,7 +256,8 @@ def warm_bus(n: int) -> dict[str, Any]:
             "in_service_p50_ms": round(_pct(in_service, 0.5) * 1e3, 3),
             "in_service_p99_ms": round(_pct(in_service, 0.99) * 1e3, 3),
             "raw_paho_echo_p50_ms": round(_pct(raw, 0.5) * 1e3, 3),
-            "raw_paho_echo_p99_ms": round(_pct(raw, 0.99) * 1e3, 3)}
+            "raw_paho_echo_p99_ms": round(_pct(raw, 0.99) * 1e3, 3),
+            "solver_service": memory}
 
 
 def cold(limit: float) -> dict[str, Any]:

@@ -35,7 +35,9 @@ def main() -> int:
     from .solver.search import Search
 
     with tempfile.TemporaryDirectory(prefix="pegtwin-precompile-") as tmp:
-        table.build(_small_board_geometry(), root=Path(tmp), show_progress=False)  # census and fold kernels
+        small = _small_board_geometry()
+        tb = table.build(small, root=Path(tmp), show_progress=False).warm()  # census, fold and walk kernels
+        tb.mask(small.start)
     english = load_geometry()
     Search(english, english.start).find(1, 0.001)  # search kernels
     t1 = time.perf_counter()

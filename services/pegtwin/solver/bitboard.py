@@ -254,7 +254,7 @@ def code_bits(codec: U64s) -> int:
 
 
 @jit(inline="always")
-def encode(x: np.uint64, codec: U64s) -> np.uint64:
+def encode(x: np.uint64, codec: U64s) -> Word:
     """The compact code of bitboard ``x`` (see :func:`make_codec`)."""
     rows = codec.shape[0] // 2
     c = U64(0)
@@ -278,7 +278,7 @@ def decode(c: np.uint64, pegs: int, codec: U64s) -> np.uint64:
 
 @jit()
 def encode_one(x: np.uint64, codec: U64s) -> np.uint64:
-    return encode(x, codec)
+    return U64(encode(x, codec))
 
 
 @jit()

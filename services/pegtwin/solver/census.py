@@ -104,7 +104,7 @@ class Census:
         )
 
 
-Codes = npt.NDArray[np.uint32] | U64s  # compact codes of positions (:func:`bitboard.make_codec`)
+Codes = npt.NDArray[Any]  # uint32 or uint64: compact codes of positions (:func:`bitboard.make_codec`)
 
 
 class LevelStore(Protocol):

@@ -231,7 +231,7 @@ def settle(table: U64s, thi: U64s, ck: U64s, cs: I32s, cp: I32s, n: int, flo: U6
 
 @jit(nogil=True)
 def compact(table: U64s, thi: U64s, s0: int, s1: int, keys: U64s, lo: U64s, hi: U64s) -> int:
-    """Copy the occupied rows among slots ``s0..s1`` of an expand table to ``keys``, ``lo``, ``hi``; returns how many."""
+    """Copy the occupied rows of slots ``s0..s1`` of an expand table to ``keys``, ``lo``, ``hi``; returns how many."""
     j = 0
     for s in range(s0, s1):
         if table[2 * s] != EMPTY:
@@ -276,7 +276,7 @@ def find_row(table: U64s, w: int, key: np.uint64, s: Word, base: Word, cap: Word
 
 
 @jit(inline="always")
-def row_mask(table: U64s, w: int, t: Word) -> np.uint64:
+def row_mask(table: U64s, w: int, t: Word) -> Word:
     return table[t] >> U64(32) if w == 1 else table[2 * t + 1]
 
 

@@ -37,9 +37,9 @@ import numpy as np
 import numpy.typing as npt
 import platformdirs
 
+from . import bitboard as bb
 from . import census as cen
 from . import kernels as k
-from . import bitboard as bb
 from .bitboard import Geometry, U64s, load_geometry
 
 FORMAT = 5
