@@ -8,7 +8,16 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from pegtwin.boards import load_board, parse_board
-from pegtwin.solver.bitboard import geometry_of, image_many, load_geometry
+from pegtwin.solver.bitboard import (
+    code_bits,
+    decode_many,
+    encode_many,
+    encode_one,
+    geometry_of,
+    image_many,
+    load_geometry,
+    make_codec,
+)
 
 GEOM = load_geometry()
 CELLS = GEOM.board.cells
@@ -80,3 +89,31 @@ def test_cells_and_masks_round_trip() -> None:
     assert GEOM.move_of(GEOM.start, child) == (f, o, t)
     with pytest.raises(ValueError):
         GEOM.move_of(GEOM.start, GEOM.start)
+
+
+CODEC = make_codec(GEOM.holes, GEOM.height)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(subsets, min_size=2, max_size=8))
+def test_compact_codes_round_trip_in_32_bits_and_keep_the_order_within_a_peg_count(cell_sets: list[set[int]]) -> None:
+    pegs = len(next(iter(cell_sets)))
+    masks = [GEOM.mask(sorted(c)[:pegs]) for c in cell_sets if len(c) >= pegs]
+    words = np.array(sorted(set(masks)), np.uint64)
+    codes = np.empty(len(words), np.uint32)
+    encode_many(words, CODEC, codes)
+    assert code_bits(CODEC) == 32  # 33 cells: the first cell's bit comes back from the peg count
+    assert list(codes) == sorted(codes) and len(set(codes.tolist())) == len(words)
+    back = decode_many(codes, 0, len(codes), np.array([0, len(codes)], np.int64), pegs, CODEC)
+    assert back.tolist() == words.tolist()
+    assert all(int(encode_one(w, CODEC)) == int(c) for w, c in zip(words, codes, strict=True))
+
+
+def test_small_boards_keep_every_cell_in_the_code() -> None:
+    rect = geometry_of(parse_board(_board(["ooooo", "ooooo", "ooooo"], [7])))
+    codec = make_codec(rect.holes, rect.height)
+    assert code_bits(codec) == 15
+    word = np.uint64(rect.mask([0, 4, 7, 14]))
+    code = int(encode_one(word, codec))
+    assert code == 1 << 0 | 1 << 4 | 1 << 7 | 1 << 14  # cells side by side in cell order
+    assert decode_many(np.array([code], np.uint64), 0, 1, np.array([0, 1], np.int64), 4, codec)[0] == word
