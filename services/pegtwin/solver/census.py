@@ -3,9 +3,11 @@
 Forward, each level's canonical positions carry the number of move sequences reaching
 their orbit; their children go into an open-addressing table that sums those counts.
 Backward, each position gets the set of dead-end scores it can still reach (a bit mask),
-folded up from the next level.  The per-level key arrays go through a :class:`LevelStore`
-so the caller decides whether they live in memory (tests, small boards) or on disk
-(the English board's 23.5 M positions).
+folded up from the next level.  The per-level arrays of compact codes (32 bits a position
+on the English board) go through a :class:`LevelStore` so the caller decides whether they
+live in memory (tests, small boards) or on disk (the English board's 23.5 M positions).
+Between levels the forward pass keeps a level (keys and counts) in scratch files mapped
+read-only, so at the widest level only the children's table is resident.
 """
 
 from __future__ import annotations
