@@ -3,34 +3,44 @@
 Forward, each level's canonical positions carry the number of move sequences reaching
 their orbit; their children go into an open-addressing table that sums those counts.
 Backward, each position gets the set of dead-end scores it can still reach (a bit mask),
-folded up from the next level.  The per-level key arrays go through a :class:`LevelStore`
-so the caller decides whether they live in memory (tests, small boards) or on disk
-(the English board's 23.5 M positions).
+folded up from the next level.  The per-level arrays of compact codes (32 bits a position
+on the English board) go through a :class:`LevelStore` so the caller decides whether they
+live in memory (tests, small boards) or on disk (the English board's 23.5 M positions).
+Between levels the forward pass keeps a level (keys and counts) in scratch files mapped
+read-only, so at the widest level only the children's table is resident.
 """
 
 from __future__ import annotations
 
 import contextlib
 import ctypes
+import mmap
 import os
+import tempfile
 import time
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field
-from typing import Any, Protocol
+from pathlib import Path
+from typing import IO, Any, Protocol
 
 import numpy as np
+import numpy.typing as npt
 
+from . import bitboard as bb
 from . import kernels as k
 from .bitboard import MAX_MOVES, BitboardLayout, I32s, I64s, U64s
 
 Progress = Callable[[str, int, int], None]  # (phase, done, total)
 TAIL = 2500  # levels of at most this many classes keep their per-class counts
-LOAD = 0.7  # target fill of the forward tables; a level is redone bigger past GROW_AT
-GROW_AT = 0.85
+LOAD = 0.75  # target fill of the forward tables; a level is redone bigger past GROW_AT
+GROWTH_MARGIN = 1.04  # slack on the guessed children per parent
+SPOOL_BLOCK = 1 << 16  # table slots compacted into the spool at a time
+INDEX_LOAD = 0.8  # fill of the fold's index of the level below
+GROW_AT = 0.88
 HALVES = 2  # an expand's table is two halves, picked by a hash bit, each filled by its own thread
 M_MMAP_THRESHOLD = -3  # mallopt's parameter number in glibc
-ROOM = 1 << 18  # children a producer buffers per half before they are settled
+ROOM = 1 << 16  # children a producer buffers per half before they are settled
 PARALLEL_FROM = 65536  # smaller levels run on one thread: a thread hand-off costs more than they do
 FIRST_GROWTH = 8.0  # children per parent the first level's table is sized for
 
@@ -96,29 +106,44 @@ class Census:
         )
 
 
-class LevelStore(Protocol):
-    """Where the sorted canonical keys and score masks of each level go."""
+Codes = npt.NDArray[Any]  # uint32 or uint64: compact codes of positions (:func:`bitboard.make_codec`)
 
-    def put_keys(self, level: int, keys: U64s) -> None: ...
-    def keys(self, level: int) -> U64s: ...
-    def put_masks(self, level: int, masks: U64s) -> None: ...
+
+class LevelStore(Protocol):
+    """Where the sorted compact codes and the score masks of each level go."""
+
+    def begin(self, codec: U64s, pegs0: int) -> None: ...
+    def put_keys(self, level: int, codes: Codes) -> None: ...
+    def keys(self, level: int) -> Codes: ...
+    def put_masks(self, level: int, masks: Codes) -> None: ...
 
 
 class MemoryStore:
     """Levels kept in memory: fine for small boards and for tests."""
 
     def __init__(self) -> None:
-        self.level_keys: list[U64s] = []
-        self.level_masks: dict[int, U64s] = {}
+        self.level_codes: list[Codes] = []
+        self.level_masks: dict[int, Codes] = {}
+        self._codec = np.zeros((1, 256), np.uint64)
+        self._pegs0 = 0
 
-    def put_keys(self, level: int, keys: U64s) -> None:
-        assert level == len(self.level_keys)
-        self.level_keys.append(keys)
+    def begin(self, codec: U64s, pegs0: int) -> None:
+        self._codec, self._pegs0 = codec, pegs0
 
-    def keys(self, level: int) -> U64s:
-        return self.level_keys[level]
+    @property
+    def level_keys(self) -> list[U64s]:
+        """Each level's positions as bitboards, sorted."""
+        return [bb.decode_many(c, 0, len(c), np.array([0, len(c)], np.int64), self._pegs0 - lev, self._codec)
+                for lev, c in enumerate(self.level_codes)]
 
-    def put_masks(self, level: int, masks: U64s) -> None:
+    def put_keys(self, level: int, codes: Codes) -> None:
+        assert level == len(self.level_codes)
+        self.level_codes.append(codes)
+
+    def keys(self, level: int) -> Codes:
+        return self.level_codes[level]
+
+    def put_masks(self, level: int, masks: Codes) -> None:
         self.level_masks[level] = masks
 
 
@@ -140,14 +165,15 @@ def _pool_map(pool: ThreadPoolExecutor | None) -> Pool:
     return lambda job, parts: list(pool.map(job, range(parts)))
 
 
-def _fold_level(geom: BitboardLayout, keys: U64s, index: U64s, out: U64s, run_parts: Pool, threads: int) -> int:
+def _fold_level(geom: BitboardLayout, codec: U64s, codes: Codes, pegs: int, index: U64s, w: int, out: Codes,
+                run_parts: Pool, threads: int) -> int:
     """Fold one level, split over the threads (numba's own thread pool would cost memory the census needs)."""
-    n = len(keys)
+    n = len(codes)
     parts = threads if n >= PARALLEL_FROM else 1
     bounds = [n * i // parts for i in range(parts + 1)]
-    return sum(run_parts(lambda i: int(k.fold(keys, bounds[i], bounds[i + 1], np.uint64(geom.holes),
+    return sum(run_parts(lambda i: int(k.fold(codes, bounds[i], bounds[i + 1], pegs, codec, np.uint64(geom.holes),
                                               geom.shifts_array, geom.moved, geom.group, geom.width, geom.height,
-                                              index, out)), parts))
+                                              index, w, out)), parts))
 
 
 @dataclass
@@ -193,17 +219,20 @@ class _Level:
     dead_f: list[int]  # games per peg count
 
 
+Release = Callable[[int, int], None]  # (lo, hi): parents read and settled, whose pages can go
+
+
 def _expand_level(geom: BitboardLayout, keys: U64s, flo: U64s, fhi: U64s, growth: float, overflow: U64s,
-                  run_parts: Pool, threads: int) -> _Level:
+                  run_parts: Pool, threads: int, release: Release) -> _Level:
     """One level's children in two half tables sized by ``growth`` (redone bigger when the guess was short)."""
     cap = max(64, int(len(keys) * growth / LOAD / HALVES))  # slots per half
-    while (level := _try_level(geom, keys, flo, fhi, cap, growth, overflow, run_parts, threads)) is None:
+    while (level := _try_level(geom, keys, flo, fhi, cap, growth, overflow, run_parts, threads, release)) is None:
         cap = int(cap * 1.6) + 64
     return level
 
 
 def _try_level(geom: BitboardLayout, keys: U64s, flo: U64s, fhi: U64s, cap: int, growth: float, overflow: U64s,
-               run_parts: Pool, threads: int) -> _Level | None:
+               run_parts: Pool, threads: int, release: Release) -> _Level | None:
     """Expand into halves of ``cap`` slots; None once one fills past :data:`GROW_AT`.
 
     ``threads`` producers each take a slice of the parents and buffer their children by half
@@ -234,46 +263,126 @@ def _try_level(geom: BitboardLayout, keys: U64s, flo: U64s, fhi: U64s, cap: int,
                    for sp in spawned)
 
     while any(a < b for a, b in zip(at, bounds[1:], strict=True)):
+        done = at
         at = run_parts(produce, producers)
         fill = [f + g for f, g in zip(fill, run_parts(settle, HALVES), strict=True)]
         if max(fill) > cap * GROW_AT:
             return None
+        for a, b in zip(done, at, strict=True):
+            release(a, b)
     return _Level(halves, sum(fill), sum(int(sp.stats[0]) for sp in spawned),
                   sum(_u128(sp.seq[0], sp.seq[1]) for sp in spawned), np.sum([sp.dead for sp in spawned], axis=0),
                   [sum(_u128(sp.dead_f[2 * p], sp.dead_f[2 * p + 1]) for sp in spawned) for p in range(n_cells + 1)])
 
 
-def _children(level: _Level) -> tuple[U64s, U64s, U64s]:
-    """The occupied rows of both halves, as (keys, count lo, count hi); the halves go as they are copied."""
-    keys, lo, hi = np.empty(level.count, np.uint64), np.empty(level.count, np.uint64), np.zeros(level.count, np.uint64)
-    at = 0
+class _Spool:
+    """A level's (keys, count lo, count hi) in scratch files, mapped read-only while it is expanded.
+
+    In memory, the level being expanded and the one being built would both sit beside the
+    expand's tables; on file, only the pages being read are resident, and :meth:`release`
+    hands back those already read (the page cache keeps them, this process does not).  Two
+    sets of files take turns, so a level is written while the one before is still mapped.
+    """
+
+    def __init__(self, folder: Path) -> None:
+        self._sets = [[folder / f"spool{i}.{name}" for name in ("keys", "lo", "hi")] for i in range(2)]
+        self._turn = 0
+        self._files: list[IO[bytes]] = []
+        self._maps: list[mmap.mmap | None] = []
+        self.count = 0
+
+    def start(self) -> None:
+        """Start writing the next level (into the set of files not mapped now)."""
+        self._turn ^= 1
+        self._files = [open(p, "wb") for p in self._sets[self._turn]]  # noqa: SIM115 - closed in read()
+        self.count = 0
+
+    def write(self, keys: U64s, lo: U64s, hi: U64s) -> None:
+        for f, a in zip(self._files, (keys, lo, hi), strict=True):
+            a.tofile(f)
+        self.count += len(keys)
+
+    def read(self) -> tuple[U64s, U64s, U64s]:
+        """The level just written, mapped."""
+        for f in self._files:
+            f.close()
+        self._files = []
+        self._maps = []
+        out = []
+        for path in self._sets[self._turn]:
+            if self.count == 0:
+                self._maps.append(None)
+                out.append(np.zeros(0, np.uint64))
+                continue
+            with open(path, "rb") as f:
+                mm = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)
+            self._maps.append(mm)
+            out.append(np.frombuffer(mm, np.uint64))
+        return out[0], out[1], out[2]
+
+    def release(self, lo: int, hi: int) -> None:
+        """Hand back the pages that hold only rows ``lo..hi`` of the mapped level."""
+        a = -(-8 * lo // mmap.PAGESIZE) * mmap.PAGESIZE
+        b = 8 * hi // mmap.PAGESIZE * mmap.PAGESIZE
+        if b > a:
+            for mm in self._maps:
+                if mm is not None:
+                    mm.madvise(mmap.MADV_DONTNEED, a, b - a)
+
+
+def _children(level: _Level, spool: _Spool) -> None:
+    """The occupied rows of both halves into the spool, a block of slots at a time; the halves go as they are copied."""
+    keys, lo, hi = (np.empty(SPOOL_BLOCK, np.uint64) for _ in range(3))
+    spool.start()
     while level.halves:
         table, thi = level.halves.pop(0)
-        at = int(k.compact(table, thi, at, keys, lo, hi))
+        for s0 in range(0, len(thi), SPOOL_BLOCK):
+            n = int(k.compact(table, thi, s0, min(len(thi), s0 + SPOOL_BLOCK), keys, lo, hi))
+            spool.write(keys[:n], lo[:n], hi[:n])
         del table, thi
-    assert at == level.count
-    return keys, lo, hi
+    assert spool.count == level.count
 
 
-def _forward(geom: BitboardLayout, store: LevelStore, progress: Progress | None, run_parts: Pool,
-             threads: int) -> _Forward:
+def _sorted_codes(keys: U64s, codec: U64s) -> Codes:
+    """A level's codes, ascending (the code keeps the order of the words within a level)."""
+    codes = np.empty(len(keys), np.uint32 if codec_is_narrow(codec) else np.uint64)
+    bb.encode_many(keys, codec, codes)
+    codes.sort()
+    return codes
+
+
+def codec_is_narrow(codec: U64s) -> bool:
+    """Whether every code of the codec fits 32 bits."""
+    return bb.code_bits(codec) <= 32
+
+
+def _growth(ratios: list[float]) -> float:
+    """Children per parent to size the next table for: the last ratio times its last change (ratios drift smoothly)."""
+    r = ratios[-1]
+    trend = r / ratios[-2] if len(ratios) > 1 and ratios[-2] > 0 else 1.0
+    return min(16.0, max(0.25, r * min(1.5, trend) * GROWTH_MARGIN))
+
+
+def _forward(geom: BitboardLayout, store: LevelStore, codec: U64s, spool: _Spool, progress: Progress | None,
+             run_parts: Pool, threads: int) -> _Forward:
     pegs0 = bin(geom.start).count("1")
     n_cells = len(geom.board.cells)
     dead_total = np.zeros(2 * (n_cells + 1), np.int64)
     games = [0] * (n_cells + 1)
     overflow = np.zeros(1, np.uint64)
-    parent: tuple[U64s, ...] = (np.array([geom.canonical(geom.start)], np.uint64), np.ones(1, np.uint64),
-                                np.zeros(1, np.uint64))  # the level being expanded: keys, counts lo, hi
+    spool.start()  # the level being expanded: keys, counts lo, hi
+    spool.write(np.array([geom.canonical(geom.start)], np.uint64), np.ones(1, np.uint64), np.zeros(1, np.uint64))
     layers: list[Layer] = []
     counts: dict[int, dict[int, int]] = {}
     growth = FIRST_GROWTH
+    ratios: list[float] = []
     for level in range(pegs0):
-        keys, flo, fhi = parent
-        parent = ()
-        store.put_keys(level, np.sort(keys))
+        keys, flo, fhi = spool.read()
+        store.put_keys(level, _sorted_codes(keys, codec))
+        spool.release(0, len(keys))
         if len(keys) <= TAIL:
             counts[level] = {int(x): _u128(int(a), int(b)) for x, a, b in zip(keys, flo, fhi, strict=True)}
-        lv = _expand_level(geom, keys, flo, fhi, growth, overflow, run_parts, threads)
+        lv = _expand_level(geom, keys, flo, fhi, growth, overflow, run_parts, threads, spool.release)
         dead_total += lv.dead
         games = [a + b for a, b in zip(games, lv.dead_f, strict=True)]
         layers.append(Layer(level, pegs0 - level, lv.stats, len(keys), lv.seq))
@@ -282,9 +391,10 @@ def _forward(geom: BitboardLayout, store: LevelStore, progress: Progress | None,
         del keys, flo, fhi
         if lv.count == 0:
             break
-        parent = _children(lv)  # only ``parent`` holds the level, so it can go before the next
+        _children(lv, spool)
+        ratios.append(lv.count / max(1, layers[-1].canonical))
         del lv
-        growth = min(16.0, max(1.0, len(parent[0]) / max(1, layers[-1].canonical)) * 1.1)
+        growth = _growth(ratios)
     if overflow[0]:
         raise CountOverflow("a sequence count passed 2**128")
     dead_ends = [DeadEnds(p, int(dead_total[2 * p + 1]), int(dead_total[2 * p]), games[p])
@@ -292,27 +402,37 @@ def _forward(geom: BitboardLayout, store: LevelStore, progress: Progress | None,
     return _Forward(layers, dead_ends, counts)
 
 
-def _index(keys: U64s, masks: U64s, run_parts: Pool) -> U64s:
-    """The level's (key, mask) rows hashed into two halves, each built by its own thread."""
-    cap = max(16, int(len(keys) / LOAD / HALVES))  # slots per half
-    table = np.zeros(2 * HALVES * cap, np.uint64)
-    run_parts(lambda h: k.index_half(keys, masks, h, table), HALVES)
+def _index(codes: Codes, masks: Codes, w: int, run_parts: Pool) -> U64s:
+    """The level's (code, mask) rows hashed into two halves, each built by its own thread."""
+    cap = max(16, int(len(codes) / INDEX_LOAD / HALVES))  # slots per half
+    table = np.zeros(w * HALVES * cap, np.uint64)
+    run_parts(lambda h: k.index_half(codes, masks, h, table, w), HALVES)
     return table
 
 
-def _fold_all(geom: BitboardLayout, store: LevelStore, last: int, progress: Progress | None, run_parts: Pool,
-              threads: int) -> None:
-    """Masks level by level from the last up, each from the level below it (hashed for the lookups)."""
+def _fold_all(geom: BitboardLayout, store: LevelStore, codec: U64s, last: int, progress: Progress | None,
+              run_parts: Pool, threads: int) -> None:
+    """Masks level by level from the last up, each from the level below it (hashed for the lookups).
+
+    With 32-bit codes an index row is one word (code and mask side by side), else two.
+    """
     bad = 0
-    below = (np.zeros(0, np.uint64), np.zeros(0, np.uint64))  # (keys, masks) of the level under this one
+    pegs0 = bin(geom.start).count("1")
+    narrow = codec_is_narrow(codec) and pegs0 <= 32
+    w = 1 if narrow else 2
+    mask_type = np.uint32 if narrow else np.uint64
+    below: tuple[Codes, Codes] = (np.zeros(0, np.uint64), np.zeros(0, mask_type))  # the level under this one
+    codes_here = masks_here = below[1]
     for lev in range(last, -1, -1):
-        index = _index(below[0], below[1], run_parts)
-        keys_here = store.keys(lev)
-        masks_here = np.empty(len(keys_here), np.uint64)
-        bad += _fold_level(geom, keys_here, index, masks_here, run_parts, threads)
+        index = _index(below[0], below[1], w, run_parts)
+        none = np.zeros(0, mask_type)
+        below, codes_here, masks_here = (none, none), none, none  # the index holds them now
+        codes_here = store.keys(lev)
+        masks_here = np.empty(len(codes_here), mask_type)
+        bad += _fold_level(geom, codec, codes_here, pegs0 - lev, index, w, masks_here, run_parts, threads)
         del index
         store.put_masks(lev, masks_here)
-        below = (keys_here, masks_here)
+        below = (codes_here, masks_here)
         if progress:
             progress("scores", last - lev + 1, last + 1)
     if bad:
@@ -341,9 +461,12 @@ def run(geom: BitboardLayout, store: LevelStore, progress: Progress | None = Non
     t0, c0 = time.perf_counter(), time.process_time()
     with ThreadPoolExecutor(threads) if threads > 1 else contextlib.nullcontext() as pool:
         run_parts = _pool_map(pool)
-        fwd = _forward(geom, store, progress, run_parts, threads)
+        codec = bb.make_codec(geom.holes, geom.height)
+        store.begin(codec, bin(geom.start).count("1"))
+        with tempfile.TemporaryDirectory(prefix="pegtwin-census-") as scratch:
+            fwd = _forward(geom, store, codec, _Spool(Path(scratch)), progress, run_parts, threads)
         t_forward, c_forward = time.perf_counter() - t0, time.process_time() - c0
-        _fold_all(geom, store, len(fwd.layers) - 1, progress, run_parts, threads)
+        _fold_all(geom, store, codec, len(fwd.layers) - 1, progress, run_parts, threads)
     seconds, cpu = time.perf_counter() - t0, time.process_time() - c0
     return Census(geom.board.name, fwd.layers, fwd.dead_ends, seconds,
                   {"forward": t_forward, "scores": seconds - t_forward,
