@@ -136,6 +136,17 @@ channels:
     parameters:
       service:
         description: the service
+  metrics:
+    address: pegtwin/v1/metrics/{service}/{instance}
+    description: Each instance's Prometheus metrics every few seconds; the gateway serves them on /metrics.
+    messages:
+      metrics:
+        $ref: '#/components/messages/metrics'
+    parameters:
+      service:
+        description: the service
+      instance:
+        description: the instance
   json_game:
     address: pegtwin/v1/json/games/{game_id}
     description: 'JSON for dashboards: where one game stands, at most two updates a second.'
@@ -358,6 +369,18 @@ operations:
     bindings:
       mqtt:
         qos: 1
+        retain: false
+        bindingVersion: 0.2.0
+  metricsPublish:
+    action: send
+    channel:
+      $ref: '#/channels/metrics'
+    summary: published by any
+    messages:
+    - $ref: '#/channels/metrics/messages/metrics'
+    bindings:
+      mqtt:
+        qos: 0
         retain: false
         bindingVersion: 0.2.0
   json_gamePublish:
@@ -641,6 +664,34 @@ components:
           protocol: '5'
           dead_letters: 0
           updated: 1760000000.0
+    metrics:
+      name: pegtwin.metrics
+      title: MetricsReport
+      summary: Periodic snapshot of one service instance's metrics registry (not retained).
+      contentType: application/vnd.pegtwin.metrics.v1+msgpack
+      payload:
+        schemaFormat: application/schema+json;version=draft-2020-12
+        schema:
+          $ref: ./pegtwin.metrics.schema.json
+      examples:
+      - name: metrics-example
+        payload:
+          version: 1
+          ts: 1760000000.0
+          type: pegtwin.metrics
+          service: solver
+          instance: solver-0
+          interval_s: 5.0
+          families:
+          - name: pegtwin_solver_requests
+            kind: counter
+            help: Game requests received.
+            unit: ''
+            samples:
+            - name: pegtwin_solver_requests_total
+              labels:
+                result: accepted
+              value: 3.0
     move:
       name: pegtwin.move
       title: Move

@@ -5,12 +5,13 @@ from __future__ import annotations
 import re
 
 import pytest
+from prometheus_client.parser import text_string_to_metric_families
 
 from pegtwin.boards import load_board
 from pegtwin.contracts import Frame, GameStatus, Move, Pose, decode, encode
 from pegtwin.contracts import topics as t
 from pegtwin.gateway.api import InvalidRequest, parse_game_request
-from pegtwin.gateway.metrics import Metrics
+from pegtwin.gateway.metrics import Fleet, Metrics, exposition
 from pegtwin.gateway.state import Games, is_durable
 
 HOLES = load_board().cell_set
@@ -112,15 +113,24 @@ def test_prometheus_text_is_well_formed() -> None:
     m.count_out("pose", "ws", 2)
     m.count_dead_letter("planner")
     m.viewer("ws", 1)
-    text = m.render(games={"streaming": 1}, bus_connected=True)
+    m.watch_games(lambda: {"streaming": 1})
+    text = exposition(Fleet(("gateway", "gw1", m.registry))).decode()
     sample = re.compile(r'^[a-z_]+(\{([a-z_]+="[^"]*",?)+\})? -?[0-9.e+-]+$')
     for line in text.splitlines():
         assert line.startswith("# HELP ") or line.startswith("# TYPE ") or sample.match(line), line
-    assert 'pegtwin_gateway_messages_in_total{channel="pose"} 2' in text
-    assert 'pegtwin_gateway_messages_out_total{channel="pose",sink="ws"} 2' in text
-    assert 'pegtwin_gateway_dead_letters_total{service="planner"} 1' in text
-    assert 'pegtwin_gateway_viewers{kind="ws"} 1' in text
-    assert 'pegtwin_gateway_lag_seconds_bucket{channel="pose",le="0.005"} 1' in text
-    assert 'pegtwin_gateway_lag_seconds_bucket{channel="pose",le="+Inf"} 2' in text
-    assert 'pegtwin_gateway_lag_seconds_bucket{channel="moves",le="0.001"} 1' in text
-    assert "pegtwin_gateway_bus_connected 1" in text
+    own = {"service": "gateway", "instance": "gw1"}
+    values = {(smp.name, tuple(sorted(smp.labels.items()))): smp.value
+              for fam in text_string_to_metric_families(text) for smp in fam.samples}
+
+    def value(name: str, **labels: str) -> float:
+        return values[(name, tuple(sorted({**labels, **own}.items())))]
+
+    assert value("pegtwin_gateway_messages_in_total", channel="pose") == 2
+    assert value("pegtwin_gateway_messages_out_total", channel="pose", sink="ws") == 2
+    assert value("pegtwin_gateway_dead_letters_total", rejected_by="planner") == 1
+    assert value("pegtwin_gateway_viewers", kind="ws") == 1
+    assert value("pegtwin_gateway_lag_seconds_bucket", channel="pose", le="0.005") == 1
+    assert value("pegtwin_gateway_lag_seconds_bucket", channel="pose", le="+Inf") == 2
+    assert value("pegtwin_gateway_lag_seconds_bucket", channel="moves", le="0.001") == 1
+    assert value("pegtwin_gateway_games", phase="streaming") == 1
+    assert value("pegtwin_service_up") == 1

@@ -12,12 +12,15 @@ import logging
 import time
 from collections.abc import Callable
 
+from prometheus_client import Counter, Gauge, Histogram
+
 from ..boards import Board, load_board
 from ..bus import Bus
 from ..bus.ownership import Ownership
 from ..contracts import GameClaim, GameRequest, PlanResend, PlanSegment
 from ..contracts import topics as tp
 from ..lru import BoundedLRU
+from ..metrics import SPACING_BUCKETS, service_registry
 from ..planner.states import StateMachine, load_states
 from .clips import ClipLibrary, load_clips
 from .evaluator import Evaluator, validate_segment, warm_up
@@ -41,6 +44,17 @@ class AnimatorService:
         self.scene = build_scene(board, skel.skeleton)
         self._requests: BoundedLRU[str, GameRequest] = BoundedLRU(REQUESTS_KEPT)
         self._resuming: dict[str, tuple[Resume, bool, int]] = {}  # games held before a restart
+        self._clock = clock
+        self._last_sent: dict[str, float] = {}  # game -> clock time its last pose went out (for the spacing)
+        self.registry = service_registry(bus)
+        self._games_done = Counter("pegtwin_animator_games", "Games animated to their last pose.",
+                                   registry=self.registry)
+        self._poses = Counter("pegtwin_animator_poses", "Poses published (rate() gives poses per second).",
+                              registry=self.registry)
+        self._dropped = Counter("pegtwin_animator_poses_dropped", "Poses not sent because the broker was away.",
+                                registry=self.registry)
+        self._spacing = Histogram("pegtwin_animator_frame_spacing_seconds", "Time between consecutive poses of "
+                                  "one game as published.", buckets=SPACING_BUCKETS, registry=self.registry)
 
         def make(game_id: str, fps: int) -> Evaluator:
             return Evaluator(game_id, fps, skel, clips, machine, board)
@@ -48,6 +62,8 @@ class AnimatorService:
         warm_up(make("warm-up", 60))
         self.scheduler = Scheduler(make, self._publish, on_done=self._done, on_progress=self._progress, clock=clock,
                                    wall=wall)
+        Gauge("pegtwin_animator_active_games", "Games being animated now.",
+              registry=self.registry).set_function(lambda: self.scheduler.active)
         bus.subscribe_game("plan", self._on_plan)
         bus.subscribe_game("replay", self._on_replay)
         bus.subscribe(tp.REQUESTS_GAME, self._on_request, GameRequest, shared=False)
@@ -59,7 +75,17 @@ class AnimatorService:
 
     def _publish(self, poses: list[tuple[str, bytes]]) -> None:
         # Raw: the payloads are already the codec's bytes (see wire.py); QoS as the channel table says.
+        unsent = self.bus.stats.unsent
         self.bus.publish_burst([(tp.game(gid, "pose"), payload) for gid, payload in poses], qos=POSE_QOS)
+        # counted after the burst has left, so that counting never delays a pose
+        self._poses.inc(len(poses))
+        self._dropped.inc(self.bus.stats.unsent - unsent)
+        now = self._clock()
+        for gid, _ in poses:
+            last = self._last_sent.get(gid)
+            if last is not None:
+                self._spacing.observe(now - last)
+            self._last_sent[gid] = now
 
     def _on_request(self, topic: str, req: GameRequest) -> None:
         if req.game_id is not None:
@@ -111,6 +137,8 @@ class AnimatorService:
         self.own.progress(game_id, frame, realtime=realtime, fps=fps)
 
     def _done(self, game_id: str) -> None:
+        self._games_done.inc()
+        self._last_sent.pop(game_id, None)
         self._resuming.pop(game_id, None)
         self.own.release(game_id)
 

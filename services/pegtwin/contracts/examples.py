@@ -7,6 +7,7 @@ import struct
 from .base import Message
 from .frame import Frame, RenderStats
 from .game import GameRequest, GameStatus, Move, MoveStep, Solution
+from .metrics import MetricFamily, MetricSample, MetricsReport
 from .plan import ParamKey, PathPoint, PlanEvent, PlanSegment
 from .pose import BoardEvent, Pose
 from .recovery import PlanResend
@@ -53,5 +54,9 @@ def examples() -> dict[str, Message]:
                   realtime=True, fps=60),
         PlanResend(ts=_TS, game_id="g1", service="animator", instance="animator-0", from_index=0, realtime=True,
                    fps=60),
+        MetricsReport(ts=_TS, service="solver", instance="solver-0", interval_s=5.0, families=[
+            MetricFamily(name="pegtwin_solver_requests", kind="counter", help="Game requests received.",
+                         samples=[MetricSample(name="pegtwin_solver_requests_total", labels={"result": "accepted"},
+                                               value=3.0)])]),
     ]
     return {m.TYPE: m for m in items}

@@ -50,6 +50,11 @@ def dead_letter(service: str) -> str:
     return f"{ROOT}/deadletter/{service}"
 
 
+def metrics(service: str, instance: str) -> str:
+    """Where one service instance reports its Prometheus metrics to the gateway."""
+    return f"{ROOT}/metrics/{service}/{instance}"
+
+
 JSON_ROOT = f"{ROOT}/json"
 JSON_CURRENT = f"{JSON_ROOT}/current"
 DISCOVERY_PREFIX = "homeassistant"
@@ -126,6 +131,8 @@ CHANNELS: tuple[Channel, ...] = (
             "Which instance of a service handles a game."),
     Channel("deadletter", f"{ROOT}/deadletter/{{service}}", "pegtwin.dead_letter", "any", 1, False,
             "Every rejected input, with the reason and the original topic."),
+    Channel("metrics", f"{ROOT}/metrics/{{service}}/{{instance}}", "pegtwin.metrics", "any", 0, False,
+            "Each instance's Prometheus metrics every few seconds; the gateway serves them on /metrics."),
     Channel("json_game", f"{JSON_ROOT}/games/{{game_id}}", "pegtwin.json.game_summary", "gateway", 1, True,
             "JSON for dashboards: where one game stands, at most two updates a second.", "json"),
     Channel("json_current", JSON_CURRENT, "pegtwin.json.game_summary", "gateway", 1, True,

@@ -16,7 +16,7 @@ import contextlib
 import json
 import re
 import time
-from collections.abc import Callable
+from collections.abc import Awaitable, Callable
 from importlib import resources
 from pathlib import Path
 
@@ -27,6 +27,7 @@ from ..contracts import GAME_ID_PATTERN
 from .api import MAX_BODY, InvalidRequest, parse_game_request
 from .census import Census
 from .hub import ALL_VIEWER_CHANNELS, DEFAULT_VIEWER_CHANNELS, GameExists, Hub
+from .metrics import CONTENT_TYPE, Fleet, exposition
 from .ratelimit import RateLimiter, retry_after_header
 
 BOUNDARY = "pegtwinframe"
@@ -36,7 +37,7 @@ _GAME_ID = re.compile(GAME_ID_PATTERN)
 HUB: web.AppKey[Hub] = web.AppKey("hub", Hub)
 CENSUS: web.AppKey[Census] = web.AppKey("census", Census)
 CONNECTED: web.AppKey[Callable[[], bool]] = web.AppKey("connected", Callable[[], bool])  # type: ignore[arg-type]
-BUS_DROPPED: web.AppKey[Callable[[], int]] = web.AppKey("bus_dropped", Callable[[], int])  # type: ignore[arg-type]
+FLEET: web.AppKey[Fleet] = web.AppKey("fleet", Fleet)
 LIMITER: web.AppKey[RateLimiter | None] = web.AppKey("limiter")
 
 
@@ -164,11 +165,29 @@ async def healthz(request: web.Request) -> web.Response:
 
 
 async def metrics(request: web.Request) -> web.Response:
-    hub = request.app[HUB]
-    text = hub.metrics.render(games=hub.games.phases(), bus_connected=request.app[CONNECTED](),
-                              bus_dropped=request.app[BUS_DROPPED]())
-    return web.Response(text=text, content_type="text/plain", charset="utf-8",
-                        headers={"X-Content-Type-Options": "nosniff"})
+    return web.Response(body=exposition(request.app[FLEET]),
+                        headers={"Content-Type": CONTENT_TYPE, "X-Content-Type-Options": "nosniff"})
+
+
+@web.middleware
+async def count_responses(request: web.Request,
+                          handler: Callable[[web.Request], Awaitable[web.StreamResponse]]) -> web.StreamResponse:
+    """Every response's status code, per route pattern (bounded: never the game id in the path)."""
+    resource = request.match_info.route.resource
+    route = resource.canonical if resource is not None else "unmatched"
+    count = request.app[HUB].metrics.count_http
+    try:
+        response = await handler(request)
+    except web.HTTPException as exc:
+        count(route, exc.status)
+        raise
+    except asyncio.CancelledError:
+        raise
+    except Exception:
+        count(route, 500)
+        raise
+    count(route, response.status)
+    return response
 
 
 def _channels(request: web.Request) -> frozenset[str]:
@@ -251,13 +270,14 @@ async def latest_frame(request: web.Request) -> web.Response:
 
 
 def make_app(hub: Hub, census_table: Census, connected: Callable[[], bool],
-             bus_dropped: Callable[[], int] = lambda: 0, limiter: RateLimiter | None = None) -> web.Application:
-    app = web.Application(client_max_size=MAX_BODY)
+             fleet: Fleet | None = None, limiter: RateLimiter | None = None) -> web.Application:
+    """``fleet`` is what /metrics exposes; by default only this gateway's own counters."""
+    app = web.Application(client_max_size=MAX_BODY, middlewares=[count_responses])
     app[LIMITER] = limiter
     app[HUB] = hub
     app[CENSUS] = census_table
     app[CONNECTED] = connected
-    app[BUS_DROPPED] = bus_dropped
+    app[FLEET] = fleet or Fleet(("gateway", "local", hub.metrics.registry))
     app.router.add_get("/", index)
     app.router.add_static("/static/", static_dir(), append_version=False)
     app.router.add_post("/api/games", create_game)

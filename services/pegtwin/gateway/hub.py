@@ -140,7 +140,7 @@ class Hub:
                     self.metrics.count_drop("frame")
 
     def count_invalid(self) -> None:
-        self.metrics.invalid_in += 1
+        self.metrics.count_invalid()
 
     def _offer(self, viewer: Viewer, channel: str, payload: bytes, durable: bool) -> None:
         dropped = viewer.offer(channel, payload, durable)
@@ -177,7 +177,7 @@ class Hub:
             viewers.discard(viewer)
             self.metrics.viewer("ws", -1)
             if viewer.closed_reason is not None and viewer.closed_reason.startswith("viewer too slow"):
-                self.metrics.slow_viewers_closed += 1
+                self.metrics.count_slow_close()
             if not viewers:
                 del self.viewers[viewer.game_id]
 

@@ -1,136 +1,209 @@
-"""The gateway's counters and their Prometheus text exposition (format 0.0.4), without a client library.
+"""The gateway's ``/metrics``: its own counters and every live service instance's, via ``prometheus_client``.
 
-Pure: the hub bumps counters on its event loop, ``render`` turns them into the
-text ``GET /metrics`` returns.
+The services report their registries over the bus (see :mod:`pegtwin.metrics` for why);
+:class:`Fleet` keeps each live instance's latest report and exposes its families with
+``service`` and ``instance`` labels, merged by family name, beside the gateway's own
+(:class:`Metrics`, labelled the same way). An instance is forgotten when its offline status
+arrives, or when it misses three reports in a row. Prometheus must scrape the gateway with
+``honor_labels: true`` so that these ``instance`` labels are kept (deploy/prometheus/prometheus.yml).
 """
 
 from __future__ import annotations
 
-import math
-from collections.abc import Iterable
-from dataclasses import dataclass, field
+import threading
+import time
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+
+from prometheus_client import CollectorRegistry, Counter, Gauge, Histogram, generate_latest
+from prometheus_client.core import GaugeMetricFamily, Metric
+from prometheus_client.registry import Collector
+
+from ..contracts.metrics import MetricFamily, MetricsReport
+from ..metrics import families
 
 # Lag buckets (seconds) from a loopback message (sub-millisecond) to a stalled pipeline.
 LAG_BUCKETS = (0.001, 0.0025, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0, 2.5, 5.0)
+MISSED_REPORTS = 3  # reports an instance may miss before its series go away
+CONTENT_TYPE = "text/plain; version=0.0.4; charset=utf-8"
 
 
-@dataclass
-class Histogram:
-    buckets: tuple[float, ...] = LAG_BUCKETS
-    counts: list[int] = field(default_factory=lambda: [0] * len(LAG_BUCKETS))
-    total: float = 0.0
-    n: int = 0
-
-    def observe(self, value: float) -> None:
-        value = max(0.0, value)
-        self.total += value
-        self.n += 1
-        for i, bound in enumerate(self.buckets):
-            if value <= bound:
-                self.counts[i] += 1
-                break
-
-
-def _labels(**labels: str) -> str:
-    if not labels:
-        return ""
-    inner = ",".join(f'{k}="{_escape(v)}"' for k, v in sorted(labels.items()))
-    return "{" + inner + "}"
-
-
-def _escape(value: str) -> str:
-    return value.replace("\\", "\\\\").replace("\n", "\\n").replace('"', '\\"')
-
-
-def _num(value: float) -> str:
-    if isinstance(value, int) or (math.isfinite(value) and value == int(value) and abs(value) < 1e15):
-        return str(int(value))
-    return repr(float(value))
-
-
-@dataclass
 class Metrics:
-    """Counters of one gateway process."""
+    """Counters of one gateway process, on a registry of its own; methods run on the web loop."""
 
-    messages_in: dict[str, int] = field(default_factory=dict)  # channel -> count from the bus
-    messages_out: dict[tuple[str, str], int] = field(default_factory=dict)  # (channel, sink) -> count sent
-    dropped: dict[str, int] = field(default_factory=dict)  # channel -> skipped for slow viewers
-    invalid_in: int = 0  # bus payloads the gateway could not decode (dead-lettered)
-    dead_letters: dict[str, int] = field(default_factory=dict)  # service -> dead letters seen on the bus
-    lag: dict[str, Histogram] = field(default_factory=dict)  # channel -> sender ts to gateway loop
-    # accepted | invalid | too_large | rate_limited | conflict | unavailable
-    requests: dict[str, int] = field(default_factory=dict)
-    viewers: dict[str, int] = field(default_factory=lambda: {"ws": 0, "mjpeg": 0})
-    viewers_total: dict[str, int] = field(default_factory=lambda: {"ws": 0, "mjpeg": 0})
-    slow_viewers_closed: int = 0
+    def __init__(self, registry: CollectorRegistry | None = None) -> None:
+        self.registry = registry or CollectorRegistry(auto_describe=True)
+        r = self.registry
+        p = "pegtwin_gateway_"
+        self._in = Counter(p + "messages_in", "Bus messages received, per channel.", ["channel"], registry=r)
+        self._out = Counter(p + "messages_out", "Messages sent to viewers, per channel and sink (ws, mjpeg).",
+                            ["channel", "sink"], registry=r)
+        self._drops = Counter(p + "viewer_drops", "Telemetry messages skipped because a viewer fell behind.",
+                              ["channel"], registry=r)
+        self._invalid = Counter(p + "invalid_messages", "Bus payloads the gateway rejected to its dead-letter topic.",
+                                registry=r)
+        self._dead = Counter(p + "dead_letters", "Dead letters seen on the bus, per rejecting service.",
+                             ["rejected_by"], registry=r)
+        self._requests = Counter(p + "requests", "Game requests received over HTTP, per result.", ["result"],
+                                 registry=r)
+        self._viewers = Gauge(p + "viewers", "Connected viewers, per kind (ws, mjpeg).", ["kind"], registry=r)
+        self._viewers_total = Counter(p + "viewers_connected", "Viewers that ever connected, per kind.", ["kind"],
+                                      registry=r)
+        self._slow = Counter(p + "slow_viewers_closed", "WebSockets closed because their backlog of state grew "
+                             "too big.", registry=r)
+        self._http = Counter(p + "http_responses", "HTTP responses, per route and status code.", ["route", "code"],
+                             registry=r)
+        self._lag = Histogram(p + "lag_seconds", "Sender timestamp to the gateway's event loop, per channel.",
+                              ["channel"], buckets=LAG_BUCKETS, registry=r)
+        for kind in ("ws", "mjpeg"):
+            self._viewers.labels(kind)
+            self._viewers_total.labels(kind)
+        self._games: Callable[[], dict[str, int]] = dict
+        r.register(_GamesCollector(lambda: self._games()))
 
+    def watch_games(self, phases: Callable[[], dict[str, int]]) -> None:
+        """Where the games-per-phase gauge is read at each scrape (the hub's games, on the web loop)."""
+        self._games = phases
+
+    # ---- counting
     def count_in(self, channel: str, lag_s: float | None) -> None:
-        self.messages_in[channel] = self.messages_in.get(channel, 0) + 1
+        self._in.labels(channel).inc()
         if lag_s is not None:
-            self.lag.setdefault(channel, Histogram()).observe(lag_s)
+            self._lag.labels(channel).observe(max(0.0, lag_s))  # a sender clock ahead of ours is no lag
 
     def count_out(self, channel: str, sink: str, n: int = 1) -> None:
-        key = (channel, sink)
-        self.messages_out[key] = self.messages_out.get(key, 0) + n
+        self._out.labels(channel, sink).inc(n)
 
     def count_drop(self, channel: str) -> None:
-        self.dropped[channel] = self.dropped.get(channel, 0) + 1
+        self._drops.labels(channel).inc()
+
+    def count_invalid(self) -> None:
+        self._invalid.inc()
 
     def count_dead_letter(self, service: str) -> None:
-        self.dead_letters[service] = self.dead_letters.get(service, 0) + 1
+        self._dead.labels(service).inc()
 
     def count_request(self, result: str) -> None:
-        self.requests[result] = self.requests.get(result, 0) + 1
+        self._requests.labels(result).inc()
+
+    def count_slow_close(self) -> None:
+        self._slow.inc()
+
+    def count_http(self, route: str, code: int) -> None:
+        self._http.labels(route, str(code)).inc()
 
     def viewer(self, kind: str, delta: int) -> None:
-        self.viewers[kind] = self.viewers.get(kind, 0) + delta
+        self._viewers.labels(kind).inc(delta)
         if delta > 0:
-            self.viewers_total[kind] = self.viewers_total.get(kind, 0) + delta
+            self._viewers_total.labels(kind).inc(delta)
 
-    def render(self, *, games: dict[str, int], bus_connected: bool, bus_dropped: int = 0) -> str:
-        """Prometheus text format; every family has HELP and TYPE lines."""
-        out: list[str] = []
+    # ---- reading (tests, the JSON service summary)
+    @property
+    def invalid_in(self) -> int:
+        return int(self._invalid._value.get())
 
-        def family(name: str, kind: str, help_text: str, samples: Iterable[tuple[str, float]]) -> None:
-            out.append(f"# HELP {name} {help_text}")
-            out.append(f"# TYPE {name} {kind}")
-            out.extend(f"{name}{labels} {_num(v)}" for labels, v in samples)
+    @property
+    def dead_letters(self) -> dict[str, int]:
+        return _by_label(self._dead, "rejected_by")
 
-        p = "pegtwin_gateway_"
-        family(p + "messages_in_total", "counter", "Bus messages received, per channel.",
-               ((_labels(channel=c), n) for c, n in sorted(self.messages_in.items())))
-        family(p + "messages_out_total", "counter", "Messages sent to viewers, per channel and sink (ws, mjpeg).",
-               ((_labels(channel=c, sink=s), n) for (c, s), n in sorted(self.messages_out.items())))
-        family(p + "viewer_drops_total", "counter", "Telemetry messages skipped because a viewer fell behind.",
-               ((_labels(channel=c), n) for c, n in sorted(self.dropped.items())))
-        family(p + "invalid_messages_total", "counter", "Bus payloads the gateway rejected to its dead-letter topic.",
-               [("", self.invalid_in)])
-        family(p + "dead_letters_total", "counter", "Dead letters seen on the bus, per rejecting service.",
-               ((_labels(service=s), n) for s, n in sorted(self.dead_letters.items())))
-        family(p + "requests_total", "counter", "Game requests received over HTTP, per result.",
-               ((_labels(result=r), n) for r, n in sorted(self.requests.items())))
-        family(p + "viewers", "gauge", "Connected viewers, per kind (ws, mjpeg).",
-               ((_labels(kind=k), n) for k, n in sorted(self.viewers.items())))
-        family(p + "viewers_total", "counter", "Viewers that ever connected, per kind.",
-               ((_labels(kind=k), n) for k, n in sorted(self.viewers_total.items())))
-        family(p + "slow_viewers_closed_total", "counter",
-               "WebSockets closed because their backlog of state grew too big.",
-               [("", self.slow_viewers_closed)])
-        family(p + "games", "gauge", "Games the gateway holds, per phase.",
-               ((_labels(phase=ph), n) for ph, n in sorted(games.items())))
-        family(p + "bus_connected", "gauge", "1 while the gateway's bus is connected to the broker.",
-               [("", 1 if bus_connected else 0)])
-        family(p + "bus_dropped_total", "counter", "QoS 0 messages the bus dropped because its queue was full.",
-               [("", bus_dropped)])
-        name = p + "lag_seconds"
-        out.append(f"# HELP {name} Sender timestamp to the gateway's event loop, per channel.")
-        out.append(f"# TYPE {name} histogram")
-        for channel, h in sorted(self.lag.items()):
-            cumulative = 0
-            for bound, n in zip(h.buckets, h.counts, strict=True):
-                cumulative += n
-                out.append(f"{name}_bucket{_labels(channel=channel, le=repr(bound))} {cumulative}")
-            out.append(f'{name}_bucket{_labels(channel=channel, le="+Inf")} {h.n}')
-            out.append(f"{name}_sum{_labels(channel=channel)} {h.total!r}")
-            out.append(f"{name}_count{_labels(channel=channel)} {h.n}")
-        return "\n".join(out) + "\n"
+    @property
+    def dropped(self) -> dict[str, int]:
+        return _by_label(self._drops, "channel")
+
+
+def _by_label(counter: Counter, label: str) -> dict[str, int]:
+    return {s.labels[label]: int(s.value) for m in counter.collect() for s in m.samples if s.name.endswith("_total")}
+
+
+class _GamesCollector(Collector):
+    def __init__(self, phases: Callable[[], dict[str, int]]) -> None:
+        self.phases = phases
+
+    def collect(self) -> Iterable[Metric]:
+        games = GaugeMetricFamily("pegtwin_gateway_games", "Games the gateway holds, per phase.", labels=["phase"])
+        for phase, n in sorted(self.phases().items()):
+            games.add_metric([phase], n)
+        yield games
+
+
+@dataclass
+class _Instance:
+    service: str
+    instance: str
+    families: list[MetricFamily]
+    interval_s: float
+    received: float
+
+
+class Fleet(Collector):
+    """Every live service instance's metrics, with ``service`` and ``instance`` labels; thread-safe.
+
+    Reports and statuses arrive on the bus thread, scrapes on the web loop. The gateway's own
+    registry takes part as one more instance, collected live at every scrape.
+    """
+
+    def __init__(self, own: tuple[str, str, CollectorRegistry] | None = None, *,
+                 clock: Callable[[], float] = time.monotonic) -> None:
+        self._own = own
+        self._clock = clock
+        self._lock = threading.Lock()
+        self._instances: dict[tuple[str, str], _Instance] = {}
+
+    def report(self, report: MetricsReport) -> None:
+        key = (report.service, report.instance)
+        with self._lock:
+            self._instances[key] = _Instance(report.service, report.instance, report.families, report.interval_s,
+                                             self._clock())
+
+    def offline(self, service: str, instance: str) -> None:
+        with self._lock:
+            self._instances.pop((service, instance), None)
+
+    def instances(self) -> list[tuple[str, str]]:
+        """Live instances that reported, the gateway itself included, sorted."""
+        return sorted(inst for inst, _ in self._live())
+
+    def _live(self) -> list[tuple[tuple[str, str], list[MetricFamily]]]:
+        now = self._clock()
+        with self._lock:
+            for key, inst in list(self._instances.items()):
+                if now - inst.received > MISSED_REPORTS * inst.interval_s:
+                    del self._instances[key]
+            live = [(key, inst.families) for key, inst in self._instances.items()]
+        if self._own is not None:
+            service, instance, registry = self._own
+            live.append(((service, instance), families(registry)))
+        return live
+
+    def collect(self) -> Iterable[Metric]:
+        live = self._live()
+        merged: dict[str, Metric] = {}
+        up = GaugeMetricFamily("pegtwin_service_up", "1 for each live service instance that reports its metrics.",
+                               labels=["service", "instance"])
+        for (service, instance), fams in sorted(live):
+            up.add_metric([service, instance], 1)
+            for fam in fams:
+                out = merged.get(fam.name)
+                if out is None:
+                    out = merged[fam.name] = Metric(fam.name, fam.help, fam.kind, fam.unit)
+                elif out.type != fam.kind:
+                    continue  # two versions disagree on a family's type: keep the first rather than break the scrape
+                for s in fam.samples:
+                    out.add_sample(s.name, _labelled(s.labels, service, instance), s.value)
+        yield up
+        yield from merged.values()
+
+
+def _labelled(labels: dict[str, str], service: str, instance: str) -> dict[str, str]:
+    """The sample's labels plus the instance's; a clashing label of its own keeps Prometheus' ``exported_`` name."""
+    out = {(f"exported_{k}" if k in ("service", "instance") else k): v for k, v in labels.items()}
+    out["service"] = service
+    out["instance"] = instance
+    return out
+
+
+def exposition(fleet: Fleet) -> bytes:
+    """The text ``GET /metrics`` returns (Prometheus text format 0.0.4)."""
+    registry = CollectorRegistry(auto_describe=False)
+    registry.register(fleet)
+    return generate_latest(registry)

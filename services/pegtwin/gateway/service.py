@@ -21,12 +21,14 @@ from .. import __version__
 from ..bus import Bus
 from ..contracts import DeadLetter, DecodeError, GameRequest, Message, Scene, ServiceStatus, decode
 from ..contracts import topics as t
+from ..contracts.metrics import MetricsReport
 from ..loopthread import LoopThread
+from ..metrics import service_registry
 from .app import make_app
 from .census import Census
 from .dashboard import DashboardProjection, Outgoing, discovery_configs
 from .hub import Hub
-from .metrics import Metrics
+from .metrics import Fleet, Metrics
 from .ratelimit import DEFAULT_BURST, RateLimit, RateLimiter
 from .state import Games
 
@@ -51,7 +53,8 @@ class GatewayService:
         self.host = host
         self.port = port
         self.games = Games(max_games)
-        self.metrics = Metrics()
+        self.metrics = Metrics(service_registry(bus))
+        self.fleet = Fleet(("gateway", bus.instance, self.metrics.registry))  # what GET /metrics exposes
         self.census = census or Census()
         self._loop: asyncio.AbstractEventLoop | None = None
         self._runner: web.AppRunner | None = None
@@ -79,6 +82,8 @@ class GatewayService:
         self.bus.subscribe(t.SCENE, self._on_message, Scene, on_reject=self._on_invalid)
         self.bus.subscribe(t.service_status("+", "+"), self._on_message, ServiceStatus, on_reject=self._on_invalid)
         self.bus.subscribe_raw(t.dead_letter("+"), self._on_dead_letter)
+        self.bus.subscribe(t.metrics("+", "+"), lambda _topic, report: self.fleet.report(report), MetricsReport,
+                           qos=0, on_reject=self._on_invalid)
         if loop is not None:
             loop.call_soon_threadsafe(self._dashboard_tick)
         log.info("gateway serving %s", self.url)
@@ -103,7 +108,8 @@ class GatewayService:
 
     async def _serve(self) -> None:
         self.hub = Hub(self.games, self.metrics, self._publish_request)
-        app = make_app(self.hub, self.census, lambda: self.bus.connected, lambda: self.bus.stats.dropped,
+        self.metrics.watch_games(self.hub.games.phases)
+        app = make_app(self.hub, self.census, lambda: self.bus.connected, self.fleet,
                        self.limiter)
         self._runner = web.AppRunner(app, handle_signals=False, access_log=None, shutdown_timeout=2.0)
         await self._runner.setup()
@@ -133,6 +139,8 @@ class GatewayService:
     def _on_message(self, topic: str, msg: Message) -> None:
         """Bus thread: a message the bus decoded and checked (its game is the topic's); over to the web loop."""
         loop, hub = self._loop, self.hub
+        if isinstance(msg, ServiceStatus) and msg.state == "offline":
+            self.fleet.offline(msg.service, msg.instance)  # its series go at once, not after missed reports
         if loop is None or hub is None or self._closing:
             return
         self._project(topic, msg)

@@ -17,11 +17,14 @@ import logging
 import time
 from collections.abc import Callable
 
+from prometheus_client import Counter, Histogram
+
 from ..bus import Bus
 from ..bus.ownership import Ownership
 from ..contracts import GameClaim, GameRequest, GameStatus, Move, PlanResend, PlanSegment, Solution, encode
 from ..contracts import topics as t
 from ..lru import BoundedLRU
+from ..metrics import LATENCY_BUCKETS, service_registry
 from .games import Outcome, PlanBook
 from .plan import GamePlanner, IllegalMove
 
@@ -44,6 +47,13 @@ class PlannerService:
         self._solutions: BoundedLRU[str, Solution] = BoundedLRU(SOLUTIONS_KEPT)
         self._resuming: BoundedLRU[str, GameClaim] = BoundedLRU(WAITING_KEPT)  # earlier-life games, no solution yet
         self._resends: BoundedLRU[str, list[PlanResend]] = BoundedLRU(WAITING_KEPT)  # resends waiting for it
+        self.registry = service_registry(bus)
+        self._plans_done = Counter("pegtwin_planner_plans", "Games whose plan ended, per outcome (finished, "
+                                   "dropped: given up).", ["outcome"], registry=self.registry)
+        self._segments = Counter("pegtwin_planner_segments", "Plan segments published on the live plan channel.",
+                                 registry=self.registry)
+        self._plan_s = Histogram("pegtwin_planner_plan_seconds", "Time to plan one input (a move or a solution), "
+                                 "per input.", ["input"], buckets=LATENCY_BUCKETS, registry=self.registry)
         bus.subscribe_game("moves", self._on_move)
         bus.subscribe_game("solution", self._on_solution)
         bus.subscribe_game("status", self._on_status)
@@ -61,7 +71,9 @@ class PlannerService:
         if move.game_id in self._resuming or not self.own.acquire(move.game_id):
             return  # a resumed game is re-planned whole from its solution
         now = self._clock()
-        self._emit(topic, self.book.on_move(move, now))
+        with self._plan_s.labels("move").time():
+            out = self.book.on_move(move, now)
+        self._emit(topic, out)
         if now - self._last_expiry > EXPIRE_EVERY_S:
             self._last_expiry = now
             self._emit(topic, self.book.expire(now))
@@ -73,7 +85,9 @@ class PlannerService:
             self._resume(claim, solution)
         for request in self._resends.pop(solution.game_id, []):
             self._on_resend(t.game(solution.game_id, "resend"), request)
-        self._emit(topic, self.book.on_solution(solution, self._clock()))
+        with self._plan_s.labels("solution").time():
+            out = self.book.on_solution(solution, self._clock())
+        self._emit(topic, out)
 
     def _on_status(self, topic: str, status: GameStatus) -> None:
         self._emit(topic, self.book.on_status(status, self._clock()))
@@ -153,6 +167,9 @@ class PlannerService:
                 self._plans.put(seg.game_id, plan)
             plan.append(seg)
             last[seg.game_id] = seg
+        self._segments.inc(len(out.segments))
+        self._plans_done.labels("finished").inc(len(out.finished))
+        self._plans_done.labels("dropped").inc(len(out.dropped))
         for message, reason in out.rejects:
             self.bus.reject(topic, encode(message), reason)
         done = set(out.finished) | set(out.dropped)

@@ -5,6 +5,8 @@ from __future__ import annotations
 import logging
 from dataclasses import dataclass, field
 
+from prometheus_client import Counter, Gauge, Histogram
+
 from ..bus import Bus
 from ..bus.ownership import Ownership
 from ..contracts import topics
@@ -12,6 +14,7 @@ from ..contracts.frame import Frame, RenderStats
 from ..contracts.game import Solution
 from ..contracts.pose import Pose
 from ..contracts.scene import Scene
+from ..metrics import LATENCY_BUCKETS, service_registry
 from .live import LiveRenderer
 from .scene import ViewOptions
 
@@ -31,6 +34,18 @@ class RendererService:
         """``render_thread=False`` leaves the core unstarted: the caller renders with ``core.step()``."""
         self.bus = bus
         self.own = Ownership(bus)
+        self.registry = service_registry(bus)
+        self._frames = Counter("pegtwin_renderer_frames", "JPEG frames published.", registry=self.registry)
+        self._dropped = Counter("pegtwin_renderer_poses_dropped", "Poses skipped because a newer one of the same "
+                                "game had arrived.", registry=self.registry)
+        self._cpu_s = Histogram("pegtwin_renderer_frame_seconds", "Renderer CPU time per frame (scene update, draw, "
+                                "read-back).", buckets=LATENCY_BUCKETS, registry=self.registry)
+        self._encode_s = Histogram("pegtwin_renderer_encode_seconds", "JPEG encoding time per frame.",
+                                   buckets=LATENCY_BUCKETS, registry=self.registry)
+        self._game_fps: dict[str, float] = {}  # game -> its frame rate over the last second
+        self._game_dropped: dict[str, int] = {}  # game -> poses dropped so far (the stats carry running totals)
+        Gauge("pegtwin_renderer_frames_per_second", "Frames per second rendered now, all games together.",
+              registry=self.registry).set_function(lambda: sum(list(self._game_fps.values())))
         self.core = LiveRenderer(options.view, self._publish_frame, self._publish_stats, self._done,
                                  jpeg_quality=options.jpeg_quality)
         bus.subscribe(topics.SCENE, self._on_scene, Scene)
@@ -53,11 +68,19 @@ class RendererService:
 
     def _publish_frame(self, frame: Frame) -> None:
         self.bus.publish(topics.game(frame.game_id, "frame"), frame, qos=0)
+        self._frames.inc()
 
     def _publish_stats(self, stats: RenderStats) -> None:
         self.bus.publish(topics.game(stats.game_id, "stats"), stats, qos=0)
+        self._cpu_s.observe(stats.cpu_ms / 1000)
+        self._encode_s.observe(stats.encode_ms / 1000)
+        self._game_fps[stats.game_id] = stats.fps
+        self._dropped.inc(max(0, stats.dropped - self._game_dropped.get(stats.game_id, 0)))
+        self._game_dropped[stats.game_id] = stats.dropped
 
     def _done(self, game_id: str) -> None:
+        self._game_fps.pop(game_id, None)
+        self._game_dropped.pop(game_id, None)
         self.own.release(game_id)
 
     def close(self) -> None:

@@ -12,8 +12,11 @@ import threading
 from collections.abc import Callable
 from typing import Protocol
 
+from prometheus_client import CollectorRegistry
+
 from ..bus import Bus, BusError, parse_broker_url
 from ..cli import CliError
+from ..metrics import Reporter, interval_from_env
 
 DEFAULT_BROKER = "mqtt://127.0.0.1:1883"
 # A thread waiting for the GIL forces a switch after this long (Python's default is 5 ms): the animator's pacing
@@ -72,7 +75,13 @@ def serve(service: str, args: argparse.Namespace, attach: Callable[[Bus], Closea
     logging.basicConfig(level=getattr(args, "log_level", "INFO"),
                         format=f"%(asctime)s {service} %(levelname)s %(name)s: %(message)s")
     bus = bus_from_args(service, args)
+    try:
+        interval_s = interval_from_env()
+    except ValueError as exc:
+        raise CliError(str(exc)) from None
     core = attach(bus)
+    registry = getattr(core, "registry", None)  # the gateway serves its own on /metrics instead
+    reporter = Reporter(bus, registry, interval_s) if isinstance(registry, CollectorRegistry) else None
     stop = stop or threading.Event()
     if threading.current_thread() is threading.main_thread():
         for sig in (signal.SIGINT, signal.SIGTERM):
@@ -85,7 +94,11 @@ def serve(service: str, args: argparse.Namespace, attach: Callable[[Bus], Closea
     logging.getLogger(f"pegtwin.{service}").info("%s %s serving on %s (MQTT %s)", service, bus.instance,
                                                  bus.url, bus.protocol)
     tune_for_latency()
+    if reporter is not None:
+        reporter.start()
     stop.wait()
+    if reporter is not None:
+        reporter.close()
     core.close()
     bus.close()
     return 0

@@ -21,11 +21,14 @@ import uuid
 from collections.abc import Iterator
 from dataclasses import dataclass
 
+from prometheus_client import Counter, Histogram
+
 from ..bus import Bus
 from ..contracts import codec, topics
 from ..contracts.base import GAME_ID_PATTERN
 from ..contracts.game import GameRequest, GameStatus, Move, MoveStep, Phase, Solution
 from ..lru import BoundedLRU
+from ..metrics import LATENCY_BUCKETS, service_registry
 from .bitboard import Geometry, load_geometry
 from .games import (
     Game,
@@ -73,6 +76,19 @@ class SolverService:
         self._failed: collections.deque[str] = collections.deque(maxlen=256)
         self._existing: BoundedLRU[str, None] = BoundedLRU(EXISTING_KEPT)  # games with a status
         self.first_move_s: collections.deque[float] = collections.deque(maxlen=10_000)
+        self.registry = service_registry(bus)
+        self._requests = Counter("pegtwin_solver_requests", "Game requests received, per result (accepted, "
+                                 "rejected: refused before any work).", ["result"], registry=self.registry)
+        self._games = Counter("pegtwin_solver_games", "Games answered, per outcome (done, failed).", ["outcome"],
+                              registry=self.registry)
+        self._cache = Counter("pegtwin_solver_cache_lookups", "Games looked up in the score table, the solver's "
+                              "cache: hit when the table answered, miss when a search had to.", ["result"],
+                              registry=self.registry)
+        self._solve_s = Histogram("pegtwin_solver_solve_seconds", "Request received to the game's last move "
+                                  "published, per source (table, search).", ["source"], buckets=LATENCY_BUCKETS,
+                                  registry=self.registry)
+        self._first_move_s = Histogram("pegtwin_solver_first_move_seconds", "Request received to its first move "
+                                       "published.", buckets=LATENCY_BUCKETS, registry=self.registry)
         bus.subscribe(topics.REQUESTS_GAME, self._on_request, GameRequest, shared=True, on_reject=self._on_bad_request)
         bus.subscribe(topics.game_filter("status"), self._on_status, GameStatus)
         self.tables.start()
@@ -87,6 +103,7 @@ class SolverService:
         wire = self.bus.current_payload or codec.encode(req)
         if game_id in self._existing:  # a second request for a game must not play it twice
             self.bus.reject(topic, wire, f"game id {game_id!r} is already in use; ask again with a new id")
+            self._requests.labels("rejected").inc()
             return
         try:
             if req.board is not None:
@@ -95,9 +112,11 @@ class SolverService:
             if req.board is None and req.score is not None and table is not None and req.score not in table.scores:
                 raise UnknownScore(req.score, table.scores)
         except GameError as exc:
+            self._requests.labels("rejected").inc()
             self._fail(game_id, str(exc), wire, exc)
             return
         self._status(game_id, "accepted", score=req.score)
+        self._requests.labels("accepted").inc()
         job = _Job(game_id, req, time.perf_counter())
         if (table is not None and req.board is None) or self._worker is None:
             self._run(job)  # a table walk takes well under a millisecond: no thread hand-off on the way
@@ -189,11 +208,16 @@ class SolverService:
                                                pegs_left=pegs, total=total))
             if seq == 1:
                 self.first_move_s.append(time.perf_counter() - job.received)
+                self._first_move_s.observe(self.first_move_s[-1])
             done.append(MoveStep(from_cell=f, to_cell=t, over_cell=o))
         self.bus.publish(topics.game(job.game_id, "solution"), Solution(
             game_id=job.game_id, start=list(start), moves=done, score=pegs, best=best,
             source="table" if source == "table" else "search"))
         self._status(job.game_id, "done", score=pegs, moves_total=len(done))
+        kind = "table" if source == "table" else "search"
+        self._solve_s.labels(kind).observe(time.perf_counter() - job.received)
+        self._cache.labels("hit" if kind == "table" else "miss").inc()
+        self._games.labels("done").inc()
 
     # ------------------------------------------------------------ output
     def _status(self, game_id: str, phase: Phase, **fields: object) -> None:
@@ -204,6 +228,7 @@ class SolverService:
         achievable = exc.achievable if isinstance(exc, UnknownScore) else None
         self._failed.append(game_id)
         self._status(game_id, "failed", error=reason[:2000], achievable=achievable)
+        self._games.labels("failed").inc()
         self.bus.reject(topics.REQUESTS_GAME, payload, reason)
 
     def close(self) -> None:
