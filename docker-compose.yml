@@ -1,5 +1,5 @@
 # pegtwin on one machine: the broker and one container per service, all from deploy/Dockerfile.
-#   docker compose up --build        then open http://localhost:8080
+#   docker compose up --build        then open http://localhost:8080 (Grafana: http://localhost:3000)
 #   docker compose up --scale animator=3 --scale renderer=2    (instances split games by claims)
 # tests/unit/test_compose_stack.py checks every command, port and variable here against the CLI.
 name: pegtwin
@@ -70,6 +70,40 @@ services:
       timeout: 5s
       retries: 5
 
+  # Every service's metrics reach the gateway over the bus; Prometheus scrapes the gateway alone.
+  prometheus:
+    image: prom/prometheus:v2.53.0
+    restart: unless-stopped
+    command: ["--config.file=/etc/prometheus/prometheus.yml", "--storage.tsdb.path=/prometheus"]
+    volumes:
+      - ./deploy/prometheus/prometheus.yml:/etc/prometheus/prometheus.yml:ro
+      - prometheus-data:/prometheus
+    ports:
+      - "127.0.0.1:9090:9090"
+    depends_on:
+      gateway:
+        condition: service_started
+
+  # The pegtwin dashboard, provisioned with Prometheus as its data source: http://localhost:3000
+  grafana:
+    image: grafana/grafana:11.1.0
+    restart: unless-stopped
+    environment:
+      GF_AUTH_ANONYMOUS_ENABLED: "true"
+      GF_AUTH_ANONYMOUS_ORG_ROLE: Viewer
+      GF_DASHBOARDS_DEFAULT_HOME_DASHBOARD_PATH: /var/lib/grafana/dashboards/pegtwin.json
+    volumes:
+      - ./deploy/grafana/provisioning:/etc/grafana/provisioning:ro
+      - ./deploy/grafana/dashboards:/var/lib/grafana/dashboards:ro
+      - grafana-data:/var/lib/grafana
+    ports:
+      - "127.0.0.1:3000:3000"
+    depends_on:
+      prometheus:
+        condition: service_started
+
 volumes:
   mosquitto-data:
   solver-cache:
+  prometheus-data:
+  grafana-data:

@@ -8,6 +8,7 @@ package or the broker image actually reads.
 
 from __future__ import annotations
 
+import json
 import re
 from pathlib import Path
 from typing import Any
@@ -125,6 +126,8 @@ def test_every_variable_is_read_by_someone(path: Path) -> None:
     for owner, var in envs:
         if var.startswith("EMQX_"):
             assert re.fullmatch(r"EMQX_[A-Z0-9]+(__[A-Z0-9_]+)+", var), f"{owner}: {var} is no EMQX config path"
+        elif var.startswith("GF_"):  # Grafana's GF_<SECTION>_<KEY> overrides, on the Grafana image only
+            assert owner == "grafana" and re.fullmatch(r"GF_[A-Z]+_[A-Z0-9_]+", var), f"{owner}: {var}"
         else:
             assert var in known, f"{owner}: {var} is read by nothing in pegtwin"
 
@@ -159,3 +162,52 @@ def test_mosquitto_config_sets_what_the_stack_needs() -> None:
     compose = load(COMPOSE)["services"]["mosquitto"]
     assert "./deploy/mosquitto:/mosquitto/config:ro" in compose["volumes"]
     assert {int(p.split(":")[-1]) for p in compose["ports"]} <= mosquitto_listeners()
+
+
+PROMETHEUS_CONF = ROOT / "deploy" / "prometheus" / "prometheus.yml"
+GRAFANA = ROOT / "deploy" / "grafana"
+
+
+def mounts(svc: dict[str, Any]) -> dict[str, str]:
+    """Container path -> host path of each bind mount (a named volume has no ./ source)."""
+    out: dict[str, str] = {}
+    for vol in svc.get("volumes", []):
+        source, target = vol.split(":")[:2]
+        if source.startswith("./"):
+            assert (ROOT / source).exists(), f"{source} is mounted but missing"
+            out[target] = source[2:]
+    return out
+
+
+def test_prometheus_scrapes_the_gateway_on_its_port_and_keeps_the_instance_labels() -> None:
+    compose = load(COMPOSE)["services"]
+    prom = compose["prometheus"]
+    assert prom["image"].startswith("prom/prometheus:")
+    assert prom["ports"] == ["127.0.0.1:9090:9090"]
+    config_file = next(a.split("=", 1)[1] for a in prom["command"] if a.startswith("--config.file="))
+    assert mounts(prom)[config_file] == "deploy/prometheus/prometheus.yml"
+    (job,) = load(PROMETHEUS_CONF)["scrape_configs"]
+    assert job["honor_labels"] is True and job.get("metrics_path", "/metrics") == "/metrics"
+    port = parse(compose["gateway"]["command"]).port
+    assert job["static_configs"] == [{"targets": [f"gateway:{port}"]}]
+
+
+def test_grafana_is_provisioned_with_prometheus_and_the_dashboard() -> None:
+    compose = load(COMPOSE)["services"]
+    grafana = compose["grafana"]
+    assert grafana["image"].startswith("grafana/grafana:")
+    assert grafana["ports"] == ["127.0.0.1:3000:3000"]
+    bound = mounts(grafana)
+    assert bound["/etc/grafana/provisioning"] == "deploy/grafana/provisioning"
+    (provider,) = load(GRAFANA / "provisioning" / "dashboards" / "pegtwin.yml")["providers"]
+    dash_dir = provider["options"]["path"]
+    assert bound[dash_dir] == "deploy/grafana/dashboards"
+    home = grafana["environment"]["GF_DASHBOARDS_DEFAULT_HOME_DASHBOARD_PATH"]
+    assert home.startswith(dash_dir + "/") and (GRAFANA / "dashboards" / home.rsplit("/", 1)[1]).is_file()
+    (source,) = load(GRAFANA / "provisioning" / "datasources" / "prometheus.yml")["datasources"]
+    host_port = re.fullmatch(r"http://([^:/]+):(\d+)", source["url"])
+    assert host_port and host_port[1] == "prometheus" and host_port[1] in compose
+    assert f":{host_port[2]}" in compose["prometheus"]["ports"][0]
+    dashboard = json.loads((GRAFANA / "dashboards" / "pegtwin.json").read_text())
+    uids = {t["datasource"]["uid"] for p in dashboard["panels"] for t in p["targets"]}
+    assert uids == {source["uid"]}

@@ -20,6 +20,7 @@ from prometheus_client.core import GaugeMetricFamily, Metric
 from prometheus_client.registry import Collector
 
 from ..contracts.metrics import MetricFamily, MetricsReport
+from ..contracts.topics import GAME_CHANNELS
 from ..metrics import families
 
 # Lag buckets (seconds) from a loopback message (sub-millisecond) to a stalled pipeline.
@@ -58,6 +59,8 @@ class Metrics:
         for kind in ("ws", "mjpeg"):
             self._viewers.labels(kind)
             self._viewers_total.labels(kind)
+        for channel in GAME_CHANNELS:  # a drop is rare: its series exist from the start, at zero
+            self._drops.labels(channel)
         self._games: Callable[[], dict[str, int]] = dict
         r.register(_GamesCollector(lambda: self._games()))
 
