@@ -5,6 +5,7 @@ from __future__ import annotations
 import asyncio
 import json
 import queue
+import re
 import signal
 import subprocess
 import sys
@@ -14,6 +15,7 @@ from collections.abc import Iterator
 
 import aiohttp
 import pytest
+from prometheus_client.parser import text_string_to_metric_families
 
 from pegtwin.bus import Bus
 from pegtwin.contracts import Frame, GameRequest, Message, Move, Pose, decode
@@ -50,10 +52,13 @@ def http(method: str, url: str, body: bytes | None = None) -> tuple[int, bytes, 
 
 
 def metric(text: str, sample: str) -> float:
-    """The value of one sample line of a Prometheus text exposition."""
-    for line in text.splitlines():
-        if line.startswith(sample + " "):
-            return float(line.split()[-1])
+    """The value of the one series ``name{label="value",...}`` names (a subset of its labels) in /metrics."""
+    name, _, rest = sample.partition("{")
+    want = set(re.findall(r'(\w+)="([^"]*)"', rest))
+    for fam in text_string_to_metric_families(text):
+        for s in fam.samples:
+            if s.name == name and want <= set(s.labels.items()):
+                return float(s.value)
     raise AssertionError(f"no sample {sample} in /metrics")
 
 
@@ -131,7 +136,7 @@ def test_game_state_websocket_late_joiner_and_metrics(gateway: GatewayService, f
     assert metric(text, 'pegtwin_gateway_messages_in_total{channel="pose"}') == sum(1 for _ in game.poses())
     assert metric(text, 'pegtwin_gateway_messages_out_total{channel="pose",sink="ws"}') >= 1
     assert metric(text, 'pegtwin_gateway_lag_seconds_count{channel="moves"}') == len(game.moves)
-    assert metric(text, "pegtwin_gateway_bus_connected") == 1
+    assert metric(text, 'pegtwin_bus_connected{service="gateway"}') == 1
     assert json.loads(http("GET", gateway.url + "/healthz")[1])["status"] == "ok"
     assert json.loads(http("GET", gateway.url + "/api/census")[1]) == {"scores": [1, 2, 3]}
 

@@ -121,6 +121,9 @@ def test_a_live_scrape_passes_promtool_and_shows_every_service(
             games = [post_game(gateway.url, 26), post_game(gateway.url, 26)]
             with urllib.request.urlopen(f"{gateway.url}/api/games/{games[0]}", timeout=5) as resp:
                 assert resp.status == 200
+            # a viewer watches the first game's video until its first rendered frame
+            with urllib.request.urlopen(f"{gateway.url}/api/games/{games[0]}/video.mjpeg", timeout=120) as video:
+                assert video.read(len(b"--pegtwinframe")) == b"--pegtwinframe"
 
             def done(items: list[tuple[str, object]]) -> bool:
                 return {m.game_id for _, m in items if isinstance(m, GameStatus) and m.phase == "done"} >= set(games)

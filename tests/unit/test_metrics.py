@@ -3,6 +3,7 @@ live instance (series labelled by service and instance, gone when the instance g
 
 from __future__ import annotations
 
+import contextlib
 import urllib.error
 import urllib.request
 from collections.abc import Iterator
@@ -121,10 +122,8 @@ def test_the_gateway_exposes_each_instance_and_forgets_one_gone_offline(
 
 def test_http_status_codes_are_counted_per_route_pattern(gateway: GatewayService) -> None:
     for path in ("/api/games/nope", "/api/games/other", "/healthz", "/no/such/page"):
-        try:
+        with contextlib.suppress(urllib.error.HTTPError):  # a 404 is what is counted here
             urllib.request.urlopen(gateway.url + path, timeout=5).close()
-        except urllib.error.HTTPError:
-            pass
     found = series(scrape(gateway))
     own = {"service": "gateway", "instance": "gw1"}
     assert value(found, "pegtwin_gateway_http_responses_total", route="/api/games/{game_id}", code="404",
