@@ -23,8 +23,9 @@ import os
 import threading
 from collections.abc import Iterable
 
+import numpy as np
 from prometheus_client import CollectorRegistry, disable_created_metrics
-from prometheus_client.core import CounterMetricFamily, GaugeMetricFamily, Metric
+from prometheus_client.core import CounterMetricFamily, GaugeMetricFamily, HistogramMetricFamily, Metric
 from prometheus_client.registry import Collector
 
 from .bus import Bus, BusError
@@ -91,6 +92,42 @@ class BusCollector(Collector):
                                 value=1 if self.bus.connected else 0)
         yield GaugeMetricFamily("pegtwin_process_start_time_seconds", "Unix time the instance's bus started.",
                                 value=self.bus.started)
+
+
+class BatchHistogram(Collector):
+    """A histogram fed many values at once: a realtime tick's spacing for every game in one numpy call.
+
+    ``prometheus_client.Histogram.observe`` takes a lock and walks the buckets per value, which for a
+    burst of a hundred poses costs the pacing thread about a millisecond; this costs a few microseconds.
+    """
+
+    def __init__(self, name: str, documentation: str, buckets: tuple[float, ...], registry: CollectorRegistry) -> None:
+        self.name = name
+        self.documentation = documentation
+        self.bounds = np.array(buckets, dtype=np.float64)
+        self._counts = np.zeros(len(buckets) + 1, dtype=np.int64)  # the last one is +Inf
+        self._sum = 0.0
+        self._lock = threading.Lock()
+        registry.register(self)
+
+    def observe_many(self, values: np.ndarray) -> None:
+        if values.size == 0:
+            return
+        slots = np.searchsorted(self.bounds, values, side="left")  # le is inclusive, as Prometheus' buckets are
+        counts = np.bincount(slots, minlength=len(self._counts))
+        total = float(values.sum())
+        with self._lock:
+            self._counts += counts
+            self._sum += total
+
+    def collect(self) -> Iterable[Metric]:
+        with self._lock:
+            cumulative = np.cumsum(self._counts)
+            total = self._sum
+        labels = [repr(float(b)) for b in self.bounds] + ["+Inf"]
+        yield HistogramMetricFamily(self.name, self.documentation,
+                                    buckets=[(le, float(n)) for le, n in zip(labels, cumulative, strict=True)],
+                                    sum_value=total)
 
 
 def families(registry: CollectorRegistry) -> list[MetricFamily]:

@@ -8,8 +8,9 @@ import urllib.error
 import urllib.request
 from collections.abc import Iterator
 
+import numpy as np
 import pytest
-from prometheus_client import CollectorRegistry, Counter, Gauge
+from prometheus_client import CollectorRegistry, Counter, Gauge, Histogram, generate_latest
 from prometheus_client.parser import text_string_to_metric_families
 
 from pegtwin.bus.memory import MemoryBroker, MemoryBus
@@ -18,7 +19,14 @@ from pegtwin.contracts.metrics import MetricFamily, MetricSample, MetricsReport
 from pegtwin.gateway.census import Census
 from pegtwin.gateway.metrics import MISSED_REPORTS, Fleet, exposition
 from pegtwin.gateway.service import GatewayService
-from pegtwin.metrics import Reporter, families, interval_from_env, service_registry
+from pegtwin.metrics import (
+    SPACING_BUCKETS,
+    BatchHistogram,
+    Reporter,
+    families,
+    interval_from_env,
+    service_registry,
+)
 
 from ..memorybus import sent, wait_until
 
@@ -180,3 +188,19 @@ def test_the_interval_comes_from_the_environment(monkeypatch: pytest.MonkeyPatch
     monkeypatch.setenv("PEGTWIN_METRICS_INTERVAL_S", "soon")
     with pytest.raises(ValueError, match="PEGTWIN_METRICS_INTERVAL_S must be seconds"):
         interval_from_env()
+
+
+def test_a_batch_histogram_counts_as_prometheus_client_histogram_does() -> None:
+    values = [0.0, 0.001, 0.0165, 0.01651, 0.017, 0.5, 2.0, 0.016]
+    ours, theirs = CollectorRegistry(), CollectorRegistry()
+    batch = BatchHistogram("pegtwin_s_seconds", "s", SPACING_BUCKETS, ours)
+    batch.observe_many(np.array(values[:3]))
+    batch.observe_many(np.array(values[3:]))
+    batch.observe_many(np.array([]))
+    reference = Histogram("pegtwin_s_seconds", "s", buckets=SPACING_BUCKETS, registry=theirs)
+    for v in values:
+        reference.observe(v)
+    got, want = series(generate_latest(ours).decode()), series(generate_latest(theirs).decode())
+    sum_key = ("pegtwin_s_seconds_sum", ())
+    assert got.pop(sum_key) == pytest.approx(want.pop(sum_key))  # summed in another order
+    assert got == want

@@ -12,7 +12,8 @@ import logging
 import time
 from collections.abc import Callable
 
-from prometheus_client import Counter, Gauge, Histogram
+import numpy as np
+from prometheus_client import Counter, Gauge
 
 from ..boards import Board, load_board
 from ..bus import Bus
@@ -20,7 +21,7 @@ from ..bus.ownership import Ownership
 from ..contracts import GameClaim, GameRequest, PlanResend, PlanSegment
 from ..contracts import topics as tp
 from ..lru import BoundedLRU
-from ..metrics import SPACING_BUCKETS, service_registry
+from ..metrics import SPACING_BUCKETS, BatchHistogram, service_registry
 from ..planner.states import StateMachine, load_states
 from .clips import ClipLibrary, load_clips
 from .evaluator import Evaluator, validate_segment, warm_up
@@ -53,8 +54,8 @@ class AnimatorService:
                               registry=self.registry)
         self._dropped = Counter("pegtwin_animator_poses_dropped", "Poses not sent because the broker was away.",
                                 registry=self.registry)
-        self._spacing = Histogram("pegtwin_animator_frame_spacing_seconds", "Time between consecutive poses of "
-                                  "one game as published.", buckets=SPACING_BUCKETS, registry=self.registry)
+        self._spacing = BatchHistogram("pegtwin_animator_frame_spacing_seconds", "Time between consecutive poses "
+                                       "of one game as published.", SPACING_BUCKETS, self.registry)
 
         def make(game_id: str, fps: int) -> Evaluator:
             return Evaluator(game_id, fps, skel, clips, machine, board)
@@ -81,11 +82,10 @@ class AnimatorService:
         self._poses.inc(len(poses))
         self._dropped.inc(self.bus.stats.unsent - unsent)
         now = self._clock()
-        for gid, _ in poses:
-            last = self._last_sent.get(gid)
-            if last is not None:
-                self._spacing.observe(now - last)
-            self._last_sent[gid] = now
+        last_sent = self._last_sent
+        spacing = [now - last_sent[gid] for gid, _ in poses if gid in last_sent]
+        last_sent.update((gid, now) for gid, _ in poses)
+        self._spacing.observe_many(np.array(spacing))
 
     def _on_request(self, topic: str, req: GameRequest) -> None:
         if req.game_id is not None:
