@@ -207,8 +207,8 @@ def test_fuzz_post_games_never_errors_and_says_why(broker_url: str) -> None:
         assert status == 202, answer
         assert published.get(timeout=5).game_id == json.loads(answer)["game_id"]
         _, metrics = get(gw.port, "/metrics")
-        assert b'pegtwin_gateway_requests_total{result="invalid",' in metrics
-        assert b'pegtwin_gateway_requests_total{result="too_large",' in metrics
+        assert re.search(rb'^pegtwin_gateway_requests_total\{[^}]*result="invalid"', metrics, re.M)
+        assert re.search(rb'^pegtwin_gateway_requests_total\{[^}]*result="too_large"', metrics, re.M)
 
 
 # ------------------------------------------------------------------------------------------------ sockets
@@ -285,7 +285,7 @@ def test_game_requests_are_rate_limited_per_client_with_retry_after(broker_url: 
         for _ in range(5):
             published.get(timeout=5)
         _, metrics = get(gw.port, "/metrics")
-        assert re.search(rb'^pegtwin_gateway_requests_total\{result="rate_limited",[^}]*\} 1\.0$', metrics, re.M)
+        assert re.search(rb'^pegtwin_gateway_requests_total\{[^}]*result="rate_limited"[^}]*\} 1\.0$', metrics, re.M)
 
 
 def test_gateway_command_takes_the_rate_limit_from_the_environment(broker_url: str) -> None:
