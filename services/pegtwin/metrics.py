@@ -72,11 +72,11 @@ class BusCollector(Collector):
         s = self.bus.stats
         received = CounterMetricFamily("pegtwin_bus_messages_received", "Messages the broker delivered, per channel.",
                                        labels=["channel"])
-        for channel, n in sorted(s.per_channel_in.items()):
+        for channel, n in sorted(dict(s.per_channel_in).items()):  # a copy: the dispatcher adds channels
             received.add_metric([channel], n)
         published = CounterMetricFamily("pegtwin_bus_messages_published", "Messages published, per channel.",
                                         labels=["channel"])
-        for channel, n in sorted(s.per_channel_out.items()):
+        for channel, n in sorted(dict(s.per_channel_out).items()):
             published.add_metric([channel], n)
         yield received
         yield published

@@ -14,6 +14,8 @@ import pytest
 from pegtwin.bus import Bus, BusError, parse_broker_url
 from pegtwin.contracts import GameRequest, Move
 from pegtwin.contracts import topics as t
+from pegtwin.contracts.metrics import MetricsReport
+from pegtwin.metrics import Reporter, service_registry
 from pegtwin.runtime.broker import MosquittoBroker, free_port
 
 from .busutil import Collector
@@ -207,3 +209,22 @@ def test_browsers_read_over_secure_websockets_and_may_not_write(secured: Secured
         client.loop_stop()
         client.disconnect()
         gateway.close()
+
+
+def test_a_service_reports_metrics_under_its_own_name_only(secured: Secured) -> None:
+    gateway = secured.bus("gateway", "gateway")
+    seen: list[str] = []
+    gateway.subscribe(t.metrics("+", "+"), lambda tp, m: seen.append(tp), MetricsReport, qos=0)
+    gateway.start()
+    renderer = secured.bus("renderer", "renderer")
+    reporter = Reporter(renderer, service_registry(renderer), 60.0)
+    renderer.start()  # its first report goes out at connect
+    renderer.publish(t.metrics("solver", "posing"), reporter.report())  # denied: the solver's metrics topic
+    reporter.publish_now()  # after the denied one on the same connection: once it arrives, so would that have
+    own = t.metrics("renderer", renderer.instance)
+    deadline = time.monotonic() + 5
+    while seen.count(own) < 2 and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert seen == [own, own]
+    for b in (renderer, gateway):
+        b.close()
