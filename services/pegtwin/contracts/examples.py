@@ -8,6 +8,7 @@ from .base import Message
 from .census import BoardCensus, CensusDeadEnds, CensusLayer, CensusPhase
 from .frame import Frame, RenderStats
 from .game import GameRequest, GameStatus, Move, MoveStep, Solution
+from .metrics import MetricFamily, MetricSample, MetricsReport
 from .plan import ParamKey, PathPoint, PlanEvent, PlanSegment
 from .pose import BoardEvent, Pose
 from .recovery import PlanResend
@@ -59,5 +60,9 @@ def examples() -> dict[str, Message]:
                     dead_ends=[CensusDeadEnds(score=1, positions=1, canonical=1, games="40861647040079968")],
                     seconds=4.3, phases=[CensusPhase(name="census", seconds=2.1),
                                             CensusPhase(name="fold", seconds=2.2)]),
+        MetricsReport(ts=_TS, service="solver", instance="solver-0", interval_s=5.0, families=[
+            MetricFamily(name="pegtwin_solver_requests", kind="counter", help="Game requests received.",
+                         samples=[MetricSample(name="pegtwin_solver_requests_total", labels={"result": "accepted"},
+                                               value=3.0)])]),
     ]
     return {m.TYPE: m for m in items}
