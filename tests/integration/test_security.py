@@ -238,9 +238,7 @@ def test_a_service_reports_metrics_under_its_own_name_only(secured: Secured) -> 
     renderer.publish(t.metrics("solver", "posing"), reporter.report())  # denied: the solver's metrics topic
     reporter.publish_now()  # after the denied one on the same connection: once it arrives, so would that have
     own = t.metrics("renderer", renderer.instance)
-    deadline = time.monotonic() + 5
-    while seen.count(own) < 2 and time.monotonic() < deadline:
-        time.sleep(0.05)
+    wait_until(lambda: seen.count(own) >= 2, 10, "the renderer's two reports under its own name")
     assert seen == [own, own]
     for b in (renderer, gateway):
         b.close()
