@@ -90,6 +90,42 @@ channels:
     parameters:
       game_id:
         description: the game id
+  end:
+    address: pegtwin/v1/games/{game_id}/end
+    description: 'Stop a game, solved or followed: the solver says done and clears the game''s retained messages.'
+    messages:
+      game_end:
+        $ref: '#/components/messages/game_end'
+    parameters:
+      game_id:
+        description: the game id
+  observed:
+    address: pegtwin/v1/games/{game_id}/observed
+    description: Snapshots of a real board a person plays (sensors, a camera, the viewer's play mode).
+    messages:
+      board_observation:
+        $ref: '#/components/messages/board_observation'
+    parameters:
+      game_id:
+        description: the game id
+  resync:
+    address: pegtwin/v1/games/{game_id}/resync
+    description: 'A followed game''s board taken as the new truth: a new start for planner, animator and renderer.'
+    messages:
+      board_resync:
+        $ref: '#/components/messages/board_resync'
+    parameters:
+      game_id:
+        description: the game id
+  analysis:
+    address: pegtwin/v1/games/{game_id}/analysis
+    description: 'Where a followed game stands: best reachable score, centre finish, hint, anomalies.'
+    messages:
+      board_analysis:
+        $ref: '#/components/messages/board_analysis'
+    parameters:
+      game_id:
+        description: the game id
   replay:
     address: pegtwin/v1/replay/{game_id}
     description: Plan segments sent again in answer to a resend request; never the live plan stream.
@@ -300,6 +336,54 @@ operations:
         qos: 1
         retain: false
         bindingVersion: 0.2.0
+  endPublish:
+    action: send
+    channel:
+      $ref: '#/channels/end'
+    summary: published by client
+    messages:
+    - $ref: '#/channels/end/messages/game_end'
+    bindings:
+      mqtt:
+        qos: 1
+        retain: false
+        bindingVersion: 0.2.0
+  observedPublish:
+    action: send
+    channel:
+      $ref: '#/channels/observed'
+    summary: published by board
+    messages:
+    - $ref: '#/channels/observed/messages/board_observation'
+    bindings:
+      mqtt:
+        qos: 1
+        retain: false
+        bindingVersion: 0.2.0
+  resyncPublish:
+    action: send
+    channel:
+      $ref: '#/channels/resync'
+    summary: published by solver
+    messages:
+    - $ref: '#/channels/resync/messages/board_resync'
+    bindings:
+      mqtt:
+        qos: 1
+        retain: false
+        bindingVersion: 0.2.0
+  analysisPublish:
+    action: send
+    channel:
+      $ref: '#/channels/analysis'
+    summary: published by solver
+    messages:
+    - $ref: '#/channels/analysis/messages/board_analysis'
+    bindings:
+      mqtt:
+        qos: 1
+        retain: true
+        bindingVersion: 0.2.0
   replayPublish:
     action: send
     channel:
@@ -434,6 +518,149 @@ operations:
         bindingVersion: 0.2.0
 components:
   messages:
+    board_analysis:
+      name: pegtwin.board_analysis
+      title: BoardAnalysis
+      summary: Where a followed game stands (retained), after each observation that changed something and at the start.
+      contentType: application/vnd.pegtwin.board_analysis.v1+msgpack
+      payload:
+        schemaFormat: application/schema+json;version=draft-2020-12
+        schema:
+          $ref: ./pegtwin.board_analysis.schema.json
+      examples:
+      - name: board_analysis-example
+        payload:
+          version: 1
+          ts: 1760000000.0
+          type: pegtwin.board_analysis
+          game_id: g1
+          seq: 7
+          moves_played: 1
+          pegs: 31
+          cells:
+          - 2
+          - 3
+          - 4
+          - 9
+          - 11
+          - 14
+          - 15
+          - 16
+          - 18
+          - 19
+          - 20
+          - 21
+          - 22
+          - 23
+          - 24
+          - 25
+          - 26
+          - 27
+          - 28
+          - 29
+          - 30
+          - 31
+          - 32
+          - 33
+          - 34
+          - 37
+          - 38
+          - 39
+          - 44
+          - 45
+          - 46
+          best_score: 1
+          reachable_scores:
+          - 1
+          - 2
+          - 3
+          centre_finish: true
+          hint:
+            from_cell: 31
+            to_cell: 17
+            over_cell: 24
+          good_moves:
+          - from_cell: 31
+            to_cell: 17
+            over_cell: 24
+          source: table
+          anomaly: null
+          differs: []
+          latency_ms: 0.4
+    board_observation:
+      name: pegtwin.board_observation
+      title: BoardObservation
+      summary: A snapshot of a real board, as a sensor, a camera or the viewer saw it (QoS 1, 0.2 to 30 a second).
+      contentType: application/vnd.pegtwin.board_observation.v1+msgpack
+      payload:
+        schemaFormat: application/schema+json;version=draft-2020-12
+        schema:
+          $ref: ./pegtwin.board_observation.schema.json
+      examples:
+      - name: board_observation-example
+        payload:
+          version: 1
+          ts: 1760000000.0
+          type: pegtwin.board_observation
+          game_id: g1
+          seq: 7
+          cells:
+          - 2
+          - 3
+          - 4
+          - 9
+          - 11
+          - 14
+          - 15
+          - 16
+          - 18
+          - 19
+          - 20
+          - 21
+          - 22
+          - 23
+          - 24
+          - 25
+          - 26
+          - 27
+          - 28
+          - 29
+          - 30
+          - 31
+          - 32
+          - 33
+          - 34
+          - 37
+          - 38
+          - 39
+          - 44
+          - 45
+          - 46
+          source: camera
+          reset: false
+    board_resync:
+      name: pegtwin.board_resync
+      title: BoardResync
+      summary: 'The twin takes an unexplained board as the new truth: downstream services treat it as a new start.'
+      contentType: application/vnd.pegtwin.board_resync.v1+msgpack
+      payload:
+        schemaFormat: application/schema+json;version=draft-2020-12
+        schema:
+          $ref: ./pegtwin.board_resync.schema.json
+      examples:
+      - name: board_resync-example
+        payload:
+          version: 1
+          ts: 1760000000.0
+          type: pegtwin.board_resync
+          game_id: g1
+          seq: 9
+          cells:
+          - 3
+          - 4
+          - 10
+          - 24
+          moves_played: 5
     dead_letter:
       name: pegtwin.dead_letter
       title: DeadLetter
@@ -498,10 +725,27 @@ components:
           progress: 4
           realtime: true
           fps: 60
+    game_end:
+      name: pegtwin.game_end
+      title: GameEnd
+      summary: 'Stop a game, solved or followed: the solver says done and clears the game''s retained messages.'
+      contentType: application/vnd.pegtwin.game_end.v1+msgpack
+      payload:
+        schemaFormat: application/schema+json;version=draft-2020-12
+        schema:
+          $ref: ./pegtwin.game_end.schema.json
+      examples:
+      - name: game_end-example
+        payload:
+          version: 1
+          ts: 1760000000.0
+          type: pegtwin.game_end
+          game_id: g1
+          reason: the player left
     game_request:
       name: pegtwin.game_request
       title: GameRequest
-      summary: 'A client asks for a game: a target score from the standard start, or a board to continue.'
+      summary: 'A client asks for a game: a target score from the standard start, a board to continue, or to follow one.'
       contentType: application/vnd.pegtwin.game_request.v1+msgpack
       payload:
         schemaFormat: application/schema+json;version=draft-2020-12
@@ -519,6 +763,7 @@ components:
           realtime: true
           fps: 60
           seed: null
+          follow: false
     game_status:
       name: pegtwin.game_status
       title: GameStatus

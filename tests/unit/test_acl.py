@@ -9,6 +9,8 @@ from pegtwin.contracts import topics as t
 
 ACL = Path(__file__).resolve().parents[2] / "deploy" / "mosquitto" / "acl"
 SERVICES = ("solver", "planner", "animator", "renderer", "gateway")
+USERS = (*SERVICES, "board")  # board: a real board's sensors, which publish observations
+PUBLISHERS = {"any": USERS, "client": ("gateway",), "board": ("board", "gateway")}
 
 
 def parse_acl() -> dict[str | None, list[tuple[str, str]]]:
@@ -26,7 +28,7 @@ def parse_acl() -> dict[str | None, list[tuple[str, str]]]:
             access, topic = (words[1], words[2]) if len(words) == 3 else ("readwrite", words[1])
             rules.setdefault(user, []).append((access, topic))
         elif words[0] == "pattern":
-            for svc in SERVICES:
+            for svc in USERS:
                 rules.setdefault(svc, []).append((words[1], words[2].replace("%u", svc)))
     return rules
 
@@ -47,9 +49,8 @@ def concrete(address: str, service: str) -> str:
 def test_each_publisher_may_write_its_channels_and_only_those() -> None:
     rules = parse_acl()
     for ch in t.CHANNELS:
-        publishers = SERVICES if ch.publisher == "any" else ("gateway",) if ch.publisher == "client" else (
-            ch.publisher,)
-        for svc in SERVICES:
+        publishers = PUBLISHERS.get(ch.publisher, (ch.publisher,))
+        for svc in USERS:
             topic = concrete(ch.address, svc)
             allowed = can(rules, svc, "write", topic)
             assert allowed == (svc in publishers), f"{svc} write {topic}: {allowed}"
@@ -61,8 +62,8 @@ def test_anonymous_is_read_only_on_public_channels() -> None:
     for ch in t.CHANNELS:
         topic = concrete(ch.address, "solver")
         assert not can(rules, None, "write", topic)
-    for name in ("moves", "solution", "status", "pose", "frame", "scene", "json_game", "json_current", "json_moves",
-                 "json_availability", "json_services", "discovery"):
+    for name in ("moves", "solution", "status", "pose", "frame", "scene", "analysis", "json_game", "json_current",
+                 "json_moves", "json_availability", "json_services", "discovery"):
         ch = next(c for c in t.CHANNELS if c.name == name)
         assert can(rules, None, "read", concrete(ch.address, "solver"))
     assert not can(rules, None, "read", t.REQUESTS_GAME)

@@ -2,6 +2,7 @@
 
 from .base import GAME_ID_PATTERN, Message, Part
 from .codec import DecodeError, decode, encode, unpack
+from .follow import BoardAnalysis, BoardObservation, BoardResync, GameEnd
 from .frame import Frame, RenderStats
 from .game import GameRequest, GameStatus, Move, MoveStep, Phase, Solution
 from .plan import AnimState, ParamKey, PathPoint, PlanEvent, PlanSegment, Primitive
@@ -12,8 +13,9 @@ from .scene import BoardCell, BoardGeometry, Joint, Scene, Skeleton
 from .service import DeadLetter, GameClaim, ServiceStatus
 
 __all__ = [
-    "GAME_ID_PATTERN", "MODELS", "AnimState", "BoardCell", "BoardEvent", "BoardGeometry", "DeadLetter",
-    "DecodeError", "Frame", "GameClaim", "GameRequest", "GameStatus", "Joint", "Message", "Move", "MoveStep",
-    "ParamKey", "Part", "PathPoint", "Phase", "PlanEvent", "PlanResend", "PlanSegment", "Pose", "Primitive",
-    "RenderStats", "Scene", "ServiceStatus", "Skeleton", "Solution", "decode", "encode", "model_for", "unpack",
+    "GAME_ID_PATTERN", "MODELS", "AnimState", "BoardAnalysis", "BoardCell", "BoardEvent", "BoardGeometry",
+    "BoardObservation", "BoardResync", "DeadLetter", "DecodeError", "Frame", "GameClaim", "GameEnd", "GameRequest",
+    "GameStatus", "Joint", "Message", "Move", "MoveStep", "ParamKey", "Part", "PathPoint", "Phase", "PlanEvent",
+    "PlanResend", "PlanSegment", "Pose", "Primitive", "RenderStats", "Scene", "ServiceStatus", "Skeleton",
+    "Solution", "decode", "encode", "model_for", "unpack",
 ]

@@ -5,6 +5,7 @@ from __future__ import annotations
 import struct
 
 from .base import Message
+from .follow import BoardAnalysis, BoardObservation, BoardResync, GameEnd
 from .frame import Frame, RenderStats
 from .game import GameRequest, GameStatus, Move, MoveStep, Solution
 from .plan import ParamKey, PathPoint, PlanEvent, PlanSegment
@@ -15,6 +16,7 @@ from .service import DeadLetter, GameClaim, ServiceStatus
 
 _TS = 1_760_000_000.0
 _IDENTITY = struct.pack("<4f", 0.0, 0.0, 0.0, 1.0)
+_ENGLISH = [r * 7 + c for r in range(7) for c in range(7) if 2 <= r <= 4 or 2 <= c <= 4]
 
 
 def examples() -> dict[str, Message]:
@@ -51,6 +53,16 @@ def examples() -> dict[str, Message]:
                    reason="not msgpack", payload=b"\x00", payload_size=1),
         GameClaim(ts=_TS, game_id="g1", service="planner", instance="planner-0", since=_TS - 60, progress=4,
                   realtime=True, fps=60),
+        GameEnd(ts=_TS, game_id="g1", reason="the player left"),
+        BoardObservation(ts=_TS, game_id="g1", seq=7, cells=[c for c in _ENGLISH if c not in (10, 17)],
+                         source="camera"),
+        BoardResync(ts=_TS, game_id="g1", seq=9, cells=[3, 4, 10, 24], moves_played=5),
+        BoardAnalysis(ts=_TS, game_id="g1", seq=7, moves_played=1, pegs=31,
+                      cells=[c for c in _ENGLISH if c not in (10, 17)], best_score=1,
+                      reachable_scores=[1, 2, 3], centre_finish=True,
+                      hint=MoveStep(from_cell=31, to_cell=17, over_cell=24),
+                      good_moves=[MoveStep(from_cell=31, to_cell=17, over_cell=24)], source="table",
+                      anomaly=None, differs=[], latency_ms=0.4),
         PlanResend(ts=_TS, game_id="g1", service="animator", instance="animator-0", from_index=0, realtime=True,
                    fps=60),
     ]

@@ -7,6 +7,7 @@ from typing import Literal
 from pydantic import Field
 
 from .base import TYPE_DOC, Cell, GameId, Message, Part, Vec3
+from .game import MAX_MOVE_SEQ
 
 Primitive = Literal["idle", "run", "pick", "carry", "place", "dance"]
 AnimState = Literal["Idle", "RunForward", "MiningLoop", "Dance"]
@@ -57,7 +58,8 @@ class PlanSegment(Message):
     type: Literal["pegtwin.plan_segment"] = Field(default="pegtwin.plan_segment", description=TYPE_DOC)
     game_id: GameId = Field(description="the game; equals the id in the topic")
     index: int = Field(ge=0, le=1_000_000, description="0-based position of the segment in the game's plan")
-    seq: int = Field(ge=0, le=48, description="move this segment belongs to; 0 before the first move")
+    seq: int = Field(ge=0, le=MAX_MOVE_SEQ, description="move this segment belongs to; 0 before the first "
+                     "move (above 48 only in a followed game)")
     primitive: Primitive = Field(description="the motion primitive (data/primitives.json): idle, run to a peg, "
                                  "pick it, carry it, place it, dance at the end")
     state: AnimState = Field(description="animator state the primitive plays in")

@@ -7,6 +7,7 @@ from typing import Annotated, Literal
 from pydantic import Field
 
 from .base import TYPE_DOC, Binary, GameId, Message, Quat, Vec3, base64_schema
+from .game import MAX_MOVE_SEQ
 from .plan import AnimState, BoardEvent
 
 __all__ = ["BoardEvent", "Pose"]  # BoardEvent lives with PlanEvent; poses carry it too
@@ -21,7 +22,8 @@ class Pose(Message):
     game_id: GameId = Field(description="the game; equals the id in the topic")
     frame: int = Field(ge=0, le=MAX_FRAME, description="0-based frame number; frame k is at t = k / fps")
     t: float = Field(ge=0, description="seconds since the game's first frame")
-    seq: int = Field(ge=0, le=48, description="move being played; 0 before the first")
+    seq: int = Field(ge=0, le=MAX_MOVE_SEQ, description="move being played; 0 before the first (above 48 "
+                     "only in a followed game)")
     state: AnimState = Field(description="Table I animator state playing at this frame")
     speed: float = Field(description="Table I Speed at this frame (see ParamKey.speed)")
     throw: bool = Field(description="Table I Throw at this frame (see ParamKey.throw)")

@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-from . import frame, game, plan, pose, recovery, scene, service
+from . import follow, frame, game, plan, pose, recovery, scene, service
 from .base import Message
 
 MODELS: dict[str, type[Message]] = {
     m.TYPE: m
-    for mod in (game, service, scene, plan, pose, frame, recovery)
+    for mod in (game, follow, service, scene, plan, pose, frame, recovery)
     for m in vars(mod).values()
     if isinstance(m, type) and issubclass(m, Message) and m is not Message and m.TYPE
 }

@@ -9,7 +9,8 @@ from functools import lru_cache
 ROOT = "pegtwin/v1"
 REQUESTS_GAME = f"{ROOT}/requests/game"
 SCENE = f"{ROOT}/scene"
-GAME_CHANNELS = ("moves", "solution", "plan", "pose", "frame", "status", "stats", "resend")
+GAME_CHANNELS = ("moves", "solution", "plan", "pose", "frame", "status", "stats", "resend", "end", "observed",
+                 "resync", "analysis")
 _GAME_ID = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
 
 
@@ -116,6 +117,14 @@ CHANNELS: tuple[Channel, ...] = (
             "Per-frame render statistics."),
     Channel("resend", f"{ROOT}/games/{{game_id}}/resend", "pegtwin.plan_resend", "animator", 1, False,
             "A restarted animator asks for a game's plan again (it lost what it had received)."),
+    Channel("end", f"{ROOT}/games/{{game_id}}/end", "pegtwin.game_end", "client", 1, False,
+            "Stop a game, solved or followed: the solver says done and clears the game's retained messages."),
+    Channel("observed", f"{ROOT}/games/{{game_id}}/observed", "pegtwin.board_observation", "board", 1, False,
+            "Snapshots of a real board a person plays (sensors, a camera, the viewer's play mode)."),
+    Channel("resync", f"{ROOT}/games/{{game_id}}/resync", "pegtwin.board_resync", "solver", 1, False,
+            "A followed game's board taken as the new truth: a new start for planner, animator and renderer."),
+    Channel("analysis", f"{ROOT}/games/{{game_id}}/analysis", "pegtwin.board_analysis", "solver", 1, True,
+            "Where a followed game stands: best reachable score, centre finish, hint, anomalies."),
     Channel("replay", f"{ROOT}/replay/{{game_id}}", "pegtwin.plan_segment", "planner", 1, False,
             "Plan segments sent again in answer to a resend request; never the live plan stream."),
     Channel("scene", SCENE, "pegtwin.scene", "animator", 1, True,

@@ -1,0 +1,106 @@
+"""Messages of a followed game: what a board's sensor saw, what the twin made of it, and the end of any game."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import Field, field_validator
+
+from .base import TYPE_DOC, Cell, GameId, Message
+from .game import MAX_MOVE_SEQ, MoveStep
+
+MAX_OBSERVATION_SEQ = 2**63 - 1
+Anomaly = Literal["ambiguous", "unexplained", "resync"]
+AnalysisSource = Literal["table", "search", "unknown"]
+
+
+def _distinct(cells: list[int]) -> list[int]:
+    if len(set(cells)) != len(cells):
+        raise ValueError("'cells' lists a cell twice")
+    return cells
+
+
+class GameEnd(Message):
+    """Stop a game, solved or followed: the solver says done and clears the game's retained messages."""
+
+    type: Literal["pegtwin.game_end"] = Field(default="pegtwin.game_end", description=TYPE_DOC)
+    game_id: GameId = Field(description="the game to stop; equals the id in the topic")
+    reason: str | None = Field(default=None, max_length=200, description="why, for a person (free text)")
+
+
+class BoardObservation(Message):
+    """A snapshot of a real board, as a sensor, a camera or the viewer saw it (QoS 1, 0.2 to 30 a second)."""
+
+    type: Literal["pegtwin.board_observation"] = Field(default="pegtwin.board_observation", description=TYPE_DOC)
+    game_id: GameId = Field(description="the followed game; equals the id in the topic")
+    seq: int = Field(ge=1, le=MAX_OBSERVATION_SEQ,
+                     description="the sensor's own counter, 1-based and increasing; a repeat of the last seq with "
+                     "the same cells is a redelivery and is dropped")
+    cells: list[Cell] = Field(min_length=1, max_length=49,
+                              description="occupied cells as seen (cell index 0..48, row-major on the 7x7 grid, "
+                              "centre 24), any order, each once")
+    source: str | None = Field(default=None, max_length=128,
+                               description="what saw it (free text: a sensor's name, camera, viewer)")
+    reset: bool = Field(default=False, description="true: the sensor restarted and its seq counts again from here")
+
+    _cells_distinct = field_validator("cells")(_distinct)
+
+
+class BoardResync(Message):
+    """The twin takes an unexplained board as the new truth: downstream services treat it as a new start."""
+
+    type: Literal["pegtwin.board_resync"] = Field(default="pegtwin.board_resync", description=TYPE_DOC)
+    game_id: GameId = Field(description="the followed game; equals the id in the topic")
+    seq: int = Field(ge=1, le=MAX_OBSERVATION_SEQ, description="the observation (its sensor seq) taken as truth")
+    cells: list[Cell] = Field(min_length=1, max_length=49,
+                              description="occupied cells from now on (cell index 0..48, row-major); pegs are "
+                              "named again by these cells")
+    moves_played: int = Field(default=0, ge=0, le=MAX_MOVE_SEQ,
+                              description="move seq reached before the resync; the next move has seq "
+                              "moves_played + 1")
+
+    _cells_distinct = field_validator("cells")(_distinct)
+
+
+class BoardAnalysis(Message):
+    """Where a followed game stands (retained), after each observation that changed something and at the start.
+
+    ``best_score``, ``reachable_scores``, ``centre_finish``, ``hint`` and ``good_moves`` come from the score
+    table for boards reachable from the standard start (``source`` table) and from a search bounded to one
+    second otherwise (``source`` search); past the bound ``source`` is unknown, the first four are null and
+    ``good_moves`` is empty.
+    """
+
+    type: Literal["pegtwin.board_analysis"] = Field(default="pegtwin.board_analysis", description=TYPE_DOC)
+    game_id: GameId = Field(description="the followed game; equals the id in the topic")
+    seq: int = Field(ge=0, le=MAX_OBSERVATION_SEQ,
+                     description="the observation behind this analysis (its sensor seq); 0 at the start, before any")
+    moves_played: int = Field(ge=0, le=MAX_MOVE_SEQ, description="moves inferred so far (the last move's seq)")
+    pegs: int = Field(ge=1, le=49, description="pegs on the believed board")
+    cells: list[Cell] = Field(max_length=49, description="the believed board's occupied cells, ascending")
+    best_score: int | None = Field(default=None, ge=1, le=49,
+                                   description="fewest pegs reachable from the believed board (pegs at a dead "
+                                   "end); null when unknown (search past its one-second bound)")
+    reachable_scores: list[int] | None = Field(default=None, max_length=49,
+                                               description="every dead-end peg count reachable, ascending; null "
+                                               "when unknown")
+    centre_finish: bool | None = Field(default=None, description="whether a single peg on the centre cell (24) "
+                                       "can still be reached; null when unknown")
+    hint: MoveStep | None = Field(default=None, description="one legal jump on a line to best_score; null at a dead "
+                                  "end or when unknown")
+    good_moves: list[MoveStep] = Field(default_factory=list, max_length=76,
+                                       description="every legal jump after which best_score is still reachable, "
+                                       "ordered by from_cell then to_cell; empty at a dead end or when unknown")
+    source: AnalysisSource = Field(default="table", description="table: score-table lookup; search: bounded "
+                                   "search; unknown: the search ran past its bound")
+    anomaly: Anomaly | None = Field(default=None, description="null: the observation was explained uniquely; "
+                                    "ambiguous: several jump sequences explain it, one was used; unexplained: no "
+                                    "sequence of at most 3 legal jumps does, the believed board stays; resync: "
+                                    "the same unexplained board came often enough to be taken as the truth. New "
+                                    "values may be added within v1: treat an unknown one as unexplained")
+    differs: list[Cell] = Field(default_factory=list, max_length=49,
+                                description="cells concerned by the anomaly (ambiguous: cells the candidate "
+                                "sequences disagree on; unexplained and resync: cells where the observation "
+                                "differs from the believed board), ascending; empty without an anomaly")
+    latency_ms: float = Field(ge=0, description="milliseconds from the observation's arrival at the solver to "
+                              "this publish (0 for the analysis at the start)")
