@@ -109,6 +109,18 @@ class Ownership:
         self._publish(game_id)
         return True
 
+    def take(self, game_id: str) -> None:
+        """Hold ``game_id`` whatever the rendezvous says, and publish the retained claim.
+
+        For a game handed to this instance by a shared subscription (a solver's followed game comes with
+        the request that only this instance received), so that peers leave its later messages alone.
+        """
+        with self._lock:
+            self._mine.add(game_id)
+            self._claims.put(game_id, self.me)
+            self._released.pop(game_id, None)
+        self._publish(game_id)
+
     def responsible(self, game_id: str) -> bool:
         """Whether this instance should answer for ``game_id`` (its live holder, else the rendezvous winner).
 

@@ -7,6 +7,12 @@ goes to one worker thread, so it never stalls delivery.  Until the table is
 built (on its own thread, at start) a score is answered by a search from the start;
 a request the solver cannot serve gets a failed status with the reason and a dead
 letter.  Nothing a client sends can stop the worker.
+
+A request with ``follow`` starts a followed game (``solver.follow``): the instance the request reached
+claims it (``Ownership.take``), so every instance sees the observations but only the holder acts on them,
+and only the holder, or the rendezvous winner for a game nobody holds, dead-letters them.  Each observation
+is handled on the dispatch thread: inferred moves, a resync, then the analysis (``solver.analysis``).
+A ``game_end`` stops any game: the answering instance clears the game's retained messages and says done.
 """
 
 from __future__ import annotations
@@ -18,15 +24,19 @@ import re
 import threading
 import time
 import uuid
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
 from ..bus import Bus
+from ..bus.ownership import Ownership
 from ..contracts import codec, topics
 from ..contracts.base import GAME_ID_PATTERN
+from ..contracts.follow import BoardAnalysis, BoardObservation, BoardResync, GameEnd
 from ..contracts.game import GameRequest, GameStatus, Move, MoveStep, Phase, Solution
 from ..game.rules import Jump
 from ..lru import BoundedLRU
+from .analysis import Analyst
+from .follow import IDLE_TIMEOUT_S, RESYNC_AFTER, Anomaly, FollowedGame, InvalidObservation, Outcome, start_game
 from .bitboard import BitboardLayout, load_geometry
 from .games import (
     Game,
@@ -48,6 +58,7 @@ COLD_SEARCH_S = 0.9  # a search from the start before falling back on waiting fo
 BOARD_SEARCH_S = 5.0  # bounded search for boards the table does not hold
 TABLE_WAIT_S = 120.0
 EXISTING_KEPT = 65_536  # ids of games seen with a status (bounded: one small entry per game)
+ENDED_KEPT = 4096  # followed games that ended here, so late observations get a reason, not "unknown"
 
 
 @dataclass
@@ -65,7 +76,9 @@ class SolverService:
     """
 
     def __init__(self, bus: Bus, geom: BitboardLayout | None = None, background: Background | None = None, *,
-                 worker_thread: bool = True) -> None:
+                 worker_thread: bool = True, clock: Callable[[], float] = time.monotonic,
+                 idle_timeout_s: float = IDLE_TIMEOUT_S, resync_after: int = RESYNC_AFTER,
+                 idle_check_s: float | None = 30.0) -> None:
         self.bus = bus
         self.geom = geom or load_geometry()
         self.tables = background or Background(self.geom)
@@ -75,6 +88,23 @@ class SolverService:
         self.first_move_s: collections.deque[float] = collections.deque(maxlen=10_000)
         bus.subscribe(topics.REQUESTS_GAME, self._on_request, GameRequest, shared=True, on_reject=self._on_bad_request)
         bus.subscribe(topics.game_filter("status"), self._on_status, GameStatus)
+        self.clock = clock
+        self.idle_timeout_s = idle_timeout_s
+        self.resync_after = resync_after
+        self.ownership = Ownership(bus)
+        self.analyst = Analyst(self.geom, lambda: self.tables.table)
+        self._follow_lock = threading.RLock()  # a handler that ends its game takes it again
+        self._followed: dict[str, FollowedGame] = {}
+        self._ended: BoundedLRU[str, str] = BoundedLRU(ENDED_KEPT)
+        self.analysis_ms: collections.deque[float] = collections.deque(maxlen=100_000)
+        bus.subscribe_game("observed", self._on_observation)
+        bus.subscribe_game("end", self._on_end)
+        self._stopping = threading.Event()
+        self._idle_thread: threading.Thread | None = None
+        if idle_check_s is not None:
+            self._idle_thread = threading.Thread(target=self._idle_loop, args=(idle_check_s,), name="solver-idle",
+                                                 daemon=True)
+            self._idle_thread.start()
         self.tables.start()
         self._worker: threading.Thread | None = None
         if worker_thread:
@@ -97,6 +127,9 @@ class SolverService:
         except GameError as exc:
             self._fail(game_id, str(exc), wire, exc)
             return
+        if req.follow:
+            self._start_following(game_id, req, wire)
+            return
         self._status(game_id, "accepted", score=req.score)
         job = _Job(game_id, req, time.perf_counter())
         if (table is not None and req.board is None) or self._worker is None:
@@ -118,6 +151,118 @@ class SolverService:
     def _on_status(self, topic: str, status: GameStatus) -> None:
         """Remember which games exist (any status, retained ones included), so bad input cannot fail them."""
         self._existing.put(status.game_id, None)
+
+    # ------------------------------------------------------------ followed games
+    def _start_following(self, game_id: str, req: GameRequest, wire: bytes) -> None:
+        try:
+            game = start_game(self.geom, game_id, req.board, self.clock(), self.resync_after)
+        except GameError as exc:
+            self._fail(game_id, str(exc), wire, exc)
+            return
+        self.ownership.take(game_id)
+        with self._follow_lock:
+            self._followed[game_id] = game
+        self._existing.put(game_id, None)
+        self._status(game_id, "following")
+        self._analysis(game, 0, None, [], time.perf_counter())
+        if game.ended is not None:
+            self._finish(game)
+
+    def _on_observation(self, topic: str, obs: BoardObservation) -> None:
+        arrived = time.perf_counter()
+        with self._follow_lock:
+            game = self._followed.get(obs.game_id)
+            if game is None:
+                self._refuse_orphan(topic, obs.game_id, "observation")
+                return
+            try:
+                out = game.observe(obs.seq, obs.cells, self.clock(), reset=obs.reset)
+            except InvalidObservation as exc:
+                self.bus.reject(topic, self.bus.current_payload, str(exc))
+                return
+            self._publish_outcome(game, obs.seq, out, arrived)
+
+    def _refuse_orphan(self, topic: str, game_id: str, what: str) -> None:
+        """A message for a game this instance does not follow: its holder acts on it; else one instance says why."""
+        if not self.ownership.responsible(game_id):
+            return
+        ended = self._ended.get(game_id)
+        reason = f"game {game_id!r} has ended ({ended})" if ended else f"no followed game {game_id!r}: unknown game"
+        self.bus.reject(topic, self.bus.current_payload, f"{what} refused: {reason}")
+
+    def _publish_outcome(self, game: FollowedGame, seq: int, out: Outcome, arrived: float) -> None:
+        if not out.changed:
+            return
+        moves_topic = topics.game(game.game_id, "moves")
+        for move_seq, (f, o, t), pegs in out.moves:
+            self.bus.publish(moves_topic, Move(game_id=game.game_id, seq=move_seq, from_cell=f, to_cell=t,
+                                               over_cell=o, pegs_left=pegs))
+        if out.resync is not None:
+            self.bus.publish(topics.game(game.game_id, "resync"), BoardResync(
+                game_id=game.game_id, seq=seq, cells=list(out.resync), moves_played=game.moves_played))
+        self._analysis(game, seq, out.anomaly, out.differs, arrived)
+        if out.ended is not None:
+            self._finish(game)
+
+    def _analysis(self, game: FollowedGame, seq: int, anomaly: Anomaly | None, differs: list[int],
+                  arrived: float) -> None:
+        a = self.analyst.analyse(game.believed)
+        hint = None if a.hint is None else _step(a.hint)
+        latency_ms = 0.0 if seq == 0 else (time.perf_counter() - arrived) * 1000.0
+        self.bus.publish(topics.game(game.game_id, "analysis"), BoardAnalysis(
+            game_id=game.game_id, seq=seq, moves_played=game.moves_played, pegs=a.pegs, cells=game.cells,
+            best_score=a.best_score, reachable_scores=None if a.reachable_scores is None else list(a.reachable_scores),
+            centre_finish=a.centre_finish, hint=hint, good_moves=[_step(j) for j in a.good_moves], source=a.source,
+            anomaly=anomaly, differs=differs, latency_ms=latency_ms))
+        if seq:
+            self.analysis_ms.append((time.perf_counter() - arrived) * 1000.0)
+
+    def _finish(self, game: FollowedGame, *, cleared: bool = False) -> None:
+        """A followed game is over (dead end, idle, or asked): done, and the claim goes."""
+        with self._follow_lock:
+            self._followed.pop(game.game_id, None)
+        self._ended.put(game.game_id, game.ended or "ended")
+        if not cleared:
+            self._status(game.game_id, "done", score=game.believed.bit_count(), moves_total=game.moves_played)
+        self.ownership.release(game.game_id)
+
+    def _on_end(self, topic: str, end: GameEnd) -> None:
+        """Stop a game: clear its retained messages, then say done (not retained: a stopped game leaves nothing)."""
+        game_id = end.game_id
+        with self._follow_lock:
+            game = self._followed.get(game_id)
+        if game is None:
+            if game_id not in self._existing:
+                self._refuse_orphan(topic, game_id, "game end")
+                return
+            if not self.ownership.responsible(game_id):
+                return  # a solved game: the rendezvous winner among the live solvers answers, once
+        for channel in ("status", "solution", "analysis"):
+            self.bus.clear_retained(topics.game(game_id, channel))
+        pegs = game.believed.bit_count() if game is not None else None
+        played = game.moves_played if game is not None else None
+        self.bus.publish(topics.game(game_id, "status"), GameStatus(
+            game_id=game_id, phase="done", instance=self.bus.instance[:128], score=pegs, moves_total=played),
+            retain=False)
+        if game is not None:
+            game.end()
+            self._finish(game, cleared=True)
+
+    def expire(self) -> list[str]:
+        """End the followed games idle for longer than the timeout; the ids ended."""
+        now = self.clock()
+        with self._follow_lock:
+            idle = [g for g in self._followed.values() if g.idle(now, self.idle_timeout_s)]
+        for game in idle:
+            self._finish(game)
+        return [g.game_id for g in idle]
+
+    def _idle_loop(self, every_s: float) -> None:
+        while not self._stopping.wait(every_s):
+            try:
+                self.expire()
+            except Exception:  # the idle check must outlive any one failure
+                log.exception("idle check failed")
 
     # ------------------------------------------------------------ worker
     def _work(self) -> None:
@@ -207,9 +352,17 @@ class SolverService:
         self.bus.reject(topics.REQUESTS_GAME, payload, reason)
 
     def close(self) -> None:
+        self._stopping.set()
+        if self._idle_thread is not None:
+            self._idle_thread.join(timeout=5)
         if self._worker is not None:
             self._jobs.put(None)
             self._worker.join(timeout=5)
+
+
+def _step(jump: Jump) -> MoveStep:
+    f, o, t = jump
+    return MoveStep(from_cell=f, over_cell=o, to_cell=t)
 
 
 def _valid_id(game_id: str) -> bool:
