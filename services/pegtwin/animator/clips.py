@@ -107,6 +107,13 @@ class ClipLibrary:
             raise ValueError(f"clips file: state_clips must map {', '.join(STATES)} to clips")
         self.state_clip: dict[str, str] = dict(sc)
         self.crossfade = float(params.get("crossfade", 0.2))
+        self.fades: dict[tuple[str, str], float] = {}
+        for edge, seconds in params.get("crossfades", {}).items():
+            src, _, dst = str(edge).partition("->")
+            if src not in STATES or dst not in STATES:
+                raise ValueError(f"clips file: crossfades key {edge!r} is not 'State->State' of {', '.join(STATES)}")
+            self.fades[(src, dst)] = float(seconds)
+        self.fade_curve = str(params.get("fade_curve", "linear"))
         self.batch_frames = int(params.get("batch_frames", 64))
         self.grasp_hand = str(params.get("grasp_hand", skel.skeleton.hands[0]))
         self.clearance = skel.skeleton.foot_clearance
@@ -173,7 +180,10 @@ class ClipLibrary:
             q = np.mod(x.phase + offset, 1.0)
             stance = q < 0.5
             s = np.clip((q - 0.5) / 0.5, 0.0, 1.0)
-            z = np.where(stance, d / 4 - d * q, -d / 4 + (d / 2) * (0.5 - 0.5 * np.cos(math.pi * s)))
+            # the swing's ease mixes a cosine with a straight line: its fastest point stays below 8 m/s
+            lin = float(p.get("swing_linear", 0.0))
+            glide = lin * s + (1.0 - lin) * (0.5 - 0.5 * np.cos(math.pi * s))
+            z = np.where(stance, d / 4 - d * q, -d / 4 + (d / 2) * glide)
             y = self.clearance + np.where(stance, 0.0, p["lift"] * np.sin(math.pi * s))
             feet[:, leg, 0] = lateral
             feet[:, leg, 1] = y

@@ -29,7 +29,7 @@ from .ik import two_bone
 from .kernels import forward_batch, mul_rows, rotate_rows
 from .quats import euler_quat, quat_conj, yaw_quat
 from .skeleton import SkeletonData
-from .statemachine import Playback, StateMachine
+from .statemachine import FadeTrack, Playback, StateMachine
 
 EPS = 1e-9
 UP = np.array([0.0, 1.0, 0.0])
@@ -122,6 +122,7 @@ class _Carry:
     z: float
     heading: float
     phase: float = 0.0
+    gait: bool = False  # whether the last frame's feet were on the run cycle
     held: int | None = None
     pending: list[tuple[float, str, int, int]] = field(default_factory=list)
     plant: dict[int, tuple[int, float, float]] = field(default_factory=dict)  # leg -> (run cycle, world x, z)
@@ -130,12 +131,24 @@ class _Carry:
 
 @dataclass
 class _FootLock:
-    """A standing foot pinned to the board; it steps when the body has moved or turned away from it."""
+    """Where one foot is held on the board, and how it leaves and rejoins the clip.
+
+    A foot whose clip target is on the board stays where it stands (``x``, ``z``); outside the run cycle it
+    steps when the clip's spot has moved too far.  A foot the clip lifts follows the clip plus ``offset``,
+    the gap between where it stood and the clip's target when it left, eased out over the release time.
+    """
 
     x: float
     z: float
     step_from: tuple[float, float] | None = None
     step_start: float = 0.0
+    free: bool = False
+    offset: tuple[float, float] = (0.0, 0.0)
+    free_start: float = 0.0
+    h: float = 0.0  # height over standing at the last frame
+    last: tuple[float, float] | None = None  # world x, z at the last frame
+    step_w: float = 0.0  # how far along its step the foot was at the last frame, 0 to 1
+    step_h0: float = 0.0  # height the step starts from (a landing when the run cycle stops mid-swing)
 
 
 class Evaluator:
@@ -152,7 +165,7 @@ class Evaluator:
         self.skel = skel
         self.clips = clips
         self.board = board
-        self.playback = Playback(machine, clips.crossfade)
+        self.playback = Playback(machine, clips.crossfade, clips.fades, clips.fade_curve)
         self.machine = machine
         self.frame = 0
         self.offset = 0.0  # seconds of hold: plan time = frame / fps - offset
@@ -336,6 +349,20 @@ class Evaluator:
         step = np.hypot(np.diff(px), np.diff(pz))
         ground = step * fps
         phase = c.phase + np.cumsum(step / self.clips.stride(ground))
+        # The feet walk the run cycle whenever the root moves over the ground, whatever the state: a root
+        # that moves while both feet stand would drag them.  A cycle starts afresh with the foot that lags
+        # the most lifting first.
+        gait_speed = float(self.clips.p.get("foot_lock", {}).get("gait_speed", 0.3))
+        gait = np.array([st == "RunForward" for st in track.state])
+        walking = c.gait
+        for i, v in enumerate(ground.tolist()):  # on above gait_speed, off below half of it
+            walking = v > gait_speed or (walking and v > 0.5 * gait_speed)
+            gait[i] |= walking
+        starts = np.nonzero(gait & ~np.concatenate(([c.gait], gait[:-1])))[0].tolist()
+        for i in starts:
+            base = math.floor(phase[i]) + 1.0
+            phase[i:] += base + self._lagging_leg(x[i], z[i], h[i]) * 0.5 - phase[i]
+        c.gait = bool(gait[-1])
         # board events and the held peg
         events: list[list[BoardEvent]] = [[] for _ in range(n)]
         held: list[int | None] = []
@@ -354,10 +381,12 @@ class Evaluator:
         carry_w = np.array([0.0 if hp is None else 1.0 for hp in held])
         # clips, cross-faded
         x_in = ClipInput(t, tau, phase, ground, carry_w, self._reach)
-        pose = self._blend(track.state, track.prev, track.weight, x_in, (x, z, h))
-        running = [st == "RunForward" or (w < 1.0 and pv == "RunForward")
-                   for st, pv, w in zip(track.state, track.prev, track.weight.tolist(), strict=True)]
-        self._lock_feet(pose.feet, t, x, z, h, running)
+        pose, run_feet = self._blend(track, x_in, (x, z, h), bool(np.any(gait)))
+        # Only the run cycle lifts a foot; every other clip stands on the board.
+        pose.feet[:, :, 1] = self.clips.clearance
+        if run_feet is not None:
+            pose.feet[gait] = run_feet[gait]
+        self._lock_feet(pose.feet, t, x, z, h, gait.tolist())
         root_pos = np.stack((x, self._top + pose.pelvis_y, z), axis=-1)
         root_rot = yaw_quat(h)
         local = pose.local.copy()
@@ -375,21 +404,30 @@ class Evaluator:
             held_pos=held_pos, events=events, last=[False] * n,
         )
 
-    def _blend(self, state: list[str], prev: list[str], w: F64, x_in: ClipInput,
-               root: tuple[F64, F64, F64]) -> ClipPose:
+    def _blend(self, track: FadeTrack, x_in: ClipInput, root: tuple[F64, F64, F64],
+               gait: bool) -> tuple[ClipPose, F64 | None]:
         sc = self.clips.state_clip
-        cur_names = [sc[s] for s in state]
+        w = track.weight
+        cur_names = [sc[s] for s in track.state]
         fading = w < 1.0
-        prev_names = [sc[p] if f else c for p, c, f in zip(prev, cur_names, fading, strict=True)]
-        needed = sorted(set(cur_names) | set(prev_names))
+        prev_names = [sc[p] if f else c for p, c, f in zip(track.prev, cur_names, fading, strict=True)]
+        bw = track.base_weight if track.base_weight is not None else np.ones(len(w))
+        nested = fading & (bw < 1.0)
+        base_src = track.base if track.base is not None else track.prev
+        base_names = [sc[b] if f else p for b, p, f in zip(base_src, prev_names, nested, strict=True)]
+        needed = sorted(set(cur_names) | set(prev_names) | set(base_names) | ({"run"} if gait else set()))
         played = {name: self.clips.play(name, x_in) for name in needed}
+        run_y = None
         if "run" in played:
             self._plant(played["run"], x_in.phase, root)
+            run_y = played["run"].feet.copy()
         cur = self._select(played, cur_names, needed)
         if not np.any(fading):
-            return cur
+            return cur, run_y
         old = self._select(played, prev_names, needed)
-        return old.blend(cur, np.where(fading, w, 1.0))
+        if np.any(nested):
+            old = self._select(played, base_names, needed).blend(old, np.where(nested, bw, 1.0))
+        return old.blend(cur, np.where(fading, w, 1.0)), run_y
 
     def _plant(self, run: ClipPose, phase: F64, root: tuple[F64, F64, F64]) -> None:
         """Pin each stance foot to the board where it touched down; swing it from there to the next step.
@@ -399,6 +437,7 @@ class Evaluator:
         """
         x, z, h = root
         sin, cos = np.sin(h), np.cos(h)
+        ease = float(self.clips.p["run"].get("swing_linear", 0.0))
         for leg, offset in ((0, 0.0), (1, 0.5)):
             feet = run.feet[:, leg]
             wx = x + cos * feet[:, 0] + sin * feet[:, 2]  # the clip's target in world x, z
@@ -416,7 +455,7 @@ class Evaluator:
                     ax[i], az[i] = sx, sz
                 else:  # swing: from the lift-off spot to where the clip lands the foot
                     w = min(1.0, (q[i] - 0.5) * 2.0)
-                    w = w * w * (3.0 - 2.0 * w)
+                    w = ease * w + (1.0 - ease) * w * w * (3.0 - 2.0 * w)
                     ax[i] += (sx - ax[i]) * (1.0 - w)
                     az[i] += (sz - az[i]) * (1.0 - w)
             self._carry.plant[leg] = (n0, sx, sz)
@@ -424,13 +463,26 @@ class Evaluator:
             feet[:, 0] = cos * rx - sin * rz
             feet[:, 2] = sin * rx + cos * rz
 
+    def _lagging_leg(self, x: float, z: float, h: float) -> int:
+        """The leg (0 right, 1 left) whose held foot is farthest behind the root along its heading."""
+        locks = self._carry.lock
+        if not locks:
+            return 1
+        behind = [(lk.x - x) * math.sin(h) + (lk.z - z) * math.cos(h) for lk in locks]
+        return 0 if behind[0] < behind[1] else 1
+
     def _lock_feet(self, feet: F64, t: F64, x: F64, z: F64, h: F64, running: list[bool]) -> None:
-        """Outside the run cycle, hold each foot where it stands and step it, one foot at a time, when the
-        clip's spot for it (which moves with the root) has drifted too far: no skating while turning on the spot.
+        """Hold every foot that the clips put on the board where it stands, in every state: a planted foot
+        never slides.  Outside the run cycle a held foot steps (one foot at a time, lifted) when the clips'
+        spot for it, which moves with the root, has drifted too far; in the run cycle the clip lifts it.
+        A foot leaves the hold smoothly: the gap to the clip's target is eased out while it is in the air.
         """
         p = self.clips.p.get("foot_lock", {})
         limit, step_t = float(p.get("threshold", 0.08)), float(p.get("step_time", 0.25))
         lift = float(p.get("lift", 0.05))
+        release_t = float(p.get("release_time", 0.2))
+        max_speed = float(p.get("max_speed", 6.0))
+        self._step = (limit, step_t, lift, release_t)
         sin, cos = np.sin(h), np.cos(h)
         wx = x[:, None] + cos[:, None] * feet[:, :, 0] + sin[:, None] * feet[:, :, 2]
         wz = z[:, None] - sin[:, None] * feet[:, :, 0] + cos[:, None] * feet[:, :, 2]
@@ -440,32 +492,84 @@ class Evaluator:
         ax, az, lifted = wx.tolist(), wz.tolist(), np.zeros((len(t), 2))
         tl = t.tolist()
         ground = (np.abs(feet[:, :, 1] - self.clips.clearance) < 1e-9).tolist()
+        heights = (feet[:, :, 1] - self.clips.clearance).tolist()
+        reach = max_speed / self.fps  # the farthest a foot may go in one frame
+        reach_m = float(p.get("reach", 0.3))
+        hip_side = [float(self._offsets[self.skel.chains[c].root][0]) for c in ("leg_r", "leg_l")]
+        xl, zl, sl, cl = x.tolist(), z.tolist(), sin.tolist(), cos.tolist()
         for i in range(len(tl)):
             for leg in (0, 1):
                 lk = locks[leg]
-                if running[i] or not ground[i][leg]:
-                    lk.x, lk.z, lk.step_from = ax[i][leg], az[i][leg], None  # the clip moves this foot
-                    continue
-                if lk.step_from is None:
-                    other = locks[1 - leg]
-                    far = math.hypot(ax[i][leg] - lk.x, az[i][leg] - lk.z) > limit
-                    if far and other.step_from is None:
-                        lk.step_from, lk.step_start = (lk.x, lk.z), tl[i]
-                    else:
-                        ax[i][leg], az[i][leg] = lk.x, lk.z
-                        continue
-                assert lk.step_from is not None
-                u = min(1.0, (tl[i] - lk.step_start) / step_t)
-                w = u * u * (3.0 - 2.0 * u)
-                fx, fz = lk.step_from
-                ax[i][leg], az[i][leg] = fx + (ax[i][leg] - fx) * w, fz + (az[i][leg] - fz) * w
-                lifted[i, leg] = lift * math.sin(math.pi * u)
-                if u >= 1.0:
-                    lk.x, lk.z, lk.step_from = ax[i][leg], az[i][leg], None
+                prev = lk.last
+                side = hip_side[leg]
+                hx, hz = xl[i] + cl[i] * side, zl[i] - sl[i] * side
+                strained = math.hypot(lk.x - hx, lk.z - hz) > reach_m
+                fx, fz, lifted[i, leg] = self._foot(lk, locks[1 - leg], tl[i], ax[i][leg], az[i][leg],
+                                                    ground[i][leg], heights[i][leg], running[i], strained)
+                if prev is not None:  # a target that jumps (a new clip's spot) is followed at a foot's pace
+                    dx, dz = fx - prev[0], fz - prev[1]
+                    d = math.hypot(dx, dz)
+                    if d > reach:
+                        fx, fz = prev[0] + dx * reach / d, prev[1] + dz * reach / d
+                        if lk.free or lk.step_from is None:
+                            lk.x, lk.z = fx, fz
+                lk.last = (fx, fz)
+                ax[i][leg], az[i][leg] = fx, fz
         rx, rz = np.array(ax) - x[:, None], np.array(az) - z[:, None]
         feet[:, :, 0] = cos[:, None] * rx - sin[:, None] * rz
         feet[:, :, 2] = sin[:, None] * rx + cos[:, None] * rz
         feet[:, :, 1] += lifted
+
+    def _foot(self, lk: _FootLock, other: _FootLock, t: float, tx: float, tz: float, ground: bool, height: float,
+              running: bool, strained: bool) -> tuple[float, float, float]:
+        """One foot at one frame: its world x, z and how far a step lifts it, from the clips' target (tx, tz).
+
+        ``strained``: the held foot is farther from its hip than the leg reaches comfortably; it steps
+        toward the clips' target even in the run cycle, rather than be dragged.
+        """
+        limit, step_t, lift, release_t = self._step
+        if not ground:
+            if not lk.free:  # leaving the board: from where the foot is now
+                fx, fz = lk.last if lk.last is not None else (lk.x, lk.z)
+                lk.free, lk.step_from = True, None
+                lk.offset, lk.free_start = (fx - tx, fz - tz), t
+            keep = self._ease_out(t - lk.free_start, release_t)
+            lk.x, lk.z, lk.h = tx + lk.offset[0] * keep, tz + lk.offset[1] * keep, height
+            return lk.x, lk.z, 0.0
+        if lk.free:
+            lk.free = False
+            if not running and lk.h > 1e-4:
+                # the run stopped mid-swing: the foot lands with a step from where it is
+                lk.step_from, lk.step_start, lk.step_h0 = (lk.x, lk.z), t, lk.h
+            # else touching down: held from where it came down (lk.x, lk.z)
+        lk.h = 0.0
+        if lk.step_from is None:
+            far = math.hypot(tx - lk.x, tz - lk.z) > limit
+            free_to_step = not running and other.step_from is None and not other.free
+            if not (far and (free_to_step or strained)):
+                return lk.x, lk.z, 0.0
+            lk.step_from, lk.step_start, lk.step_h0 = (lk.x, lk.z), t, 0.0
+        u = min(1.0, (t - lk.step_start) / step_t)
+        # cover this frame's share of what is left to the target: a target that moves on
+        # is taken up over the rest of the step
+        w = u * u * (3.0 - 2.0 * u)
+        if lk.step_start == t or lk.last is None:
+            lk.step_w, lk.last = 0.0, lk.step_from
+        share = (w - lk.step_w) / (1.0 - lk.step_w) if lk.step_w < 1.0 else 1.0
+        fx = lk.last[0] + (tx - lk.last[0]) * share
+        fz = lk.last[1] + (tz - lk.last[1]) * share
+        lk.step_w = w
+        up = lk.step_h0 * (1.0 - w) + lift * math.sin(math.pi * u)
+        lk.h = up
+        if u >= 1.0:
+            lk.x, lk.z, lk.step_from, lk.h = fx, fz, None, 0.0
+        return fx, fz, up
+
+    @staticmethod
+    def _ease_out(dt: float, span: float) -> float:
+        """1 -> 0 over ``span`` seconds, smoothly at both ends."""
+        u = min(1.0, max(0.0, dt / span)) if span > 0 else 1.0
+        return 1.0 - u * u * (3.0 - 2.0 * u)
 
     @staticmethod
     def _select(played: dict[str, ClipPose], names: list[str], order: list[str]) -> ClipPose:
