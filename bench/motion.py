@@ -21,7 +21,15 @@ from pegtwin.animator.scene import build_scene
 from pegtwin.animator.skeleton import load_skeleton
 from pegtwin.boards import load_board
 from pegtwin.checks.motion import (
-    Motion, MotionLimits, joint_speeds, motion_arrays, penetrations, pops, slides, stance_drift, stances,
+    Motion,
+    MotionLimits,
+    joint_speeds,
+    motion_arrays,
+    penetrations,
+    pops,
+    slides,
+    stance_drift,
+    stances,
 )
 from pegtwin.planner.plan import plan_game
 from pegtwin.planner.states import load_states

@@ -95,4 +95,14 @@ def _check(args: argparse.Namespace) -> int:
     reports: list[GameReport] = check_collected(col, args.game)
     for r in reports:
         print(r.summary())
-    return 0 if all(r.ok for r in reports) else 1
+    # the motion rules (checks/motion.py): pops, sliding feet, feet in the board
+    motion_ok = True
+    if col.scene is not None:
+        from ..checks.motion import check_motion, motion_summary
+
+        for r in reports:
+            if r.game_id in col.games and col.games[r.game_id].poses:
+                faults = check_motion(col.scene, col.games[r.game_id].poses)
+                print(motion_summary(r.game_id, faults))
+                motion_ok = motion_ok and not faults
+    return 0 if all(r.ok for r in reports) and motion_ok else 1

@@ -167,3 +167,12 @@ def check_motion(scene: Scene, poses: Sequence[Pose], limits: MotionLimits | Non
     m = motion_of(scene, poses)
     faults = pops(m, limits) + slides(m, limits) + penetrations(m, limits)
     return sorted(faults, key=lambda f: (f.frame, f.rule, f.joint))
+
+
+def motion_summary(game_id: str, faults: Sequence[MotionFault]) -> str:
+    """One line for ``pegtwin check``: ok, or how many faults of each rule and the first of them."""
+    if not faults:
+        return f"ok game {game_id}: motion: no pops, no sliding feet, no feet in the board"
+    counts = {r: sum(f.rule == r for f in faults) for r in ("pop", "slide", "ground")}
+    listed = ", ".join(f"{n} {r}" for r, n in counts.items() if n)
+    return f"FAIL game {game_id}: motion: {listed}; first: {faults[0]}"
