@@ -2,7 +2,8 @@
 
 Routes: the viewer (``/``, ``/static/``), ``POST /api/games``, ``GET /api/games[/{id}]``,
 ``GET /api/census``, ``GET /api/board``, ``GET /api/services``, ``/ws/games/{id}``,
-``/api/games/{id}/video.mjpeg``, ``/api/games/{id}/frame.jpg``, ``/avatar.glb``, ``/healthz`` and ``/metrics``.
+``/api/games/{id}/video.mjpeg``, ``/api/games/{id}/frame.jpg``, ``/avatar.glb``, ``/api/camera``, ``/healthz``
+and ``/metrics``.
 
 ``POST /api/games`` is guarded in order of cost: a per-client token bucket (429 with ``Retry-After``),
 the body size (413, from Content-Length or while reading a chunked body), the content type (415),
@@ -157,6 +158,22 @@ async def avatar(request: web.Request) -> web.Response:
     return web.Response(body=glb, content_type=MEDIA_TYPE, headers={"Cache-Control": "no-cache"})
 
 
+async def camera(request: web.Request) -> web.Response:
+    """The renderer's camera for a frame of ``?aspect=`` width/height: the viewer starts from the same view."""
+    from ..animator.scene import build_scene
+    from ..animator.skeleton import load_skeleton
+    from ..renderer.camera import CameraSpec, view_camera
+
+    scene = request.app[HUB].games.scene
+    board = scene.board if scene is not None else build_scene(load_board(), load_skeleton().skeleton).board
+    try:
+        aspect = float(request.query.get("aspect", "1.5"))
+        view = view_camera(board, CameraSpec(), aspect)
+    except ValueError as exc:
+        return web.json_response({"error": f"{exc}; give ?aspect=WIDTH/HEIGHT, e.g. 1.5"}, status=400)
+    return web.json_response(view.as_json())
+
+
 async def healthz(request: web.Request) -> web.Response:
     ok = request.app[CONNECTED]()
     return web.json_response({"status": "ok" if ok else "degraded", "broker": "connected" if ok else "disconnected"},
@@ -270,6 +287,7 @@ def make_app(hub: Hub, census_table: Census, connected: Callable[[], bool],
     app.router.add_get("/api/services", services)
     app.router.add_get("/ws/games/{game_id}", game_socket)
     app.router.add_get("/avatar.glb", avatar)
+    app.router.add_get("/api/camera", camera)
     app.router.add_get("/healthz", healthz)
     app.router.add_get("/metrics", metrics)
     return app

@@ -22,26 +22,13 @@ from ..contracts.pose import Pose
 from ..contracts.scene import Scene
 from ..kinematics import Rig, unpack_rotations
 from . import meshes
+from .camera import AVATAR_HEIGHT, CameraSpec, _direction, look_at, view_camera
 from .frame_renderer import DynamicPrimitive, Image, Offscreen, ShadowBox, shadow_texture
 from .gl import load as _load_pyrender
 
 F64 = npt.NDArray[np.float64]
 pyrender = _load_pyrender()
-UP = np.array([0.0, 1.0, 0.0])
-AVATAR_HEIGHT = 1.8  # framing and shadow volume allow this much above the board
 KEY_ELEVATION_DEG = 58.0  # the key light's height over the horizon
-
-
-@dataclass(frozen=True)
-class CameraSpec:
-    """Where the camera looks from: angles about the board centre; distance fitted when None."""
-
-    azimuth_deg: float = 30.0  # about +Y; 0 looks from +Z (the board's front, row 6) toward -Z
-    elevation_deg: float = 47.0
-    fov_deg: float = 38.0
-    distance: float | None = None
-    target: tuple[float, float, float] | None = None
-    margin: float = 0.04  # fraction of the half-frame kept free around the fitted content
 
 
 @dataclass(frozen=True)
@@ -74,65 +61,6 @@ def parse_size(text: str) -> tuple[int, int]:
     return w, h
 
 
-def look_at(eye: F64, target: F64, up: F64 = UP) -> F64:
-    """Camera-to-world pose (OpenGL: camera looks down -Z, +Y up)."""
-    f = target - eye
-    f = f / np.linalg.norm(f)
-    s = np.cross(f, up)
-    s = s / np.linalg.norm(s)
-    u = np.cross(s, f)
-    m = np.eye(4)
-    m[:3, 0], m[:3, 1], m[:3, 2], m[:3, 3] = s, u, -f, eye
-    return m
-
-
-def _direction(azimuth_deg: float, elevation_deg: float) -> F64:
-    az, el = math.radians(azimuth_deg), math.radians(elevation_deg)
-    return np.array([math.sin(az) * math.cos(el), math.sin(el), math.cos(az) * math.cos(el)])
-
-
-def fit_distance(points: F64, target: F64, direction: F64, yfov: float, aspect: float, margin: float) -> float:
-    """Smallest camera distance along ``direction`` from ``target`` that keeps every point in frame."""
-    limit = 1.0 - 2.0 * margin
-    ty = math.tan(yfov / 2)
-    tx = ty * aspect
-
-    def fits(d: float) -> bool:
-        pose = look_at(target + direction * d, target)
-        v = (np.linalg.inv(pose) @ np.c_[points, np.ones(len(points))].T).T
-        z = -v[:, 2]
-        if np.any(z <= 0.05):
-            return False
-        return bool(np.all(np.abs(v[:, 0] / (z * tx)) <= limit) and np.all(np.abs(v[:, 1] / (z * ty)) <= limit))
-
-    lo, hi = 0.1, 1.0
-    while not fits(hi):
-        hi *= 2.0
-        if hi > 1e4:
-            raise ValueError("cannot fit the scene in the camera")
-    for _ in range(40):
-        mid = (lo + hi) / 2
-        lo, hi = (lo, mid) if fits(mid) else (mid, hi)
-    return hi
-
-
-def fit_view(points: F64, target: F64, direction: F64, yfov: float, aspect: float,
-             margin: float) -> tuple[F64, float]:
-    """Pan the target so the points sit centred in frame, and the distance that just fits them."""
-    ty = math.tan(yfov / 2)
-    tx = ty * aspect
-    distance = fit_distance(points, target, direction, yfov, aspect, margin)
-    for _ in range(3):
-        pose = look_at(target + direction * distance, target)
-        v = (np.linalg.inv(pose) @ np.c_[points, np.ones(len(points))].T).T
-        z = -v[:, 2]
-        x, y = v[:, 0] / (z * tx), v[:, 1] / (z * ty)
-        cx, cy = (x.max() + x.min()) / 2, (y.max() + y.min()) / 2
-        target = target + pose[:3, 0] * cx * tx * distance + pose[:3, 1] * cy * ty * distance
-        distance = fit_distance(points, target, direction, yfov, aspect, margin)
-    return target, distance
-
-
 class TwinScene:
     """The drawable twin for one ``Scene`` message: build once, then ``pose()`` and ``render()`` per frame."""
 
@@ -146,7 +74,6 @@ class TwinScene:
 
         xs = np.array([c.x for c in board.cells])
         zs = np.array([c.z for c in board.cells])
-        half = board.spacing / 2
         self.center = np.array([(xs.min() + xs.max()) / 2, board.top_y, (zs.min() + zs.max()) / 2])
         extent = max(xs.max() - xs.min(), zs.max() - zs.min()) + board.spacing
 
@@ -181,19 +108,13 @@ class TwinScene:
         key_dir = _direction(options.camera.azimuth_deg - 55.0, KEY_ELEVATION_DEG)
         self.pr.add(self.key, pose=look_at(self.center + key_dir * 10.0, self.center))
 
-        cam = options.camera
-        target = np.asarray(cam.target, dtype=np.float64) if cam.target else self.center + np.array([0.0, 0.45, 0.0])
-        direction = _direction(cam.azimuth_deg, cam.elevation_deg)
-        yfov = math.radians(cam.fov_deg)
-        aspect = options.width / options.height
-        if cam.distance is None:
-            target, distance = fit_view(_framing_points(board, half), target, direction, yfov, aspect, cam.margin)
-        else:
-            distance = cam.distance
-        eye = target + direction * distance
-        self.camera_pose = look_at(eye, target)
-        self.camera = pyrender.PerspectiveCamera(yfov=yfov, aspectRatio=aspect, znear=0.1,
-                                                 zfar=distance * 4 + extent * 4)
+        view = view_camera(board, options.camera, options.width / options.height)
+        self.view = view
+        eye, target = np.array(view.eye), np.array(view.target)
+        self.camera_pose = view.pose
+        self.camera = pyrender.PerspectiveCamera(yfov=math.radians(view.fov_deg),
+                                                 aspectRatio=options.width / options.height, znear=view.near,
+                                                 zfar=view.far)
         self.pr.add(self.camera, pose=self.camera_pose)
         # The fill sits by the camera; the twin's shader lights from its direction without falloff.
         fill = pyrender.PointLight(color=np.array([0.9, 0.93, 1.0]), intensity=0.55)
@@ -277,16 +198,6 @@ class TwinScene:
 
     def render(self, target: Offscreen) -> Image:
         return target.render(self.pr, shadows=self.options.shadows)
-
-
-def _framing_points(board: Any, half: float) -> F64:
-    pts = []
-    for c in board.cells:
-        for dx in (-half, half):
-            for dz in (-half, half):
-                pts.append((c.x + dx, board.top_y, c.z + dz))
-        pts.append((c.x, board.top_y + AVATAR_HEIGHT, c.z))
-    return np.asarray(pts, dtype=np.float64)
 
 
 def _material(roughness: float) -> Any:

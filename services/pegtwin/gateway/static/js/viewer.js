@@ -1,7 +1,10 @@
 // The pegtwin viewer: asks the gateway for a game, follows its WebSocket (binary msgpack, the bus payloads as
 // they are), and draws the avatar itself with WebGL at the display's frame rate from the pose stream.
+// The avatar is the renderer's, from the gateway's /avatar.glb (one node per joint); ?avatar=stick draws
+// the joints and bones as a stick figure instead.
 import * as THREE from 'three';
 import { OrbitControls } from '../vendor/OrbitControls.js';
+import { GLTFLoader } from '../vendor/GLTFLoader.js';
 import { Playback, PlayoutClock, decodeRotations, forward, makeRig, nlerpAll } from './model.js';
 
 const decode = globalThis.MessagePack.decode;
@@ -12,6 +15,8 @@ const state = {
   gameId: null, scene: null, rig: null, status: null, solution: null, request: null,
   moves: [], plan: 0, poses: [], received: { pose: 0, moves: 0, plan: 0, status: 0, scene: 0, solution: 0 },
   lastPose: null, renderedFrame: -1, rendered: 0, rootTrail: [], socket: 'closed', webgl: false, error: null,
+  avatar: new URLSearchParams(location.search).get('avatar') === 'stick' ? 'stick' : 'glb', avatarLoaded: false,
+  camera: null, hold: null, keep: new Map(),
 };
 const playback = new Playback();
 const clock = new PlayoutClock(0.1, 1.0);
@@ -39,6 +44,8 @@ sun.position.set(3, 6, 4);
 scene3.add(sun);
 const controls = renderer ? new OrbitControls(camera, canvas) : null;
 if (controls) controls.target.set(0, 0.4, 0);
+let cameraMoved = false; // once the user orbits, the view is theirs
+if (controls) controls.addEventListener('start', () => { cameraMoved = true; });
 
 const boardGroup = new THREE.Group();
 const pegGroup = new THREE.Group();
@@ -47,6 +54,8 @@ scene3.add(boardGroup, pegGroup, avatarGroup);
 const pegMeshes = new Map(); // peg id -> mesh
 let jointMesh = null;
 let boneMesh = null;
+let avatarNodes = null; // the GLB avatar's joint nodes in skeleton order
+let avatarRoot = null;
 let pegHeight = 0.2;
 const tmp = { m: new THREE.Matrix4(), q: new THREE.Quaternion(), s: new THREE.Vector3(), p: new THREE.Vector3(),
   a: new THREE.Vector3(), b: new THREE.Vector3(), up: new THREE.Vector3(0, 1, 0) };
@@ -89,16 +98,58 @@ function buildBoard(board) {
   }
   const span = Math.max(w, d);
   camera.position.set(0, span * 1.05, span * 1.3);
+  fitCamera();
+}
+
+// The renderer's camera for this canvas's shape (GET /api/camera), so the first view is the server frames' view.
+let cameraAspect = null;
+async function fitCamera() {
+  const aspect = canvas.clientWidth / Math.max(1, canvas.clientHeight);
+  if (cameraMoved || !Number.isFinite(aspect) || aspect <= 0 || aspect === cameraAspect) return;
+  cameraAspect = aspect;
+  try {
+    const view = await (await fetch(`/api/camera?aspect=${aspect}`)).json();
+    if (cameraMoved || view.error) return;
+    camera.position.fromArray(view.eye);
+    camera.up.fromArray(view.up);
+    camera.fov = view.fov_deg;
+    camera.near = view.near;
+    camera.far = view.far;
+    camera.updateProjectionMatrix();
+    if (controls) { controls.target.fromArray(view.target); controls.update(); }
+    camera.lookAt(new THREE.Vector3().fromArray(view.target));
+    state.camera = { ...view, aspect };
+  } catch (err) {
+    cameraAspect = null;
+  }
 }
 
 function buildAvatar(rig) {
   avatarGroup.clear();
-  const mat = new THREE.MeshStandardMaterial({ color: 0x2f6fb5, roughness: 0.5 });
-  jointMesh = new THREE.InstancedMesh(new THREE.SphereGeometry(1, 12, 8), mat, rig.n);
-  boneMesh = new THREE.InstancedMesh(new THREE.CylinderGeometry(1, 1, 1, 10), mat, Math.max(1, rig.n - 1));
-  jointMesh.frustumCulled = false;
-  boneMesh.frustumCulled = false;
-  avatarGroup.add(jointMesh, boneMesh);
+  avatarNodes = null;
+  state.avatarLoaded = false;
+  if (state.avatar === 'stick') {
+    const mat = new THREE.MeshStandardMaterial({ color: 0x2f6fb5, roughness: 0.5 });
+    jointMesh = new THREE.InstancedMesh(new THREE.SphereGeometry(1, 12, 8), mat, rig.n);
+    boneMesh = new THREE.InstancedMesh(new THREE.CylinderGeometry(1, 1, 1, 10), mat, Math.max(1, rig.n - 1));
+    jointMesh.frustumCulled = false;
+    boneMesh.frustumCulled = false;
+    avatarGroup.add(jointMesh, boneMesh);
+    state.avatarLoaded = true;
+    return;
+  }
+  new GLTFLoader().load('/avatar.glb', (gltf) => {
+    if (state.rig !== rig) return; // a newer scene came meanwhile
+    const nodes = rig.names.map((n) => gltf.scene.getObjectByName(n));
+    const missing = rig.names.filter((n, i) => !nodes[i]);
+    if (missing.length) { state.error = `avatar.glb lacks joints ${missing.join(', ')}`; return; }
+    gltf.scene.traverse((o) => { if (o.isMesh) o.frustumCulled = false; });
+    gltf.scene.visible = false; // until the first pose
+    avatarGroup.add(gltf.scene);
+    avatarNodes = nodes;
+    avatarRoot = gltf.scene;
+    state.avatarLoaded = true;
+  }, undefined, (err) => { state.error = `avatar.glb: ${err.message || err}`; });
 }
 
 // ------------------------------------------------------------------ messages
@@ -146,6 +197,7 @@ function onPose(msg) {
   const local = decodeRotations(msg.rotations, state.rig.n);
   const pose = { ...msg, local };
   state.lastPose = pose;
+  if (state.keep.has(msg.frame)) state.keep.set(msg.frame, pose);
   const now = performance.now() / 1000;
   clock.arrived(msg.t, now);
   state.poses.push(pose);
@@ -186,7 +238,8 @@ function draw() {
   if (!renderer) return;
   resize();
   const playT = clock.time(performance.now() / 1000);
-  const pair = state.rig ? playPoses(playT) : null;
+  let pair = state.rig ? playPoses(playT) : null;
+  if (state.hold !== null) pair = heldPose ? { a: heldPose, b: heldPose, alpha: 0 } : null;
   if (pair) drawAvatar(pair);
   drawPegs(pair);
   controls.update();
@@ -201,6 +254,9 @@ function draw() {
 }
 
 const lerpBuf = { local: null, root: new Float64Array(4), pos: [0, 0, 0] };
+let heldPose = null; // the pose shown while window.pegtwin.hold(frame) freezes the view
+const rootQ = new THREE.Quaternion();
+const jointQ = new THREE.Quaternion();
 
 function drawAvatar({ a, b, alpha }) {
   const rig = state.rig;
@@ -213,6 +269,28 @@ function drawAvatar({ a, b, alpha }) {
   state.renderedFrame = a.frame;
   state.rootTrail.push([pos[0], pos[1], pos[2]]);
   if (state.rootTrail.length > 2000) state.rootTrail.shift();
+  if (state.avatar === 'stick') drawStick(rig, pos);
+  else if (avatarNodes) drawGlb(rig);
+}
+
+// The GLB's joint nodes take the pose as it is: the pelvis at root_pos turned by root_rot x local[0],
+// every other joint its local rotation (its node keeps the skeleton's offset).
+function drawGlb(rig) {
+  const L = lerpBuf.local, R = lerpBuf.root;
+  for (let i = 0; i < rig.n; i++) {
+    const node = avatarNodes[i];
+    jointQ.set(L[i * 4], L[i * 4 + 1], L[i * 4 + 2], L[i * 4 + 3]);
+    if (rig.parents[i] < 0) {
+      node.position.set(lerpBuf.pos[0], lerpBuf.pos[1], lerpBuf.pos[2]);
+      node.quaternion.copy(rootQ.set(R[0], R[1], R[2], R[3]).multiply(jointQ));
+    } else {
+      node.quaternion.copy(jointQ);
+    }
+  }
+  avatarRoot.visible = true;
+}
+
+function drawStick(rig, pos) {
   const headIdx = rig.names.findIndex((n) => /head/i.test(n));
   for (let i = 0; i < rig.n; i++) {
     const r = i === headIdx ? 0.09 : 0.035;
@@ -265,6 +343,7 @@ function resize() {
     renderer.setSize(w, h, false);
     camera.aspect = w / Math.max(1, h);
     camera.updateProjectionMatrix();
+    if (state.scene) fitCamera();
   }
 }
 
@@ -444,6 +523,13 @@ async function pollServices() {
 
 window.pegtwin = {
   state, playback, requestGame, watch,
+  // Keep the poses of these frames as they arrive; hold(frame) freezes the view on one (null: play on).
+  keep: (frames) => { for (const f of frames) if (!state.keep.has(f)) state.keep.set(f, null); },
+  hold: (frame) => { state.hold = frame; heldPose = frame === null ? null : state.keep.get(frame) ?? null; },
+  held: () => (heldPose && state.avatarLoaded && state.renderedFrame === heldPose.frame ? heldPose.frame : null),
+  kept: () => [...state.keep].filter(([, p]) => p).map(([f]) => f),
+  // Show or hide the avatar and the pegs (a silhouette is what changes when the avatar is hidden).
+  show: ({ avatar = true, pegs = true } = {}) => { avatarGroup.visible = avatar; pegGroup.visible = pegs; },
   occupancy: () => [...playback.occupancy(state.moves).keys()].sort((a, b) => a - b),
   // World joint positions of the newest pose received, by the same forward kinematics the renderer uses.
   lastPoseWorld: () => {
