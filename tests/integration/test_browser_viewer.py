@@ -111,12 +111,15 @@ def test_viewer_plays_a_requested_game(gateway: GatewayService, broker_url: str,
         assert cells == game.expected_final
         assert page.evaluate("window.pegtwin.occupancy()") == game.expected_final
         assert page.inner_text("#pegs-left") == str(len(game.expected_final))
+        # the page opened its stream before asking for the game: every pose arrives (the last ones may
+        # still be in flight when the status says done)
+        n_poses = sum(1 for _ in game.poses())
+        page.wait_for_function(f"window.pegtwin.state.received.pose >= {n_poses}", timeout=10_000)
         state = page.evaluate("({trail: window.pegtwin.state.rootTrail, rendered: window.pegtwin.state.rendered,"
                               " poses: window.pegtwin.state.received.pose, error: window.pegtwin.state.error})")
         trail = np.array(state["trail"])
         assert np.ptp(trail[:, 0]) + np.ptp(trail[:, 2]) > 0.5, "the avatar's root did not travel"
-        # the page opened its stream before asking for the game: it saw every pose
-        assert state["poses"] == sum(1 for _ in game.poses()) and state["error"] is None
+        assert state["poses"] == n_poses and state["error"] is None
         assert state["rendered"] > 30
         # the browser's forward kinematics put the joints where the Python rig does
         world = page.evaluate("window.pegtwin.lastPoseWorld()")
