@@ -117,3 +117,13 @@ def test_shadows_add_a_pass_of_the_casters_only_and_msaa_draws_the_same_picture(
         assert np.abs(img.astype(int) - other.astype(int)).mean() < 4
     finally:
         off.close()
+
+
+def test_the_frames_camera_is_the_shared_one(twin: tuple[TwinScene, Offscreen]) -> None:
+    """The renderer draws from ``renderer.camera.view_camera``, the camera the gateway hands the viewer."""
+    from pegtwin.renderer.camera import CameraSpec, view_camera
+
+    ts, _ = twin
+    view = view_camera(SCENE.board, CameraSpec(), W / H)
+    np.testing.assert_allclose(ts.camera_pose, view.pose)
+    assert ts.camera.yfov == pytest.approx(np.radians(view.fov_deg))

@@ -180,7 +180,7 @@ class ClipLibrary:
             q = np.mod(x.phase + offset, 1.0)
             stance = q < 0.5
             s = np.clip((q - 0.5) / 0.5, 0.0, 1.0)
-            # the swing's ease mixes a cosine with a straight line: its fastest point stays below 8 m/s
+            # the swing's ease mixes a cosine with a straight line: a lower top speed than a cosine alone
             lin = float(p.get("swing_linear", 0.0))
             glide = lin * s + (1.0 - lin) * (0.5 - 0.5 * np.cos(math.pi * s))
             z = np.where(stance, d / 4 - d * q, -d / 4 + (d / 2) * glide)
