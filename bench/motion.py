@@ -2,8 +2,9 @@
 
 Prints one JSON object: for each frame rate, over one game of each achievable score from the standard
 start (the solver's table, seed = score), the fastest joint between two frames (m/s; which joint, frame,
-game and the state change it follows), the largest horizontal drift of a planted foot (m), the lowest foot
-over its standing height (m), and the count of faults of each rule (checks/motion.py's limits).
+game and the state change it follows), the fastest joint after each kind of state change (over 4 m/s),
+the largest horizontal drift of a planted foot (m), the lowest foot under its standing height (m), and
+the count of faults of each rule (checks/motion.py's limits).
 """
 
 from __future__ import annotations
@@ -64,6 +65,7 @@ def measure(games: dict[int, tuple[tuple[int, int, int], ...]], fps: int) -> dic
     drift_best: dict[str, Any] = {"drift": -1.0}
     low_best: dict[str, Any] = {"below": -1e9}
     counts = {"pop": 0, "slide": 0, "ground": 0}
+    by_change: dict[str, dict[str, Any]] = {}  # the fastest joint after each kind of state change
     frames = 0
     for score, moves in games.items():
         m, states = evaluate(moves, fps)
@@ -73,6 +75,12 @@ def measure(games: dict[int, tuple[tuple[int, int, int], ...]], fps: int) -> dic
         if speed[i, j] > best["speed"]:
             best = {"speed": round(float(speed[i, j]), 3), "joint": m.names[j], "frame": int(m.frame[i + 1]),
                     "score": score, "after": after_change(states, i + 1)}
+        fastest = speed.max(axis=1)
+        for k in np.nonzero(fastest > 4.0)[0].tolist():
+            label = after_change(states, k + 1).split(" +")[0]
+            if fastest[k] > by_change.get(label, {}).get("speed", 0.0):
+                j = int(np.argmax(speed[k]))
+                by_change[label] = {"speed": round(float(fastest[k]), 3), "joint": m.names[j], "score": score}
         for f in m.feet:
             for a, b in stances(m, f, MotionLimits().contact_m):
                 d = stance_drift(m, f, a, b)
@@ -87,7 +95,8 @@ def measure(games: dict[int, tuple[tuple[int, int, int], ...]], fps: int) -> dic
         counts["pop"] += len(pops(m))
         counts["slide"] += len(slides(m))
         counts["ground"] += len(penetrations(m))
-    return {"frames": frames, "max_joint_speed": best, "max_stance_drift": drift_best,
+    return {"frames": frames, "max_joint_speed": best, "fastest_after": dict(sorted(by_change.items())),
+            "max_stance_drift": drift_best,
             "lowest_foot_below_standing": low_best, "faults": counts}
 
 
