@@ -36,9 +36,10 @@ class NeverBuilt(tbl.Background):
         pass
 
 
-def _service(broker_url: str, background: tbl.Background | None = None) -> tuple[Bus, SolverService]:
+def _service(broker_url: str, background: tbl.Background | None = None,
+             **options: float) -> tuple[Bus, SolverService]:
     bus = Bus(broker_url, "solver", f"test-{uuid.uuid4().hex[:6]}")
-    service = SolverService(bus, background=background)
+    service = SolverService(bus, background=background, **options)  # type: ignore[arg-type]
     bus.start()
     return bus, service
 
@@ -173,11 +174,13 @@ def test_garbage_is_dead_lettered_and_the_service_lives_on(solver: SolverService
 
 def test_before_the_table_exists_a_score_is_answered_by_search(broker_url: str, client: Bus,
                                                                 game_id: str) -> None:
-    bus, service = _service(broker_url, NeverBuilt())
+    # The search's budget is wall time: a loaded machine gets a generous one, so the test judges the search path,
+    # not the machine's speed (bench/solver.py measures that).
+    bus, service = _service(broker_url, NeverBuilt(), cold_search_s=30.0)
     watch = _watch(broker_url, game_id)
     try:
         client.publish(topics.REQUESTS_GAME, GameRequest(game_id=game_id, score=16))
-        assert watch.wait_for(_done, 20)
+        assert watch.wait_for(_done, 60)
         assert _phases(watch) == ["accepted", "solving", "streaming", "done"]
         [solution] = watch.of(Solution)
         assert solution.source == "search" and solution.score == 16 and len(watch.of(Move)) == 16

@@ -100,8 +100,12 @@ def test_gateway_port_is_the_published_one(path: Path) -> None:
     gateway = load(path)["services"]["gateway"]
     args = parse(gateway["command"])
     assert args.host == "0.0.0.0", "inside a container the gateway must listen on every interface"
-    published = {int(p.split(":")[-1]) for p in gateway["ports"]}
-    assert published == {args.port}
+    published = {int(p.split("#")[0].strip().split(":")[-1]) for p in gateway["ports"]}
+    from pegtwin.foxglove.live import DEFAULT_PORT as FOXGLOVE_PORT
+
+    fox = args.foxglove_port
+    endpoint = {FOXGLOVE_PORT if fox is None else int(fox)} if path == COMPOSE and fox != "off" else set()
+    assert published == {args.port} | endpoint  # the HTTP port, and the Foxglove endpoint where it is published
     test = " ".join(gateway.get("healthcheck", {}).get("test", []))
     if test:
         assert f":{args.port}/healthz" in test

@@ -9,6 +9,7 @@ from typing import Any
 import pytest
 from aiohttp.test_utils import TestClient, TestServer
 
+from pegtwin.bus.memory import MemoryBroker
 from pegtwin.cli import build_parser
 from pegtwin.gateway import service as gateway_service
 from pegtwin.gateway.api import MAX_BODY
@@ -42,7 +43,7 @@ def test_the_service_and_attach_default_to_loopback_and_the_limit() -> None:
 
 def test_a_default_gateway_refuses_a_large_body_and_a_flood_of_requests() -> None:
     """Through aiohttp itself, on the app a default GatewayService builds: 413 for a big body, 429 past the burst."""
-    svc = GatewayService(bus=None)  # type: ignore[arg-type]  # the bus is only used once started
+    svc = GatewayService(bus=MemoryBroker().bus("gateway", "g"))  # not started: only the app is built
     hub = Hub(svc.games, svc.metrics, lambda request: None)
     app = make_app(hub, svc.census, lambda: True, lambda: 0, svc.limiter)
     assert svc.host == "127.0.0.1" and svc.limiter is not None

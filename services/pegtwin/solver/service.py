@@ -83,8 +83,9 @@ class SolverService:
     def __init__(self, bus: Bus, geom: BitboardLayout | None = None, background: Background | None = None, *,
                  worker_thread: bool = True, clock: Callable[[], float] = time.monotonic,
                  idle_timeout_s: float = IDLE_TIMEOUT_S, resync_after: int = RESYNC_AFTER,
-                 idle_check_s: float | None = 30.0) -> None:
+                 idle_check_s: float | None = 30.0, cold_search_s: float = COLD_SEARCH_S) -> None:
         self.bus = bus
+        self.cold_search_s = cold_search_s  # how long a request searches before it waits for the table
         self.geom = geom or load_geometry()
         self.tables = background or Background(self.geom)
         self._jobs: queue.Queue[_Job | None] = queue.Queue()
@@ -312,7 +313,7 @@ class SolverService:
         if req.board is None:
             assert req.score is not None
             if table is None:
-                quick = cold_start(self.geom, req.score, COLD_SEARCH_S)
+                quick = cold_start(self.geom, req.score, self.cold_search_s)
                 if quick is not None:
                     self._stream(job, quick.start, iter(quick.moves), quick.score, None, "search")
                     return
@@ -328,7 +329,7 @@ class SolverService:
             return
         if table is None:
             position = board_mask(self.geom, req.board)
-            found = Search(self.geom, position).find(req.score, COLD_SEARCH_S) if req.score else None
+            found = Search(self.geom, position).find(req.score, self.cold_search_s) if req.score else None
             if found is not None and found.path is not None:
                 moves = moves_along(self.geom, found.path)
                 self._stream(job, tuple(self.geom.cells(position)), iter(moves), req.score or 0, None, "search")
