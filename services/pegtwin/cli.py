@@ -28,6 +28,7 @@ COMMANDS: dict[str, tuple[str, ...]] = {
     "pegtwin.contracts.commands": ("schemas",),
     "pegtwin.export.commands": ("export",),
     "pegtwin.foxglove.record": ("record",),
+    "pegtwin.boardsim": ("board-sim",),
 }
 COMMAND_MODULES = tuple(COMMANDS)
 
