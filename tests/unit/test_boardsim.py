@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import subprocess
 import sys
 
@@ -26,9 +27,9 @@ def test_a_clean_camera_sees_a_legal_game_to_a_dead_end_at_a_persons_pace() -> N
     sim, sent = drive(SimConfig(player="random", pace=(2.0, 6.0), rate=2.0, seed=4))
     assert replay(BOARD, BOARD.start, sim.played) == sim.cells and not legal_jumps(BOARD, sim.cells)
     assert [s for _, s, _ in sent] == list(range(1, len(sent) + 1))
-    assert all(b - a == 0.5 for (a, _, _), (b, _, _) in zip(sent, sent[1:], strict=False))  # 2 Hz
-    changes = [t for (t, _, a), (_, _, b) in zip(sent, sent[1:], strict=False) if a != b]
-    gaps = [b - a for a, b in zip(changes, changes[1:], strict=False)]
+    assert all(b - a == 0.5 for (a, _, _), (b, _, _) in itertools.pairwise(sent))  # 2 Hz
+    changes = [t for (t, _, a), (_, _, b) in itertools.pairwise(sent) if a != b]
+    gaps = [b - a for a, b in itertools.pairwise(changes)]
     assert gaps and min(gaps) >= 2.0 - 0.5 and max(gaps) <= 6.0 + 0.5
     assert [c for _, _, c in sent[-3:]] == [sorted(sim.cells)] * 3
 

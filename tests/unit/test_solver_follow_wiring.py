@@ -157,3 +157,54 @@ def test_two_solver_instances_split_followed_games_and_answer_once(broker: Memor
         for svc in (a, b):
             svc.close()
             svc.bus.close()
+
+
+def test_the_gateway_and_the_planner_take_a_followed_game_its_resync_and_its_end_without_complaint(
+        broker: MemoryBroker, english: tbl.Table, fake_clock: FakeClock) -> None:
+    from pegtwin.gateway.census import Census
+    from pegtwin.gateway.service import GatewayService
+    from pegtwin.planner.service import PlannerService
+    from pegtwin.solver.bitboard import load_geometry
+
+    geom = load_geometry()
+    solver_bus = broker.bus("solver", "s1")
+    solver_svc = SolverService(solver_bus, geom, tbl.Background(geom), worker_thread=False, clock=fake_clock,
+                               idle_check_s=None)
+    gw_bus, pl_bus = broker.bus("gateway", "gw1"), broker.bus("planner", "p1")
+    gateway = GatewayService(gw_bus, port=0, census=Census(lambda: {"scores": [1]}), rate_limit=None)
+    planner = PlannerService(pl_bus, clock=FakeClock())
+    for bus in (solver_bus, gw_bus, pl_bus):
+        bus.start()
+    gateway.start()
+    try:
+        assert solver_svc.tables.wait(120) is not None
+        hand = publisher(broker, "board")
+        start = frozenset(geom.cells(geom.start))
+        hand.publish(t.REQUESTS_GAME, GameRequest(game_id="fx", follow=True))
+        observe(hand, "fx", 1, replay(geom.board, start, [(10, 17, 24)]))
+        odd = sorted(start - {2, 3})
+        for seq in (2, 3, 4):
+            observe(hand, "fx", seq, odd)
+        assert [r.seq for r in sent(broker, BoardResync, t.game("fx", "resync"))] == [4]
+        hand.publish(t.game("fx", "end"), GameEnd(game_id="fx"))
+        assert wait_until_phase(gateway, "fx", "done")
+        for service in ("gateway", "planner"):
+            assert dead_letters(broker, service) == [], service
+    finally:
+        gateway.close()
+        planner.close()
+        solver_svc.close()
+        for bus in (solver_bus, gw_bus, pl_bus):
+            bus.close()
+
+
+def wait_until_phase(gateway: object, game_id: str, phase: str) -> bool:
+    import json
+    import urllib.request
+
+    from ..memorybus import wait_until
+
+    def read() -> bool:
+        with urllib.request.urlopen(f"{gateway.url}/api/games/{game_id}", timeout=5) as resp:  # type: ignore[attr-defined]
+            return bool(json.loads(resp.read()).get("phase") == phase)
+    return wait_until(read, timeout=10)

@@ -36,8 +36,8 @@ from ..contracts.game import GameRequest, GameStatus, Move, MoveStep, Phase, Sol
 from ..game.rules import Jump
 from ..lru import BoundedLRU
 from .analysis import Analyst
-from .follow import IDLE_TIMEOUT_S, RESYNC_AFTER, Anomaly, FollowedGame, InvalidObservation, Outcome, start_game
 from .bitboard import BitboardLayout, load_geometry
+from .follow import IDLE_TIMEOUT_S, RESYNC_AFTER, Anomaly, FollowedGame, InvalidObservation, Outcome, start_game
 from .games import (
     Game,
     GameError,
