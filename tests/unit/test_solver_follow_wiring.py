@@ -208,3 +208,38 @@ def wait_until_phase(gateway: object, game_id: str, phase: str) -> bool:
         with urllib.request.urlopen(f"{gateway.url}/api/games/{game_id}", timeout=5) as resp:  # type: ignore[attr-defined]
             return bool(json.loads(resp.read()).get("phase") == phase)
     return wait_until(read, timeout=10)
+
+
+def test_a_board_the_table_lacks_is_searched_off_the_delivery_thread_and_published_in_order(
+        broker: MemoryBroker, table_dir: Path, fake_clock: FakeClock) -> None:
+    import random
+
+    from ..memorybus import wait_until
+
+    bus = broker.bus("solver", "s1")
+    svc = SolverService(bus, GEOM, tbl.Background(GEOM, table_dir), worker_thread=True, clock=fake_clock,
+                        idle_check_s=None)
+    bus.start()
+    try:
+        table = svc.tables.wait(60)
+        assert table is not None
+        rng = random.Random(3)
+        while True:
+            board = frozenset(rng.sample(GEOM.board.cells, 9))
+            line = [board]
+            while (kids := GEOM.children(GEOM.mask(line[-1]))) and len(line) < 4:
+                line.append(frozenset(GEOM.cells(kids[0])))
+            if len(line) == 4 and all(table.mask(GEOM.mask(b)) is None for b in line):
+                break
+        hand = publisher(broker, "board")
+        hand.publish(t.REQUESTS_GAME, GameRequest(game_id="c1", follow=True, board=sorted(board)))
+        for seq, b in enumerate(line[1:], 1):
+            observe(hand, "c1", seq, b)
+        assert wait_until(lambda: len(analyses(broker, "c1")) == 4)
+        got = analyses(broker, "c1")
+        assert [a.seq for a in got] == [0, 1, 2, 3] and [a.moves_played for a in got] == [0, 1, 2, 3]
+        assert {a.source for a in got} == {"search"} and [a.cells for a in got] == [sorted(b) for b in line]
+        assert [m.seq for m in sent(broker, Move, t.game("c1", "moves"))] == [1, 2, 3]
+    finally:
+        svc.close()
+        bus.close()

@@ -14,6 +14,7 @@ from the search's last peg being left unknown.
 
 from __future__ import annotations
 
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -60,6 +61,7 @@ class Analyst:
         self.search_bound_s = search_bound_s
         self._clock = clock
         self._cache: BoundedLRU[tuple[int, bool], Analysis] = BoundedLRU(CACHED_POSITIONS)
+        self._lock = threading.Lock()
         self._lines = tuple((f, o, t, geom.bit(f), geom.bit(o), geom.bit(t)) for f, o, t in geom.board.jumps())
         centre = geom.board.cell_at(geom.board.rows // 2, geom.board.cols // 2)
         self._centre_bit = geom.bit(centre) if centre is not None else 0
@@ -74,15 +76,27 @@ class Analyst:
         return out
 
     def analyse(self, position: int) -> Analysis:
+        result = self._lookup(position, search=True)
+        assert result is not None
+        return result
+
+    def quick(self, position: int) -> Analysis | None:
+        """The analysis when it needs no search (known already, or the table holds every child); else None."""
+        return self._lookup(position, search=False)
+
+    def _lookup(self, position: int, *, search: bool) -> Analysis | None:
         table = self._table()
         key = (position, table is not None)  # once the table is there, a searched or unknown answer is redone
-        cached = self._cache.get(key)
+        with self._lock:
+            cached = self._cache.get(key)
         if cached is None:
-            cached = self._analyse(position, table)
-            self._cache.put(key, cached)
+            cached = self._analyse(position, table, search)
+            if cached is not None:
+                with self._lock:
+                    self._cache.put(key, cached)
         return cached
 
-    def _analyse(self, position: int, table: Table | None) -> Analysis:
+    def _analyse(self, position: int, table: Table | None, search_allowed: bool = True) -> Analysis | None:
         pegs = position.bit_count()
         moves = self.legal(position)
         if not moves:
@@ -95,6 +109,8 @@ class Analyst:
         for _, child in moves:
             mask = table.mask(child) if table is not None else None
             if mask is None:
+                if not search_allowed:
+                    return None
                 searched = True
                 search = Search(self.geom, child)  # the first one loads the compiled kernels: not search time
                 deadline = deadline if deadline is not None else self._clock() + self.search_bound_s

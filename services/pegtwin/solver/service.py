@@ -11,7 +11,10 @@ letter.  Nothing a client sends can stop the worker.
 A request with ``follow`` starts a followed game (``solver.follow``): the instance the request reached
 claims it (``Ownership.take``), so every instance sees the observations but only the holder acts on them,
 and only the holder, or the rendezvous winner for a game nobody holds, dead-letters them.  Each observation
-is handled on the dispatch thread: inferred moves, a resync, then the analysis (``solver.analysis``).
+is handled on the dispatch thread: inferred moves, a resync, then the analysis (``solver.analysis``); an
+analysis that needs a search (a board the table does not hold) goes to a thread of its own, and so does every
+later analysis of that game until it is out, so that one game's search never holds up another's moves and
+each game's analyses are published in order.
 A ``game_end`` stops any game: the answering instance clears the game's retained messages and says done.
 """
 
@@ -68,6 +71,19 @@ class _Job:
     received: float
 
 
+@dataclass(frozen=True)
+class _Pending:
+    """An analysis to publish: the believed board and count of moves when its observation was taken."""
+
+    game_id: str
+    position: int
+    moves_played: int
+    seq: int
+    anomaly: Anomaly | None
+    differs: list[int]
+    arrived: float
+
+
 class SolverService:
     """Wires the solver core to a bus; ``close()`` stops the worker.
 
@@ -97,6 +113,12 @@ class SolverService:
         self._followed: dict[str, FollowedGame] = {}
         self._ended: BoundedLRU[str, str] = BoundedLRU(ENDED_KEPT)
         self.analysis_ms: collections.deque[float] = collections.deque(maxlen=100_000)
+        self._searches: queue.Queue[_Pending | None] = queue.Queue()
+        self._searching: collections.Counter[str] = collections.Counter()  # games with analyses in that queue
+        self._search_thread: threading.Thread | None = None
+        if worker_thread:
+            self._search_thread = threading.Thread(target=self._search_loop, name="solver-analysis", daemon=True)
+            self._search_thread.start()
         bus.subscribe_game("observed", self._on_observation)
         bus.subscribe_game("end", self._on_end)
         self._stopping = threading.Event()
@@ -206,16 +228,38 @@ class SolverService:
 
     def _analysis(self, game: FollowedGame, seq: int, anomaly: Anomaly | None, differs: list[int],
                   arrived: float) -> None:
-        a = self.analyst.analyse(game.believed)
+        pending = _Pending(game.game_id, game.believed, game.moves_played, seq, anomaly, differs, arrived)
+        with self._follow_lock:
+            queued = self._searching[game.game_id] > 0
+            if self._search_thread is not None and (queued or self.analyst.quick(game.believed) is None):
+                self._searching[game.game_id] += 1
+                self._searches.put(pending)
+                return
+        self._publish_analysis(pending)
+
+    def _search_loop(self) -> None:
+        while (pending := self._searches.get()) is not None:
+            try:
+                self._publish_analysis(pending)
+            except Exception:  # one bad analysis must not stop the others
+                log.exception("analysis of game %s failed", pending.game_id)
+            finally:
+                with self._follow_lock:
+                    self._searching[pending.game_id] -= 1
+                    if self._searching[pending.game_id] <= 0:
+                        del self._searching[pending.game_id]
+
+    def _publish_analysis(self, p: _Pending) -> None:
+        a = self.analyst.analyse(p.position)
         hint = None if a.hint is None else _step(a.hint)
-        latency_ms = 0.0 if seq == 0 else (time.perf_counter() - arrived) * 1000.0
-        self.bus.publish(topics.game(game.game_id, "analysis"), BoardAnalysis(
-            game_id=game.game_id, seq=seq, moves_played=game.moves_played, pegs=a.pegs, cells=game.cells,
+        latency_ms = 0.0 if p.seq == 0 else (time.perf_counter() - p.arrived) * 1000.0
+        self.bus.publish(topics.game(p.game_id, "analysis"), BoardAnalysis(
+            game_id=p.game_id, seq=p.seq, moves_played=p.moves_played, pegs=a.pegs, cells=self.geom.cells(p.position),
             best_score=a.best_score, reachable_scores=None if a.reachable_scores is None else list(a.reachable_scores),
             centre_finish=a.centre_finish, hint=hint, good_moves=[_step(j) for j in a.good_moves], source=a.source,
-            anomaly=anomaly, differs=differs, latency_ms=latency_ms))
-        if seq:
-            self.analysis_ms.append((time.perf_counter() - arrived) * 1000.0)
+            anomaly=p.anomaly, differs=p.differs, latency_ms=latency_ms))
+        if p.seq:
+            self.analysis_ms.append(latency_ms)
 
     def _finish(self, game: FollowedGame, *, cleared: bool = False) -> None:
         """A followed game is over (dead end, idle, or asked): done, and the claim goes."""
@@ -353,6 +397,9 @@ class SolverService:
 
     def close(self) -> None:
         self._stopping.set()
+        if self._search_thread is not None:
+            self._searches.put(None)
+            self._search_thread.join(timeout=5)
         if self._idle_thread is not None:
             self._idle_thread.join(timeout=5)
         if self._worker is not None:
