@@ -8,6 +8,9 @@ analysis handed to the socket), ``end_to_end_ms`` the bench's publish -> the ana
 - gap3: three moves per observation (the inference has most to do);
 - custom: single moves from boards the start cannot reach (analysis by the bounded search; ``unknown`` counts
   the analyses past the one-second bound);
+- custom_large: the same from boards of 18 to 24 pegs, where the bound is reached more often;
+- resync: a game from the standard start resynced (the same unexplained board three times) onto such a board,
+  then single moves; ``solver_ms`` covers the resync's analysis and the moves after it;
 - many: ``--games`` boards followed at once, each observed at ``--hz`` (a move every ``--move-every``
   snapshots, the rest repeats that only count);
 - raw_paho: one QoS 1 publish -> delivery through the same broker (one hop), the floor for the two above.
@@ -141,6 +144,21 @@ def sequential(client: Client, starts: list[frozenset[int]], step: int, seed: in
     return {"games": len(games), "solver_ms": summary(solver), "end_to_end_ms": summary(e2e), "unknown": unknown}
 
 
+def resynced(client: Client, boards: list[frozenset[int]], seed: int) -> dict[str, Any]:
+    rng = random.Random(seed)
+    games, unknown = [], 0
+    for board in boards:
+        g = f"r-{uuid.uuid4().hex[:10]}"
+        client.start(g)
+        games.append(g)
+        for seq, b in enumerate([board] * 3 + line(rng, board)[1:], 1):
+            client.observe(g, seq, b)
+            a = client.wait(g, seq)
+            unknown += a is not None and a.source == "unknown"
+    solver, e2e = client.figures(games)
+    return {"games": len(games), "solver_ms": summary(solver), "end_to_end_ms": summary(e2e), "unknown": unknown}
+
+
 def many(client: Client, games: int, hz: float, move_every: int, seconds: float, seed: int) -> dict[str, Any]:
     rng = random.Random(seed)
     ids = [f"m-{uuid.uuid4().hex[:10]}" for _ in range(games)]
@@ -229,6 +247,8 @@ def main() -> None:
             out["single"] = sequential(client, [BOARD.start] * args.sequential, 1, args.seed)
             out["gap3"] = sequential(client, [BOARD.start] * args.sequential, 3, args.seed + 1)
             out["custom"] = sequential(client, custom_starts(rng, args.sequential, (8, 14)), 1, args.seed + 2)
+            out["custom_large"] = sequential(client, custom_starts(rng, 2, (18, 24)), 1, args.seed + 4)
+            out["resync"] = resynced(client, custom_starts(rng, args.sequential, (8, 14)), args.seed + 5)
             out["many"] = many(client, args.games, args.hz, args.move_every, args.seconds, args.seed + 3)
             out["raw_paho_after"] = raw_paho(broker.port, 500)
             client.bus.close()

@@ -4,7 +4,7 @@
 set -euo pipefail
 cd "$(dirname "$0")"
 : > passwd
-for svc in solver planner animator renderer gateway; do
+for svc in solver planner animator renderer gateway board; do  # board: sensors that publish observations
   var="PEGTWIN_PW_${svc^^}"
   pw="${!var:-$(head -c 18 /dev/urandom | base64 | tr -d '/+=')}"
   mosquitto_passwd -b passwd "$svc" "$pw"
