@@ -45,7 +45,28 @@ def add_commands(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-
 
     p = sub.add_parser("solver", help="run the solver service on the bus")
     add_bus_args(p)
-    p.set_defaults(handler=lambda a: serve("solver", a, attach))
+    p.add_argument("--idle-timeout", type=_positive, default=30 * 60.0,
+                   help="seconds without an observation after which a followed game ends (default 1800)")
+    p.add_argument("--resync-after", type=_count, default=3, metavar="K",
+                   help="the same unexplained board this many times in a row is taken as the truth (default 3)")
+    p.set_defaults(handler=lambda a: serve("solver", a, lambda bus: attach(
+        bus, idle_timeout_s=a.idle_timeout, resync_after=a.resync_after)))
+
+
+def _positive(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number of seconds") from None
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"{text!r}: give a positive number of seconds")
+    return value
+
+
+def _count(text: str) -> int:
+    if not text.isdigit() or int(text) < 1:
+        raise argparse.ArgumentTypeError(f"{text!r}: give a whole number of observations, 1 or more")
+    return int(text)
 
 
 def _table(rebuild: bool = False) -> Table:

@@ -424,6 +424,6 @@ def _warm_up(geom: BitboardLayout) -> None:
         log.exception("warm-up failed")
 
 
-def attach(bus: Bus) -> SolverService:
-    return SolverService(bus)
+def attach(bus: Bus, *, idle_timeout_s: float = IDLE_TIMEOUT_S, resync_after: int = RESYNC_AFTER) -> SolverService:
+    return SolverService(bus, idle_timeout_s=idle_timeout_s, resync_after=resync_after)
 
