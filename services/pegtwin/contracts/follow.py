@@ -63,13 +63,7 @@ class BoardResync(Message):
 
 
 class BoardAnalysis(Message):
-    """Where a followed game stands (retained), after each observation that changed something and at the start.
-
-    ``best_score``, ``reachable_scores``, ``centre_finish``, ``hint`` and ``good_moves`` come from the score
-    table for boards reachable from the standard start (``source`` table) and from a search bounded to one
-    second otherwise (``source`` search); past the bound ``source`` is unknown, the first four are null and
-    ``good_moves`` is empty.
-    """
+    """Where a followed game stands (retained), after each observation that changed something and at the start."""
 
     type: Literal["pegtwin.board_analysis"] = Field(default="pegtwin.board_analysis", description=TYPE_DOC)
     game_id: GameId = Field(description="the followed game; equals the id in the topic")
@@ -85,14 +79,17 @@ class BoardAnalysis(Message):
                                                description="every dead-end peg count reachable, ascending; null "
                                                "when unknown")
     centre_finish: bool | None = Field(default=None, description="whether a single peg on the centre cell (24) "
-                                       "can still be reached; null when unknown")
+                                       "can still be reached, for any board (no search needed); null only while "
+                                       "the score table is not built yet")
     hint: MoveStep | None = Field(default=None, description="one legal jump on a line to best_score; null at a dead "
                                   "end or when unknown")
     good_moves: list[MoveStep] = Field(default_factory=list, max_length=76,
                                        description="every legal jump after which best_score is still reachable, "
                                        "ordered by from_cell then to_cell; empty at a dead end or when unknown")
-    source: AnalysisSource = Field(default="table", description="table: score-table lookup; search: bounded "
-                                   "search; unknown: the search ran past its bound")
+    source: AnalysisSource = Field(default="table", description="table: score-table lookup (boards reachable "
+                                   "from the standard start); search: a search bounded to 1 s in all (custom and "
+                                   "resynced boards); unknown: the search ran past its bound, so best_score, "
+                                   "reachable_scores and hint are null and good_moves is empty")
     anomaly: Anomaly | None = Field(default=None, description="null: the observation was explained uniquely; "
                                     "ambiguous: several jump sequences explain it, one was used; unexplained: no "
                                     "sequence of at most 3 legal jumps does, the believed board stays; resync: "
