@@ -30,7 +30,7 @@ def test_board_sim_plays_a_followed_game_to_its_end(broker_url: str, english: Ta
     try:
         assert service.tables.wait(120) is not None
         out = subprocess.run([sys.executable, "-m", "pegtwin", "board-sim", game_id, "--broker", broker_url,
-                              "--player", "greedy", "--pace", "0.1-0.2", "--rate", "20", "--flicker", "0.05",
+                              "--player", "greedy", "--pace", "0.1-0.2", "--rate", "20", "--flicker", "0.15",
                               "--skip", "0.1", "--seed", "7"], capture_output=True, text=True, timeout=240)
         assert out.returncode == 0, out.stderr
         final = frozenset(int(c) for c in out.stdout.rsplit("final board ", 1)[1].split(","))
@@ -43,6 +43,7 @@ def test_board_sim_plays_a_followed_game_to_its_end(broker_url: str, english: Ta
         analyses = [m for _, m in watch.items if isinstance(m, BoardAnalysis)]
         assert analyses[0].seq == 0 and frozenset(analyses[-1].cells) == final
         assert is_dead_end(GEOM.board, final)
+        assert any(a.anomaly == "unexplained" for a in analyses)  # the flickers reached the solver as such
         resynced = any(a.anomaly == "resync" for a in analyses)
         if not resynced:  # without a resync every belief came by legal moves from the start
             assert replay(GEOM.board, GEOM.board.start, [(m.from_cell, m.over_cell, m.to_cell) for m in moves]) \
