@@ -52,3 +52,43 @@ def test_board_sim_plays_a_followed_game_to_its_end(broker_url: str, english: Ta
         watch.bus.close()
         service.close()
         bus.close()
+
+
+def test_two_solver_instances_split_followed_games_and_each_observation_is_answered_once(
+        broker_url: str, english: Table) -> None:
+    from pegtwin.contracts import BoardObservation, DeadLetter, GameRequest
+
+    buses = [Bus(broker_url, "solver", f"split-{i}-{uuid.uuid4().hex[:6]}") for i in range(2)]
+    services = [SolverService(bus) for bus in buses]
+    for bus in buses:
+        bus.start()
+    ids = [f"split-{uuid.uuid4().hex[:8]}" for _ in range(8)]
+    watch = Collector(broker_url, *(f"{t.ROOT}/games/{g}/#" for g in ids), t.dead_letter("solver"))
+    client = Bus(broker_url, "gateway", announce=False)
+    client.start()
+    try:
+        for s in services:
+            assert s.tables.wait(120) is not None
+        for g in ids:
+            client.publish(t.REQUESTS_GAME, GameRequest(game_id=g, follow=True))
+        assert watch.wait_for(lambda items: {m.game_id for _, m in items if isinstance(m, GameStatus)
+                                             and m.phase == "following"} == set(ids), timeout=30)
+        held = [sum(g in s._followed for s in services) for g in ids]
+        assert held == [1] * len(ids)
+        assert all(any(g in s._followed for g in ids) for s in services)  # both instances hold games
+        after_one = sorted(replay(GEOM.board, GEOM.board.start, [(10, 17, 24)]))
+        for g in ids:
+            client.publish(t.game(g, "observed"), BoardObservation(game_id=g, seq=1, cells=after_one))
+        assert watch.wait_for(lambda items: len({m.game_id for _, m in items if isinstance(m, Move)}) == len(ids),
+                              timeout=30)
+        assert watch.wait_for(lambda items: sum(isinstance(m, BoardAnalysis) and m.seq == 1 for _, m in items)
+                              == len(ids), timeout=30)
+        moves = [m for _, m in watch.items if isinstance(m, Move)]
+        assert sorted(m.game_id for m in moves) == sorted(ids) and all(m.seq == 1 for m in moves)
+        assert [m for _, m in watch.items if isinstance(m, DeadLetter)] == []
+    finally:
+        client.close()
+        watch.bus.close()
+        for s, bus in zip(services, buses, strict=True):
+            s.close()
+            bus.close()
