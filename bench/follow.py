@@ -232,7 +232,8 @@ def main() -> None:
     p.add_argument("--seed", type=int, default=1)
     args = p.parse_args()
     load(GEOM, show_progress=False)
-    out: dict[str, Any] = {"load_avg_before": os.getloadavg()}
+    out: dict[str, Any] = {"load_avg_before": os.getloadavg(),
+                           "targets_p99_ms": {"single": 5.0, "gap3": 20.0, "many": 10.0}}
     broker = MosquittoBroker(persistence=False)
     broker.start()
     try:
