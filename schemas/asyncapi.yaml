@@ -81,6 +81,16 @@ channels:
     parameters:
       game_id:
         description: the game id
+  watch:
+    address: pegtwin/v1/games/{game_id}/watch
+    description: Heartbeat of anything that wants a game's frames, repeated every ttl_s/2; the renderer draws a game only
+      while one is alive.
+    messages:
+      watch:
+        $ref: '#/components/messages/watch'
+    parameters:
+      game_id:
+        description: the game id
   resend:
     address: pegtwin/v1/games/{game_id}/resend
     description: A restarted animator asks for a game's plan again (it lost what it had received).
@@ -283,6 +293,18 @@ operations:
     summary: published by renderer
     messages:
     - $ref: '#/channels/stats/messages/render_stats'
+    bindings:
+      mqtt:
+        qos: 0
+        retain: false
+        bindingVersion: 0.2.0
+  watchPublish:
+    action: send
+    channel:
+      $ref: '#/channels/watch'
+    summary: published by client
+    messages:
+    - $ref: '#/channels/watch/messages/watch'
     bindings:
       mqtt:
         qos: 0
@@ -915,3 +937,21 @@ components:
           score: 1
           best: 1
           source: table
+    watch:
+      name: pegtwin.watch
+      title: Watch
+      summary: 'Someone wants a game''s frames: the renderer draws a game only while a watch on it is alive.'
+      contentType: application/vnd.pegtwin.watch.v1+msgpack
+      payload:
+        schemaFormat: application/schema+json;version=draft-2020-12
+        schema:
+          $ref: ./pegtwin.watch.schema.json
+      examples:
+      - name: watch-example
+        payload:
+          version: 1
+          ts: 1760000000.0
+          type: pegtwin.watch
+          game_id: g1
+          ttl_s: 5.0
+          watcher: gateway-mjpeg

@@ -17,7 +17,7 @@ from pegtwin.animator.skeleton import load_skeleton
 from pegtwin.boards import load_board
 from pegtwin.bus import rendezvous
 from pegtwin.bus.memory import MemoryBroker
-from pegtwin.contracts import Frame, GameClaim, Pose, RenderStats
+from pegtwin.contracts import Frame, GameClaim, Pose, RenderStats, Watch
 from pegtwin.contracts import topics as tp
 from pegtwin.renderer.scene import ViewOptions
 from pegtwin.renderer.service import RendererService, ServiceOptions
@@ -38,6 +38,11 @@ def renderer(broker: MemoryBroker, instance: str = "r1") -> RendererService:
     return service
 
 
+def watch(broker: MemoryBroker, game_id: str) -> None:
+    """Ask for the game's frames for long enough: the renderer draws only watched games."""
+    publisher(broker, "client").publish(tp.game(game_id, "watch"), Watch(game_id=game_id, ttl_s=600.0))
+
+
 def poses(game_id: str) -> list[Pose]:
     return [p.model_copy(update={"game_id": game_id}) for p in played()]
 
@@ -48,6 +53,7 @@ def test_a_game_is_drawn_into_frames_and_stats_and_its_claim_released_at_the_end
     try:
         animator = publisher(broker, "animator")
         animator.publish(tp.SCENE, SCENE)
+        watch(broker, "g1")
         stream = poses("g1")
         animator.publish(tp.game("g1", "pose"), stream[0])
         claim = retained(broker, tp.claim("g1", "renderer"), GameClaim)
@@ -73,6 +79,7 @@ def test_bad_poses_are_dead_lettered_and_the_renderer_serves_on() -> None:
     try:
         animator = publisher(broker, "animator")
         animator.publish(tp.SCENE, SCENE)
+        watch(broker, "g2")
         stream = poses("g2")
         animator.publish(tp.game("g2", "pose"), stream[0].model_copy(update={"game_id": "other"}))
         animator.publish(tp.game("g2", "pose"), stream[0].model_copy(update={"rotations": stream[0].rotations[:-16]}))

@@ -2,7 +2,7 @@
 
 from .base import GAME_ID_PATTERN, Message, Part
 from .codec import DecodeError, decode, encode, unpack
-from .frame import Frame, RenderStats
+from .frame import Frame, RenderStats, Watch
 from .game import GameRequest, GameStatus, Move, MoveStep, Phase, Solution
 from .plan import AnimState, ParamKey, PathPoint, PlanEvent, PlanSegment, Primitive
 from .pose import BoardEvent, Pose
@@ -15,5 +15,6 @@ __all__ = [
     "GAME_ID_PATTERN", "MODELS", "AnimState", "BoardCell", "BoardEvent", "BoardGeometry", "DeadLetter",
     "DecodeError", "Frame", "GameClaim", "GameRequest", "GameStatus", "Joint", "Message", "Move", "MoveStep",
     "ParamKey", "Part", "PathPoint", "Phase", "PlanEvent", "PlanResend", "PlanSegment", "Pose", "Primitive",
-    "RenderStats", "Scene", "ServiceStatus", "Skeleton", "Solution", "decode", "encode", "model_for", "unpack",
+    "RenderStats", "Scene", "ServiceStatus", "Skeleton", "Solution", "Watch", "decode", "encode", "model_for",
+    "unpack",
 ]

@@ -5,7 +5,7 @@ from __future__ import annotations
 import struct
 
 from .base import Message
-from .frame import Frame, RenderStats
+from .frame import Frame, RenderStats, Watch
 from .game import GameRequest, GameStatus, Move, MoveStep, Solution
 from .plan import ParamKey, PathPoint, PlanEvent, PlanSegment
 from .pose import BoardEvent, Pose
@@ -45,6 +45,7 @@ def examples() -> dict[str, Message]:
         Frame(ts=_TS, game_id="g1", frame=0, t=0.0, width=2, height=2, jpeg=b"\xff\xd8\xff\xd9"),
         RenderStats(ts=_TS, game_id="g1", frame=0, cpu_ms=20.0, encode_ms=1.0, draw_calls=40, triangles=23000,
                     rss_mb=200.0, fps=30.0, dropped=0, backend="osmesa"),
+        Watch(ts=_TS, game_id="g1", ttl_s=5.0, watcher="gateway-mjpeg"),
         Scene(ts=_TS, skeleton=skeleton, board=board),
         ServiceStatus(ts=_TS, service="solver", instance="solver-0", state="online", pid=1, protocol="5"),
         DeadLetter(ts=_TS, service="solver", instance="solver-0", topic="pegtwin/v1/requests/game",

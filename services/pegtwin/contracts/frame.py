@@ -1,4 +1,4 @@
-"""Rendered frames and the renderer's per-frame statistics."""
+"""Rendered frames, the renderer's per-frame statistics, and the watch heartbeats that ask for frames."""
 
 from __future__ import annotations
 
@@ -37,3 +37,21 @@ class RenderStats(Message):
     fps: float = Field(ge=0, description="frames per second this game is rendered at, over the last second")
     dropped: int = Field(ge=0, le=2**40, description="poses skipped because a newer one had arrived")
     backend: str = Field(max_length=64, description="offscreen GL platform in use: egl or osmesa")
+
+
+DEFAULT_WATCH_TTL_S = 5.0
+
+
+class Watch(Message):
+    """Someone wants a game's frames: the renderer draws a game only while a watch on it is alive.
+
+    Not retained; the sender repeats it every ``ttl_s / 2`` seconds for as long as it wants frames, and the
+    game stops being rendered ``ttl_s`` seconds after the latest one arrived.
+    """
+
+    type: Literal["pegtwin.watch"] = Field(default="pegtwin.watch", description=TYPE_DOC)
+    game_id: GameId = Field(description="the game whose frames are wanted; equals the id in the topic")
+    ttl_s: float = Field(default=DEFAULT_WATCH_TTL_S, gt=0, le=600,
+                         description="seconds this heartbeat keeps the game rendered, from its arrival")
+    watcher: str = Field(default="", max_length=128,
+                         description="free text naming who watches (e.g. gateway-mjpeg, pegtwin demo), for logs")

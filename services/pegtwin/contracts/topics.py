@@ -9,7 +9,7 @@ from functools import lru_cache
 ROOT = "pegtwin/v1"
 REQUESTS_GAME = f"{ROOT}/requests/game"
 SCENE = f"{ROOT}/scene"
-GAME_CHANNELS = ("moves", "solution", "plan", "pose", "frame", "status", "stats", "resend")
+GAME_CHANNELS = ("moves", "solution", "plan", "pose", "frame", "status", "stats", "resend", "watch")
 _GAME_ID = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
 
 
@@ -114,6 +114,9 @@ CHANNELS: tuple[Channel, ...] = (
             "Rendered JPEG frames."),
     Channel("stats", f"{ROOT}/games/{{game_id}}/stats", "pegtwin.render_stats", "renderer", 0, False,
             "Per-frame render statistics."),
+    Channel("watch", f"{ROOT}/games/{{game_id}}/watch", "pegtwin.watch", "client", 0, False,
+            "Heartbeat of anything that wants a game's frames, repeated every ttl_s/2; the renderer draws a game "
+            "only while one is alive."),
     Channel("resend", f"{ROOT}/games/{{game_id}}/resend", "pegtwin.plan_resend", "animator", 1, False,
             "A restarted animator asks for a game's plan again (it lost what it had received)."),
     Channel("replay", f"{ROOT}/replay/{{game_id}}", "pegtwin.plan_segment", "planner", 1, False,

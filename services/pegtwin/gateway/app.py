@@ -243,7 +243,9 @@ async def video(request: web.Request) -> web.StreamResponse:
 
 
 async def latest_frame(request: web.Request) -> web.Response:
-    game = request.app[HUB].games.get(_game_id(request))
+    game_id = _game_id(request)
+    request.app[HUB].watch_once(game_id)  # the renderer draws only watched games: ask for frames from now on
+    game = request.app[HUB].games.get(game_id)
     if game is None or game.last_frame is None:
         return _error(404, "no frame yet")
     return web.Response(body=game.last_frame.jpeg, content_type="image/jpeg",

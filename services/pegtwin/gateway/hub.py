@@ -5,7 +5,8 @@ with board events) is never dropped, plain poses and frames beyond a short
 backlog are (the newest supersedes them), so one slow browser neither stalls
 the others nor grows without bound; a viewer whose backlog of state still
 grows past a hard cap is closed with a reason. MJPEG viewers hold only the
-latest frame.
+latest frame. While a game has an MJPEG viewer or a WebSocket viewer that takes
+frames, the hub keeps it in the gateway's watch heartbeat, so the renderer draws it.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Protocol
 
 from ..contracts import DeadLetter, Frame, GameRequest, Message, ServiceStatus
 from .metrics import Metrics
@@ -22,6 +24,16 @@ from .state import Games, is_durable
 
 ALL_VIEWER_CHANNELS = frozenset({"scene", "status", "solution", "moves", "plan", "pose", "frame", "stats"})
 DEFAULT_VIEWER_CHANNELS = ALL_VIEWER_CHANNELS - {"frame", "stats"}  # frames go to the MJPEG stream
+
+
+class Watching(Protocol):
+    """The games whose frames someone here wants (:class:`pegtwin.bus.watch.WatchHeartbeat`)."""
+
+    def add(self, game_id: str) -> None: ...
+
+    def discard(self, game_id: str) -> None: ...
+
+    def beat(self, game_id: str) -> None: ...
 
 
 class GameExists(ValueError):
@@ -104,8 +116,10 @@ class MjpegViewer:
 class Hub:
     """Game state, viewers and counters; every method runs on the gateway's event loop."""
 
-    def __init__(self, games: Games, metrics: Metrics, publish_request: Callable[[GameRequest], None]) -> None:
+    def __init__(self, games: Games, metrics: Metrics, publish_request: Callable[[GameRequest], None],
+                 watching: Watching | None = None) -> None:
         self.games = games
+        self.watching = watching
         self.metrics = metrics
         self._publish_request = publish_request
         self.viewers: dict[str, set[Viewer]] = {}
@@ -163,6 +177,8 @@ class Hub:
         viewer = Viewer(game_id, channels)
         self.viewers.setdefault(game_id, set()).add(viewer)
         self.metrics.viewer("ws", 1)
+        if "frame" in channels and self.watching is not None:
+            self.watching.add(game_id)
         if self.games.scene_payload is not None:
             viewer.offer("scene", self.games.scene_payload, True)
         game = self.games.get(game_id)
@@ -176,6 +192,8 @@ class Hub:
         if viewers is not None and viewer in viewers:
             viewers.discard(viewer)
             self.metrics.viewer("ws", -1)
+            if "frame" in viewer.channels and self.watching is not None:
+                self.watching.discard(viewer.game_id)
             if viewer.closed_reason is not None and viewer.closed_reason.startswith("viewer too slow"):
                 self.metrics.slow_viewers_closed += 1
             if not viewers:
@@ -185,6 +203,8 @@ class Hub:
         viewer = MjpegViewer(game_id)
         self.mjpeg.setdefault(game_id, set()).add(viewer)
         self.metrics.viewer("mjpeg", 1)
+        if self.watching is not None:
+            self.watching.add(game_id)
         game = self.games.get(game_id)
         if game is not None and game.last_frame is not None:
             viewer.offer(game.last_frame)
@@ -195,8 +215,15 @@ class Hub:
         if viewers is not None and viewer in viewers:
             viewers.discard(viewer)
             self.metrics.viewer("mjpeg", -1)
+            if self.watching is not None:
+                self.watching.discard(viewer.game_id)
             if not viewers:
                 del self.mjpeg[viewer.game_id]
+
+    def watch_once(self, game_id: str) -> None:
+        """A single frame was asked for (``frame.jpg``): one heartbeat, so the next request finds a fresh one."""
+        if self.watching is not None:
+            self.watching.beat(game_id)
 
     def online(self, service: str) -> list[str]:
         """Instances of ``service`` whose latest retained status says online."""

@@ -19,6 +19,7 @@ from aiohttp import web
 
 from .. import __version__
 from ..bus import Bus
+from ..bus.watch import WatchHeartbeat
 from ..contracts import DeadLetter, DecodeError, GameRequest, Message, Scene, ServiceStatus, decode
 from ..contracts import topics as t
 from ..foxglove.live import FoxgloveEndpoint
@@ -60,6 +61,7 @@ class GatewayService:
         self._runner: web.AppRunner | None = None
         self._web: LoopThread | None = None
         self.hub: Hub | None = None
+        self.watching = WatchHeartbeat(bus, watcher=f"gateway-{bus.instance}")  # games a frame client shows
         self._closing = False
 
     @property
@@ -85,12 +87,15 @@ class GatewayService:
                 raise
             self.metrics.extra.append(self.foxglove.families)
         for channel in t.GAME_CHANNELS:
+            if channel == "watch":
+                continue  # the gateway sends watches (its own among them); only renderers act on them
             self.bus.subscribe_game(channel, self._on_message, on_reject=self._on_invalid)
         self.bus.subscribe(t.SCENE, self._on_message, Scene, on_reject=self._on_invalid)
         self.bus.subscribe(t.service_status("+", "+"), self._on_message, ServiceStatus, on_reject=self._on_invalid)
         self.bus.subscribe_raw(t.dead_letter("+"), self._on_dead_letter)
         if loop is not None:
             loop.call_soon_threadsafe(self._dashboard_tick)
+        self.watching.start()
         log.info("gateway serving %s", self.url)
 
     def _send(self, items: list[Outgoing]) -> None:
@@ -112,7 +117,7 @@ class GatewayService:
         self._loop.call_later(DASHBOARD_TICK_S, self._dashboard_tick)
 
     async def _serve(self) -> None:
-        self.hub = Hub(self.games, self.metrics, self._publish_request)
+        self.hub = Hub(self.games, self.metrics, self._publish_request, self.watching)
         app = make_app(self.hub, self.census, lambda: self.bus.connected, lambda: self.bus.stats.dropped,
                        self.limiter)
         self._runner = web.AppRunner(app, handle_signals=False, access_log=None, shutdown_timeout=2.0)
@@ -178,6 +183,7 @@ class GatewayService:
 
     def close(self) -> None:
         self._closing = True
+        self.watching.close()
         if self._web is not None:
             self._web.stop(10)
         if self.foxglove is not None:

@@ -2,11 +2,15 @@
 
 Poses arrive on the bus thread (:meth:`LiveRenderer.submit`); their board events
 are applied at once, so skipping a stale pose never loses a grab or removal.
-One render thread (:meth:`start`, or :meth:`step` called by hand) takes the
-newest pending pose of the game served least recently, draws it, encodes a
-JPEG and hands a ``Frame`` and a ``RenderStats`` to the callbacks.  A pose
-replaced before it was drawn counts as dropped.  No bus import here: the
-service wires the callbacks to topics.
+A game is drawn only while it is watched (:meth:`LiveRenderer.watch`, fed by
+``pegtwin.watch`` heartbeats, each alive for its ``ttl_s``); an unwatched game
+costs its board events and keeps only its newest pose, so a watch that arrives
+mid-game is answered with a frame at once.  One render thread (:meth:`start`,
+or :meth:`step` called by hand) takes the newest pending pose of the watched
+game served least recently, draws it, encodes a JPEG and hands a ``Frame`` and
+a ``RenderStats`` to the callbacks.  A pose replaced before it was drawn while
+its game was watched counts as dropped.  No bus import here: the service wires
+the callbacks to topics.
 """
 
 from __future__ import annotations
@@ -21,6 +25,7 @@ from typing import TYPE_CHECKING
 from ..contracts.frame import Frame, RenderStats
 from ..contracts.pose import Pose
 from ..contracts.scene import Scene
+from ..lru import BoundedLRU
 from . import encode
 from .board_state import BoardState
 from .scene import ViewOptions
@@ -33,6 +38,7 @@ log = logging.getLogger("pegtwin.renderer")
 MAX_STARTS = 10_000  # start boards of recent games kept (most games start at the standard start)
 EARLY_LIMIT = 20_000  # poses kept per game while no scene has arrived yet
 IDLE_FORGET_S = 600.0  # a game whose poses stopped (no ``last`` ever came) is forgotten after this
+MAX_WATCHES = 65_536  # games with a live watch kept; a flood of watches for made-up games stays bounded
 
 
 @dataclass
@@ -44,6 +50,7 @@ class _GameRenderState:
     pending: Pose | None = None
     early: list[Pose] = field(default_factory=list)
     dropped: int = 0
+    skipped: int = 0
     rendered: int = 0
     last_served: float = 0.0
     meter: RateMeter = field(default_factory=RateMeter)
@@ -52,8 +59,10 @@ class _GameRenderState:
 @dataclass(frozen=True)
 class GameCounts:
     rendered: int
-    dropped: int
+    dropped: int  # poses replaced before they were drawn, while the game was watched
     pending: bool
+    watched: bool
+    skipped: int  # poses that arrived while nobody watched: board events applied, nothing drawn
 
 
 class LiveRenderer:
@@ -68,7 +77,7 @@ class LiveRenderer:
         jpeg_quality: int = 80,
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
-        """``clock`` (seconds, monotonic) times idle games; tests pass a fake one to age a game without waiting."""
+        """``clock`` (seconds, monotonic) times watches and idle games; tests pass a fake one to age them."""
         self.options = options
         self.on_frame = on_frame
         self.on_stats = on_stats
@@ -80,6 +89,7 @@ class LiveRenderer:
         self._scene_serial = 0
         self._games: dict[str, _GameRenderState] = {}
         self._starts: dict[str, frozenset[int]] = {}  # a game's own start board (from its solution)
+        self._watched: BoundedLRU[str, float] = BoundedLRU(MAX_WATCHES)  # game -> clock time its watch ends
         self._painter: Painter | None = None
         self._painter_serial = -1
         self._thread: threading.Thread | None = None
@@ -122,11 +132,42 @@ class LiveRenderer:
                 game.early.append(pose)
             else:
                 self._apply(game, pose)
-            if game.pending is not None:
+            now = self._clock()
+            watched = self._watched_at(pose.game_id, now)
+            if not watched:
+                game.skipped += 1
+            elif game.pending is not None:
                 game.dropped += 1
             game.pending = pose
-            game.last_seen = self._clock()
+            game.last_seen = now
+            finished = pose.last and not watched
+            if finished:
+                del self._games[pose.game_id]  # over while nobody watched: nothing left to draw
+            elif watched:  # an unwatched pose wakes nobody: the render thread sleeps while nothing is watched
+                self._cv.notify_all()
+        if finished and self.on_done is not None:
+            self.on_done(pose.game_id)
+
+    def watch(self, game_id: str, ttl_s: float) -> None:
+        """Someone wants ``game_id``'s frames for the next ``ttl_s`` seconds: its newest pose is drawn at once."""
+        with self._cv:
+            until = self._clock() + ttl_s
+            if until > self._watched.get(game_id, until - 1.0):
+                self._watched.put(game_id, until)
             self._cv.notify_all()
+
+    def watched(self, game_id: str) -> bool:
+        with self._cv:
+            return self._watched_at(game_id, self._clock())
+
+    def _watched_at(self, game_id: str, now: float) -> bool:
+        until = self._watched.get(game_id)
+        if until is None:
+            return False
+        if until <= now:
+            self._watched.pop(game_id)
+            return False
+        return True
 
     def set_start(self, game_id: str, start: Iterable[int]) -> None:
         """A game that does not begin at the standard start (a board request): its pegs before move 1.
@@ -157,7 +198,16 @@ class LiveRenderer:
     def counts(self, game_id: str) -> GameCounts | None:
         with self._cv:
             g = self._games.get(game_id)
-            return None if g is None else GameCounts(g.rendered, g.dropped, g.pending is not None)
+            if g is None:
+                return None
+            return GameCounts(g.rendered, g.dropped, g.pending is not None,
+                              self._watched_at(game_id, self._clock()), g.skipped)
+
+    def board_pegs(self, game_id: str) -> frozenset[int] | None:
+        """The pegs on the game's board as the renderer follows it (None before its first pose or scene)."""
+        with self._cv:
+            g = self._games.get(game_id)
+            return None if g is None or g.board is None else frozenset(g.board.positions())
 
     # ------------------------------------------------------------ render side
     def step(self, timeout: float = 0.0) -> bool:
@@ -166,8 +216,9 @@ class LiveRenderer:
         with self._cv:
             self._forget_idle()
             while True:
+                now = self._clock()
                 ready = [(g.last_served, gid) for gid, g in self._games.items()
-                         if g.pending is not None and g.board is not None]
+                         if g.pending is not None and g.board is not None and self._watched_at(gid, now)]
                 if ready or self._stop:
                     break
                 left = deadline - time.monotonic()
@@ -211,7 +262,9 @@ class LiveRenderer:
 
     def _forget_idle(self) -> None:
         now = self._clock()
-        for gid in [g for g, st in self._games.items() if st.pending is None and now - st.last_seen > IDLE_FORGET_S]:
+        idle = [g for g, st in self._games.items() if now - st.last_seen > IDLE_FORGET_S
+                and (st.pending is None or not self._watched_at(g, now))]
+        for gid in idle:
             log.info("forgetting game %s: no pose for %.0f s", gid, now - self._games[gid].last_seen)
             del self._games[gid]
             if self.on_done is not None:

@@ -13,6 +13,8 @@ from typing import Any
 from ..cli import CliError
 from ..contracts import DecodeError, unpack
 from ..contracts import topics as t
+from ..contracts.frame import DEFAULT_WATCH_TTL_S
+from ..bus.watch import WatchHeartbeat
 from .serve import add_bus_args, bus_from_args
 from .stack import SERVICES, Stack
 
@@ -26,9 +28,14 @@ def add_commands(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-
 
     watch = sub.add_parser("watch", help="print every decoded message as a JSON line")
     add_bus_args(watch, instance=False)
-    watch.add_argument("topic", nargs="?", default=f"{t.ROOT}/#", help="topic filter (default: everything)")
+    watch.add_argument("topic", nargs="?", default=None,
+                       help="topic filter (default: everything, or the --frames game's topics)")
     watch.add_argument("--count", type=int, default=0, help="exit after this many messages")
     watch.add_argument("--full-bytes", action="store_true", help="print binary fields as base64, not their size")
+    watch.add_argument("--frames", metavar="GAME_ID", default=None,
+                       help="ask for this game's rendered frames: send pegtwin.watch heartbeats while watching")
+    watch.add_argument("--ttl", type=float, default=DEFAULT_WATCH_TTL_S,
+                       help=f"seconds each heartbeat keeps the game rendered (default {DEFAULT_WATCH_TTL_S:g})")
     watch.set_defaults(handler=_watch)
 
 
@@ -59,6 +66,16 @@ def jsonable(value: Any, full_bytes: bool = False) -> Any:
 
 
 def _watch(args: argparse.Namespace) -> int:
+    if args.frames is not None:
+        try:
+            t.game(args.frames, "watch")
+        except ValueError:
+            raise CliError(f"--frames {args.frames[:80]!r} is not a game id: letters, digits, '_' and '-', "
+                           "at most 64") from None
+    if not 0 < args.ttl <= 600:
+        raise CliError(f"--ttl must be above 0 and at most 600 seconds, not {args.ttl:g}")
+    if args.topic is None:
+        args.topic = f"{t.ROOT}/games/{args.frames}/#" if args.frames else f"{t.ROOT}/#"
     bus = bus_from_args("gateway", args, announce=False)
     seen = 0
     done = threading.Event()
@@ -83,7 +100,10 @@ def _watch(args: argparse.Namespace) -> int:
         bus.start()
     except Exception as exc:
         raise CliError(str(exc), code=1) from None
+    heartbeat = WatchHeartbeat(bus, [args.frames] if args.frames else [], ttl_s=args.ttl,
+                               watcher="pegtwin watch --frames").start()
     done.wait()
+    heartbeat.close()
     bus.close()
     sys.stdout.flush()
     return 0
