@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import io
+import subprocess
+import sys
 import time
 from collections.abc import Iterator
 
@@ -13,8 +15,10 @@ from pegtwin.animator.scene import build_scene
 from pegtwin.animator.skeleton import load_skeleton
 from pegtwin.boards import load_board
 from pegtwin.bus import Bus
+from pegtwin.bus.watch import WatchHeartbeat
 from pegtwin.contracts import DeadLetter, Frame, RenderStats
 from pegtwin.contracts import topics as tp
+from tests.helpers import wait_until
 from tests.integration.busutil import Collector
 from tests.synthetic_poses import demo_poses
 
@@ -36,10 +40,18 @@ def renderer(broker_url: str) -> Iterator[object]:
     bus.close()
 
 
+def watched(bus: Bus, renderer: object, game_id: str) -> WatchHeartbeat:
+    """Heartbeats for the game, once the renderer has taken the first: every pose after this is drawn or dropped."""
+    heartbeat = WatchHeartbeat(bus, [game_id], watcher="test").start()
+    wait_until(lambda: renderer.core.watched(game_id), 30, "the renderer to take the watch")  # type: ignore
+    return heartbeat
+
+
 def test_a_pose_stream_comes_back_as_frames_and_stats(broker_url: str, renderer: object, game_id: str) -> None:
     col = Collector(broker_url, tp.game(game_id, "frame"), tp.game(game_id, "stats"), tp.dead_letter("renderer"))
     pub = Bus(broker_url, "animator", announce=False)
     pub.start()
+    heartbeat = watched(pub, renderer, game_id)
     try:
         pub.publish(tp.SCENE, SCENE)
         poses = list(demo_poses(SCENE, game_id, fps=30, seconds=2.0))
@@ -53,6 +65,7 @@ def test_a_pose_stream_comes_back_as_frames_and_stats(broker_url: str, renderer:
         assert col.wait_for(lambda items: any(isinstance(m, RenderStats) and m.frame == last for _, m in items), 10)
         assert col.wait_for(lambda items: any(isinstance(m, DeadLetter) for _, m in items), 10)
     finally:
+        heartbeat.close()
         pub.close()
         col.close()
     frames = col.of(Frame)
@@ -83,6 +96,7 @@ def test_the_animators_stream_is_rendered_with_every_pose_accounted_for(broker_u
     col = Collector(broker_url, tp.game(game_id, "pose"), tp.game(game_id, "frame"), tp.game(game_id, "stats"))
     pub = Bus(broker_url, "planner", announce=False)
     pub.start()
+    heartbeat = watched(pub, renderer, game_id)
     moves, plan = game(moves=1)
     pub.publish(tp.game(game_id, "solution"), solution_of(game_id, load_board(), list(moves)))
     for seg in plan:  # paced at the game's frame rate, as a live game is
@@ -92,6 +106,7 @@ def test_the_animators_stream_is_rendered_with_every_pose_accounted_for(broker_u
         last = next(m.frame for _, m in col.items if isinstance(m, Pose) and m.last)
         assert col.wait_for(lambda items: any(isinstance(m, RenderStats) and m.frame == last for _, m in items), 30)
     finally:
+        heartbeat.close()
         pub.close()
         col.close()
         animator.close()
@@ -106,3 +121,36 @@ def test_the_animators_stream_is_rendered_with_every_pose_accounted_for(broker_u
 
     first = min(col.of(RenderStats), key=lambda s: s.frame)
     assert first.triangles - final.triangles == 2 * peg_geometry(SCENE.board).triangle_count
+
+
+def test_an_unwatched_game_gets_no_frames_and_pegtwin_watch_frames_brings_them(
+        broker_url: str, renderer: object, game_id: str) -> None:
+    col = Collector(broker_url, tp.game(game_id, "frame"))
+    pub = Bus(broker_url, "animator", announce=False)
+    pub.start()
+    watcher: subprocess.Popen[str] | None = None
+    core = renderer.core  # type: ignore[attr-defined]
+    try:
+        pub.publish(tp.SCENE, SCENE)
+        first = next(iter(demo_poses(SCENE, game_id, fps=30, seconds=2.0)))
+        pub.publish(tp.game(game_id, "pose"), first)
+        wait_until(lambda: core.counts(game_id) is not None, 30, "the renderer to follow the game")
+        counts = core.counts(game_id)
+        assert counts.skipped == 1 and counts.rendered == 0 and not counts.watched
+        watcher = subprocess.Popen(
+            [sys.executable, "-m", "pegtwin", "watch", "--broker", broker_url, "--frames", game_id, "--count", "1",
+             tp.game(game_id, "frame")], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        proc = watcher
+        wait_until(lambda: core.watched(game_id) or proc.poll() is not None, 60, "pegtwin watch's heartbeat")
+        assert proc.poll() is None, proc.communicate()
+        assert col.wait_for(lambda items: len(items) >= 1, 30)  # the newest pose, drawn on the watch alone
+        assert col.of(Frame)[0].frame == first.frame
+        out, err = proc.communicate(timeout=60)
+        assert proc.returncode == 0, err
+        assert f'"topic": "{tp.game(game_id, "frame")}"' in out
+    finally:
+        if watcher is not None and watcher.poll() is None:
+            watcher.kill()
+            watcher.wait()
+        pub.close()
+        col.close()

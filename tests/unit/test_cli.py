@@ -20,7 +20,8 @@ def test_help_lists_the_core_subcommands() -> None:
         assert name in out
 
 
-@pytest.mark.parametrize("args", [["bogus"], ["watch", "--broker", "http://nowhere"], ["up", "--only", "nope"]])
+@pytest.mark.parametrize("args", [["bogus"], ["watch", "--broker", "http://nowhere"], ["up", "--only", "nope"],
+                                  ["watch", "--frames", "no such/game"], ["watch", "--frames", "g1", "--ttl", "0"]])
 def test_bad_arguments_print_one_line_and_fail(args: list[str]) -> None:
     res = run(*args)
     assert res.returncode != 0

@@ -70,8 +70,8 @@ def _watch(args: argparse.Namespace) -> int:
         try:
             t.game(args.frames, "watch")
         except ValueError:
-            raise CliError(f"--frames {args.frames[:80]!r} is not a game id: letters, digits, '_' and '-', "
-                           "at most 64") from None
+            raise CliError(f"--frames must name a game id (letters, digits, '_' and '-', at most 64), "
+                           f"not {args.frames[:80]!r}") from None
     if not 0 < args.ttl <= 600:
         raise CliError(f"--ttl must be above 0 and at most 600 seconds, not {args.ttl:g}")
     if args.topic is None:
