@@ -16,6 +16,7 @@ from typing import Any
 import pytest
 
 from pegtwin.bus import Bus
+from pegtwin.bus.watch import WatchHeartbeat
 from pegtwin.contracts import Frame, GameRequest, GameStatus, Move, PlanSegment, Pose, Solution
 from pegtwin.contracts import topics as t
 from pegtwin.runtime.broker import MosquittoBroker
@@ -86,6 +87,12 @@ def test_broker_restarts_three_times_during_a_realtime_game(fresh_mosquitto: Mos
         sink.close()
 
 
+def watch(url: str, gid: str) -> WatchHeartbeat:
+    bus = Bus(url, "gateway", f"watch-{gid}", announce=False)
+    bus.start()
+    return WatchHeartbeat(bus, [gid], watcher="test").start()
+
+
 @pytest.mark.parametrize("victim", ["planner", "animator", pytest.param("renderer", marks=pytest.mark.render)])
 def test_sigkill_a_service_mid_game(broker_url: str, victim: str) -> None:
     gid = f"kill-{victim}-{uuid.uuid4().hex[:8]}"
@@ -94,6 +101,7 @@ def test_sigkill_a_service_mid_game(broker_url: str, victim: str) -> None:
     with Stack(broker_url, services, quiet=True) as stack:
         sink = Collector(broker_url, f"{t.ROOT}/games/{gid}/#")
         wait_online(broker_url, dict.fromkeys(services, 1), since)
+        heartbeat = watch(broker_url, gid) if victim == "renderer" else None  # the renderer draws watched games
         run_game(broker_url, gid)
         assert sink.wait_for(lambda items: len([m for _, m in items if isinstance(m, Pose)]) > 60, 60)
         if victim == "renderer":
@@ -106,6 +114,9 @@ def test_sigkill_a_service_mid_game(broker_url: str, victim: str) -> None:
         if victim == "renderer":  # the restarted renderer takes the game up again
             assert sink.wait_for(lambda items: any(isinstance(m, Frame) and m.ts > killed + 0.5 for _, m in items),
                                  60), "no frames after the renderer restarted"
+        if heartbeat is not None:
+            heartbeat.close()
+            heartbeat.bus.close()
         check_game(sink, broker_url, gid)
         restarted = [p for p in stack.procs if p.service == victim]
         assert restarted[0].restarts >= 1

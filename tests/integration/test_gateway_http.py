@@ -16,7 +16,7 @@ import aiohttp
 import pytest
 
 from pegtwin.bus import Bus
-from pegtwin.contracts import Frame, GameRequest, Message, Move, Pose, decode
+from pegtwin.contracts import Frame, GameRequest, Message, Move, Pose, Watch, decode
 from pegtwin.contracts import topics as t
 from pegtwin.gateway.service import GatewayService
 from pegtwin.runtime.broker import free_port, wait_port
@@ -153,8 +153,13 @@ def test_bad_payload_on_a_game_topic_is_dead_lettered(gateway: GatewayService, f
     assert gateway.games.get(game_id) is None or not gateway.games.get(game_id).moves  # type: ignore[union-attr]
 
 
-def test_mjpeg_stream_carries_the_renderer_frames(gateway: GatewayService, feeder: Bus, game_id: str) -> None:
+def test_mjpeg_stream_carries_the_renderer_frames_and_asks_for_them(gateway: GatewayService, feeder: Bus,
+                                                                   broker_url: str, game_id: str) -> None:
     from io import BytesIO
+
+    from .busutil import Collector
+
+    watches = Collector(broker_url, t.game(game_id, "watch"))
 
     from PIL import Image
 
@@ -178,6 +183,11 @@ def test_mjpeg_stream_carries_the_renderer_frames(gateway: GatewayService, feede
             return parts
 
     parts = asyncio.run(read_parts())
+    assert watches.wait_for(lambda items: bool(items), 10), "the gateway sent no watch while the stream was open"
+    (_, first), *_ = watches.items
+    assert isinstance(first, Watch) and first.game_id == game_id and first.watcher.startswith("gateway")
+    wait_until(lambda: game_id not in gateway.watching.games, what="the watch to end with the stream")
+    watches.close()
     shades = [Image.open(BytesIO(p)).getpixel((16, 12))[0] for p in parts]  # type: ignore[index]
     assert shades[0] < 20 and 60 < shades[1] < 100 and 140 < shades[2] < 180
     status, _, headers = http("GET", gateway.url + f"/api/games/{game_id}/frame.jpg")

@@ -227,6 +227,8 @@ async def video(request: web.Request) -> web.StreamResponse:
     try:
         while True:
             jpeg = await viewer.take(timeout=1.0)
+            if request.transport is None or request.transport.is_closing():
+                break  # the client left: without this a stream with no frames would keep its game watched
             if jpeg is None:
                 game = hub.games.get(game_id)
                 if game is not None and game.finished and time.time() - game.last_activity > MJPEG_IDLE_CLOSE_S:
