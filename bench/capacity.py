@@ -28,6 +28,8 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import contextlib
+import itertools
 import json
 import os
 import socket
@@ -80,7 +82,7 @@ def spacing(arrivals: dict[str, list[tuple[float, float, int]]], since: float, u
     for items in arrivals.values():
         window = [a for a in items if since <= a[0] <= until]
         poses += len(window)
-        for (a0, t0, f0), (a1, t1, f1) in zip(window, window[1:], strict=False):
+        for (a0, t0, f0), (a1, t1, f1) in itertools.pairwise(window):
             devs.append(abs((a1 - a0) - (t1 - t0)) * 1000.0)
             missed += max(0, f1 - f0 - 1)
     if not devs:
@@ -171,10 +173,8 @@ class SysCounters:
         self.client.loop_start()
 
     def _on(self, client: Any, userdata: Any, msg: Any) -> None:
-        try:
+        with contextlib.suppress(ValueError):  # a $SYS value that is no count
             self.values[msg.topic.rsplit("/", 1)[1]] = (time.monotonic(), int(msg.payload))
-        except ValueError:
-            pass
 
     def snapshot(self) -> dict[str, tuple[float, int]]:
         return dict(self.values)

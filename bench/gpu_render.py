@@ -1,8 +1,9 @@
 """One EGL device's frame rate and GPU memory at 1280x720 with shadows (called by bench/gpu.sh, one device each).
 
-Prints one JSON object. Exit 3 (and ``{"skip": renderer}``) when the device's GL renderer is not an NVIDIA one,
-so that gpu.sh tries the next device (pyrender opens EGL device ``EGL_DEVICE_ID`` and Mesa's software device may
-come first), exit 4 when there is no such device. ``--any-renderer`` measures whatever the device is (to try the script on a machine without a GPU).
+Prints one JSON object. Exit 3 (and ``{"skip": renderer}``) when the device's GL renderer is not an NVIDIA
+one, so that gpu.sh tries the next device (pyrender opens EGL device ``EGL_DEVICE_ID`` and Mesa's software
+device may come first), exit 4 when there is no such device. ``--any-renderer`` measures whatever the device
+is (to try the script on a machine without a GPU).
 
     EGL_DEVICE_ID=0 python bench/gpu_render.py [--seconds 10] [--any-renderer]
 """
@@ -47,9 +48,8 @@ def main() -> int:
     from pegtwin.renderer.scene import ViewOptions
 
     sys.path.insert(0, str(ROOT))
-    from tests.synthetic_poses import demo_poses
-
     from pyrender.platforms import egl
+    from tests.synthetic_poses import demo_poses
 
     index = int(os.environ.get("EGL_DEVICE_ID", "0"))
     if index >= len(egl.query_devices()):

@@ -60,13 +60,14 @@ class Feed:
     """Realtime poses for many games: one burst of one pose per game every 1/fps seconds, on a thread."""
 
     def __init__(self, url: str, games: list[str], fps: int = 60) -> None:
+        from tests.synthetic_poses import demo_poses
+
         from pegtwin.animator.scene import build_scene
         from pegtwin.animator.skeleton import load_skeleton
         from pegtwin.boards import load_board
         from pegtwin.bus import Bus
         from pegtwin.contracts import encode
         from pegtwin.contracts import topics as t
-        from tests.synthetic_poses import demo_poses
 
         self.scene = build_scene(load_board(), load_skeleton().skeleton)
         # board events are left out: a looped stream would remove the same peg again

@@ -10,11 +10,11 @@ import sys
 import threading
 from typing import Any
 
+from ..bus.watch import WatchHeartbeat
 from ..cli import CliError
 from ..contracts import DecodeError, unpack
 from ..contracts import topics as t
 from ..contracts.frame import DEFAULT_WATCH_TTL_S
-from ..bus.watch import WatchHeartbeat
 from .serve import add_bus_args, bus_from_args
 from .stack import SERVICES, Stack
 
