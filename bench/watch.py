@@ -16,6 +16,7 @@ animator sends them) for ``--games`` games through a mosquitto started here; the
 The machine is shared: ``load`` is the 1-minute load average when each part ran.
 
     python bench/watch.py [--games 50] [--seconds 5] [--ramp 4] [--size 554x703] [--baseline DIR]
+                          [--parts unwatched,latency,ramp]
 """
 
 from __future__ import annotations
@@ -293,6 +294,7 @@ def main() -> int:
     ap.add_argument("--ramp", type=int, default=4, help="most watched games tried (default 4)")
     ap.add_argument("--size", default="554x703", help="frame size (default 554x703, the paper's)")
     ap.add_argument("--latency-samples", type=int, default=5, help="watches timed to their first frame")
+    ap.add_argument("--parts", default="unwatched,latency,ramp", help="which parts to run (default all three)")
     ap.add_argument("--baseline", default="/work/main/services",
                     help="a checkout's services/ whose renderer draws every game (default /work/main/services)")
     args = ap.parse_args()
@@ -308,9 +310,13 @@ def main() -> int:
         bus.start()
         frames = Frames(url)
         feed = Feed(url, [f"bench-{k}" for k in range(args.games)])
-        result["unwatched"] = unwatched(url, args, frames)
-        result["watch_to_first_frame"] = first_frames(url, args, frames, bus)
-        result["watched"] = [ramp(url, args, frames, bus, shadows) for shadows in (False, True)]
+        parts = {p.strip() for p in args.parts.split(",")}
+        if "unwatched" in parts:
+            result["unwatched"] = unwatched(url, args, frames)
+        if "latency" in parts:
+            result["watch_to_first_frame"] = first_frames(url, args, frames, bus)
+        if "ramp" in parts:
+            result["watched"] = [ramp(url, args, frames, bus, shadows) for shadows in (False, True)]
         result["poses_sent"] = feed.sent
     finally:
         for part in (feed, frames):

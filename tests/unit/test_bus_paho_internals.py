@@ -43,6 +43,11 @@ def test_the_private_methods_direct_py_overrides_or_calls_keep_their_signatures(
     assert queue.parameters["info"].default is None
     assert list(inspect.signature(mqtt.Client._packet_write).parameters) == ["self"]
     assert list(inspect.signature(mqtt.Client._call_socket_register_write).parameters) == ["self"]
+    assert list(inspect.signature(mqtt.Client._sock_recv).parameters) == ["self", "bufsize"]
+    assert list(inspect.signature(mqtt.Client._sock_close).parameters) == ["self"]
+    assert list(inspect.signature(mqtt.Client.loop_read).parameters) == ["self", "max_packets"]
+    reader = inspect.getsource(mqtt.Client._packet_read)
+    assert reader.count("self._sock_recv(") == 3  # every read of a packet goes through the buffered recv
 
 
 def test_the_out_packet_direct_py_builds_has_exactly_pahos_fields() -> None:

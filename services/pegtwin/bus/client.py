@@ -34,6 +34,7 @@ from .. import __version__
 from ..contracts import DeadLetter, DecodeError, Message, ServiceStatus, decode, model_for
 from ..contracts import encode as _encode
 from ..contracts import topics as t
+from ..lru import BoundedLRU
 from .direct import DirectClient
 from .url import BrokerURL, parse_broker_url
 
@@ -48,6 +49,9 @@ Handler = Callable[[str, Any], None]
 RawHandler = Callable[[str, bytes], None]
 Rejected = Callable[[str, bytes, str], None]  # (topic, payload, reason) of an input the bus dead-lettered
 DEAD_LETTER_PAYLOAD_LIMIT = 64 * 1024
+# Topics whose matching subscriptions are remembered: paho's topic_matches_sub builds a matcher tree on every
+# call, which on a 60 FPS stream of many games costs more than decoding the message.
+ROUTES_KEPT = 8192
 SESSION_EXPIRY_S = 3600
 # A broker restart must cost a live stream well under 2 s: retry soon, and never wait long between tries.
 RECONNECT_MIN_S, RECONNECT_MAX_S = 0.25, 1.0
@@ -145,6 +149,7 @@ class Bus:
         self._qos_overrides = qos_overrides or {}
         self._shared_pref = shared_subscriptions
         self._subs: list[_Subscription] = []
+        self._routes: BoundedLRU[str, tuple[_Subscription, ...]] = BoundedLRU(ROUTES_KEPT)
         self._queue: queue.Queue[tuple[str, bytes, int] | None] = queue.Queue(maxsize=queue_size)
         self._client: DirectClient | None = None
         self._connected = threading.Event()
@@ -198,6 +203,7 @@ class Bus:
     def _add(self, sub: _Subscription) -> None:
         with self._lock:
             self._subs.append(sub)
+            self._routes = BoundedLRU(ROUTES_KEPT)
         client = self._client
         if client is not None and self._connected.is_set():
             client.subscribe(sub.wire_filter(self.share_group, self.shared_ok), qos=sub.qos)
@@ -495,7 +501,10 @@ class Bus:
         name = _channel_name(topic)
         self.stats.per_channel_in[name] = self.stats.per_channel_in.get(name, 0) + 1
         with self._lock:
-            subs = [s for s in self._subs if mqtt.topic_matches_sub(s.topic_filter, topic)]
+            subs = self._routes.get(topic)
+            if subs is None:
+                subs = tuple(s for s in self._subs if mqtt.topic_matches_sub(s.topic_filter, topic))
+                self._routes.put(topic, subs)
         for sub in subs:
             self._deliver(sub, topic, payload)
 

@@ -17,6 +17,10 @@ one thread while another reads it, so there paho's own hand-over stays.
 whole burst (a realtime tick's poses for every game) with one send: paho spends
 Python time on each message, so a tick of many games built through it leaves the
 first pose waiting for the last, by an amount that varies tick to tick.
+
+Reads go through a buffer: paho makes a system call for each packet's first byte, each byte of its length and
+its body, and a ``select`` before every packet; here one ``recv`` takes whatever the broker sent at once (a
+tick's poses of many games), and the packets in it are all handled before the network thread waits again.
 """
 
 from __future__ import annotations
@@ -31,6 +35,7 @@ from paho.mqtt.enums import MQTTErrorCode, MQTTProtocolVersion
 
 _BURST = 0x00  # command of a queued burst: not PUBLISH, so paho looks for no message info when it is written
 _PUBLISH_QOS0 = 0x30
+RECV_CHUNK = 256 * 1024  # bytes one read may take: several ticks of poses for many games
 
 
 class DirectClient(mqtt.Client):  # type: ignore[misc]
@@ -46,6 +51,7 @@ class DirectClient(mqtt.Client):  # type: ignore[misc]
         self._write_lock = threading.RLock()  # re-entered when a paho callback run by a write sends again
         self.direct_writes = 0  # packets that left from the sending thread (tests read it)
         self.handed_over = 0  # packets left for the network thread
+        self._read_buffer = bytearray()  # received, not yet parsed; only the network thread touches it
 
     def publish_burst(self, items: list[tuple[str, bytes]]) -> bool:
         """QoS 0, no retain: every (topic, payload) in one write; False (nothing sent) while disconnected."""
@@ -93,6 +99,28 @@ class DirectClient(mqtt.Client):  # type: ignore[misc]
         else:
             self.direct_writes += 1
         return MQTTErrorCode.MQTT_ERR_SUCCESS
+
+    def _sock_recv(self, bufsize: int) -> bytes:
+        if self._read_buffer:
+            out = bytes(self._read_buffer[:bufsize])
+            del self._read_buffer[:bufsize]  # from the front: CPython moves a start offset, copies nothing
+            return out
+        data: bytes = super()._sock_recv(RECV_CHUNK)  # BlockingIOError when there is nothing, b"" when closed
+        if len(data) > bufsize:
+            self._read_buffer += memoryview(data)[bufsize:]
+            return data[:bufsize]
+        return data
+
+    def loop_read(self, max_packets: int = 1) -> MQTTErrorCode:
+        """paho's read, then again while packets wait in the buffer: ``select`` would not see them."""
+        rc: MQTTErrorCode = super().loop_read(max_packets)
+        while rc == MQTTErrorCode.MQTT_ERR_SUCCESS and self._read_buffer and self._sock is not None:
+            rc = super().loop_read(max_packets)
+        return rc
+
+    def _sock_close(self) -> None:
+        self._read_buffer.clear()  # what the old connection sent means nothing on the next one
+        super()._sock_close()
 
     def _packet_write(self) -> MQTTErrorCode:
         with self._write_lock:
