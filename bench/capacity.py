@@ -29,6 +29,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import contextlib
+import http.client
 import itertools
 import json
 import os
@@ -147,12 +148,15 @@ class Mjpeg:
         self._thread.start()
 
     def _run(self, url: str) -> None:
-        with urllib.request.urlopen(url, timeout=30) as resp:
-            while not self._stop.is_set():
-                chunk = resp.read1(65536)
-                if not chunk:
-                    return
-                self.frames += chunk.count(b"Content-Type: image/jpeg")
+        try:
+            with urllib.request.urlopen(url, timeout=30) as resp:
+                while not self._stop.is_set():
+                    chunk = resp.read1(65536)
+                    if not chunk:
+                        return
+                    self.frames += chunk.count(b"Content-Type: image/jpeg")
+        except (OSError, http.client.HTTPException):
+            return  # the gateway stopped (the end of the run): the count so far stands
 
     def close(self) -> None:
         self._stop.set()
