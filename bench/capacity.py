@@ -185,7 +185,7 @@ class SysCounters:
 
     @staticmethod
     def rates(a: dict[str, tuple[float, int]], b: dict[str, tuple[float, int]]) -> dict[str, float]:
-        out = {}
+        out: dict[str, float] = {}
         for key in ("received", "sent"):
             if key in a and key in b and b[key][0] > a[key][0]:
                 out[key] = round((b[key][1] - a[key][1]) / (b[key][0] - a[key][0]), 1)
