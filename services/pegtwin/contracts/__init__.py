@@ -4,7 +4,7 @@ from .base import GAME_ID_PATTERN, Message, Part
 from .census import BoardCensus, CensusDeadEnds, CensusLayer, CensusPhase
 from .codec import DecodeError, decode, encode, unpack
 from .follow import BoardAnalysis, BoardObservation, BoardResync, GameEnd
-from .frame import Frame, RenderStats
+from .frame import Frame, RenderStats, Watch
 from .game import GameRequest, GameStatus, Move, MoveStep, Phase, Solution
 from .plan import AnimState, ParamKey, PathPoint, PlanEvent, PlanSegment, Primitive
 from .pose import BoardEvent, Pose
@@ -18,6 +18,6 @@ __all__ = [
     "BoardGeometry", "BoardObservation", "BoardResync", "CensusDeadEnds", "CensusLayer", "CensusPhase", "DeadLetter",
     "DecodeError", "Frame", "GameClaim", "GameEnd", "GameRequest", "GameStatus", "Joint", "Message", "Move",
     "MoveStep", "ParamKey", "Part", "PathPoint", "Phase", "PlanEvent", "PlanResend", "PlanSegment", "Pose",
-    "Primitive", "RenderStats", "Scene", "ServiceStatus", "Skeleton", "Solution", "decode", "encode", "model_for",
-    "unpack",
+    "Primitive", "RenderStats", "Scene", "ServiceStatus", "Skeleton", "Solution", "Watch", "decode", "encode",
+    "model_for", "unpack",
 ]

@@ -20,6 +20,7 @@ from collections.abc import Callable
 from rich.console import Console
 
 from ..bus import Bus, BusError
+from ..bus.watch import WatchHeartbeat
 from ..cli import CliError
 from ..contracts import topics as t
 from ..recording import RecordingWriter
@@ -68,6 +69,7 @@ class _Demo:
         self.rec_path = opts.out / "recording.mcap"
         self.recording: RecordingWriter | None = None
         self.bus: Bus | None = None
+        self.heartbeat: WatchHeartbeat | None = None  # the streamed MP4 needs frames: the demo watches its game
 
     def _supervisor_says(self, text: str) -> None:
         self.console.print(text, markup=False, highlight=False)
@@ -92,6 +94,8 @@ class _Demo:
                 self.bus.start()
             except BusError as exc:
                 raise CliError(str(exc), code=1) from None
+            if self.opts.video == "stream":
+                self.heartbeat = WatchHeartbeat(self.bus, [self.opts.game_id], watcher="pegtwin demo").start()
             ready = _wait(lambda: self._gave_up() is not None or (watcher.online >= set(SERVICES)
                                                                   and healthy(self.base)), SERVICES_TIMEOUT_S)
         gave_up = self._gave_up()
@@ -118,6 +122,8 @@ class _Demo:
             self.console.print("no graphical display here: open the viewer URL in a browser yourself")
 
     def _request(self) -> None:
+        if self.heartbeat is not None:
+            self.heartbeat.beat_all()  # the renderer is subscribed by now; the first beat may have reached nobody
         body = self.opts.request.model_dump(exclude={"type", "version", "ts"}, exclude_none=True)
         status, answer = http("POST", f"{self.base}/api/games", body)
         if status != 202:
@@ -135,6 +141,9 @@ class _Demo:
             self.console.print(f"  {path}")
 
     def _close_recording(self) -> None:
+        if self.heartbeat is not None:
+            self.heartbeat.close()
+            self.heartbeat = None
         if self.bus is not None:
             self.bus.close()
             self.bus = None
