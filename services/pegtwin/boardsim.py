@@ -19,6 +19,7 @@ from dataclasses import dataclass
 from typing import Literal
 
 from .boards import Board, load_board
+from .cli import number_type
 from .game.rules import Jump, after, legal_jumps
 
 Player = Literal["best", "random", "greedy"]
@@ -119,24 +120,8 @@ def _range(text: str) -> tuple[float, float]:
     return lo, hi
 
 
-def _probability(text: str) -> float:
-    try:
-        p = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a probability between 0 and 1") from None
-    if not 0 <= p <= 1:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a probability between 0 and 1")
-    return p
-
-
-def _rate(text: str) -> float:
-    try:
-        hz = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a rate in Hz") from None
-    if not 0.2 <= hz <= 30:
-        raise argparse.ArgumentTypeError(f"{text!r}: the rate must be 0.2 to 30 Hz")
-    return hz
+_probability = number_type(float, "a probability", lambda p: 0 <= p <= 1, "a probability is between 0 and 1")
+_rate = number_type(float, "a rate in Hz", lambda hz: 0.2 <= hz <= 30, "the rate must be 0.2 to 30 Hz")
 
 
 def add_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:

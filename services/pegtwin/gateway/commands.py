@@ -6,8 +6,8 @@ import argparse
 import logging
 import os
 
-from ..cli import CliError
-from ..runtime.serve import add_bus_args, port_number, serve
+from ..cli import CliError, port_number
+from ..runtime.serve import add_bus_args, serve
 from .ratelimit import DEFAULT_BURST, DEFAULT_SPEC, parse_rate_limit
 
 DEFAULT_PORT = 8080

@@ -11,12 +11,12 @@ import threading
 from typing import Any
 
 from ..bus.watch import WatchHeartbeat
-from ..cli import CliError
+from ..cli import CliError, port_number, positive_number
 from ..contracts import DecodeError, unpack
 from ..contracts import topics as t
 from ..contracts.frame import DEFAULT_WATCH_TTL_S
 from ..gateway.commands import DEFAULT_PORT
-from .serve import add_bus_args, bus_from_args, port_number, positive_number
+from .serve import add_bus_args, bus_from_args
 from .stack import SERVICES, Stack
 
 

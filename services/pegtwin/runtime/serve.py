@@ -28,28 +28,6 @@ class Closeable(Protocol):
     def close(self) -> None: ...
 
 
-def port_number(text: str) -> int:
-    """An argparse type: a TCP port, 0..65535 (0: any free one)."""
-    try:
-        port = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"port must be a number, got {text!r}") from None
-    if not 0 <= port <= 65535:
-        raise argparse.ArgumentTypeError(f"port must be 0..65535, got {port}")
-    return port
-
-
-def positive_number(text: str) -> float:
-    """An argparse type: a number greater than 0."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not value > 0:
-        raise argparse.ArgumentTypeError(f"must be greater than 0, got {text}")
-    return value
-
-
 def add_bus_args(p: argparse.ArgumentParser, *, instance: bool = True) -> None:
     """Options every bus client shares; credentials come from the environment, never the command line."""
     p.add_argument("--broker", default=os.environ.get("PEGTWIN_BROKER", DEFAULT_BROKER),

@@ -7,7 +7,7 @@ import json
 import sys
 from pathlib import Path
 
-from ..cli import CliError
+from ..cli import CliError, number_type
 from ..game.csvfile import CsvError, to_csv, verify
 from .bitboard import load_geometry
 from .census import Census
@@ -53,20 +53,8 @@ def add_commands(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-
         bus, idle_timeout_s=a.idle_timeout, resync_after=a.resync_after)))
 
 
-def _positive(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number of seconds") from None
-    if not value > 0:
-        raise argparse.ArgumentTypeError(f"{text!r}: give a positive number of seconds")
-    return value
-
-
-def _count(text: str) -> int:
-    if not text.isdigit() or int(text) < 1:
-        raise argparse.ArgumentTypeError(f"{text!r}: give a whole number of observations, 1 or more")
-    return int(text)
+_positive = number_type(float, "a number of seconds", lambda v: v > 0, "give a positive number of seconds")
+_count = number_type(int, "a whole number", lambda n: n >= 1, "give a whole number of observations, 1 or more")
 
 
 def _table(rebuild: bool = False) -> Table:
