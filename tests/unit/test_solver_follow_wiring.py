@@ -16,22 +16,11 @@ from pegtwin.solver.service import SolverService
 
 from ..helpers import FakeClock
 from ..memorybus import dead_letters, publisher, retained, sent
-from .test_solver_service_wiring import GEOM
+from .conftest import SQUARE5 as GEOM
 
 START = frozenset(GEOM.cells(GEOM.start))
 FIRST = (2, 7, 12)  # square5: the peg on 2 jumps over 7 into the empty centre
 
-
-@pytest.fixture(scope="module")
-def table_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    root = tmp_path_factory.mktemp("square5-table")
-    tbl.load(GEOM, root, show_progress=False)
-    return root
-
-
-@pytest.fixture
-def broker() -> MemoryBroker:
-    return MemoryBroker()
 
 
 def solver(broker: MemoryBroker, table_dir: Path, clock: FakeClock, instance: str = "s1") -> SolverService:

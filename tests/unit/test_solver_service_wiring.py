@@ -13,34 +13,18 @@ from typing import Any
 import msgpack
 import pytest
 
-from pegtwin.boards import parse_board
 from pegtwin.bus.memory import MemoryBroker
 from pegtwin.contracts import GameRequest, GameStatus, Move, Solution
 from pegtwin.contracts import topics as t
 from pegtwin.game.rules import replay
 from pegtwin.solver import table as tbl
-from pegtwin.solver.bitboard import geometry_of
 from pegtwin.solver.service import SolverService
 
 from ..memorybus import dead_letters, publisher, retained, sent
+from .conftest import SQUARE5
 
-GEOM = geometry_of(parse_board({
-    "name": "square5", "rows": 5, "cols": 5, "layout": ["ooooo"] * 5, "start_empty": [12],
-    "directions": [[-1, 0], [1, 0], [0, -1], [0, 1]], "symmetry": "dihedral8",
-    "geometry": {"spacing": 0.5, "top_y": 0, "thickness": 0.1, "hole_radius": 0.1, "peg_radius": 0.05,
-                 "peg_height": 0.2}}))
+GEOM = SQUARE5
 
-
-@pytest.fixture(scope="module")
-def table_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    root = tmp_path_factory.mktemp("square5-table")
-    tbl.load(GEOM, root, show_progress=False)
-    return root
-
-
-@pytest.fixture
-def broker() -> MemoryBroker:
-    return MemoryBroker()
 
 
 def solver(broker: MemoryBroker, table_dir: Path, instance: str = "s1") -> SolverService:

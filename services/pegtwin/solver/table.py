@@ -142,14 +142,18 @@ def _touch_pages(a: npt.NDArray[Any]) -> None:
     int(a[::step].sum())
 
 
-class _Positions:
-    """The table's positions as bitboards, decoded from the codes on each read (``keys[i]``, ``keys[a:b]``)."""
+class _View:
+    """A read-only, array-like view of one column of a table, one entry a position."""
 
     def __init__(self, table: Table) -> None:
         self._t = table
 
     def __len__(self) -> int:
         return len(self._t)
+
+
+class _Positions(_View):
+    """The table's positions as bitboards, decoded from the codes on each read (``keys[i]``, ``keys[a:b]``)."""
 
     def __getitem__(self, i: int | slice) -> Any:
         t = self._t
@@ -160,14 +164,8 @@ class _Positions:
         return int(t.decode(at, at + 1)[0])
 
 
-class _Masks:
+class _Masks(_View):
     """The table's score masks (``masks[i]``: of position ``i``), looked up in the palette."""
-
-    def __init__(self, table: Table) -> None:
-        self._t = table
-
-    def __len__(self) -> int:
-        return len(self._t)
 
     def __getitem__(self, i: int | slice) -> Any:
         t = self._t
