@@ -22,11 +22,6 @@ from .test_animator_core import game, played, solution_of
 WALL = 2_000_000_000.0
 
 
-@pytest.fixture
-def broker() -> MemoryBroker:
-    return MemoryBroker()
-
-
 def animator(broker: MemoryBroker, instance: str = "a1", wall: float = WALL) -> AnimatorService:
     skel = load_skeleton()
     bus = broker.bus("animator", instance)

@@ -21,11 +21,6 @@ from ..memorybus import dead_letters, publisher, sent, wait_until
 
 
 @pytest.fixture
-def broker() -> MemoryBroker:
-    return MemoryBroker()
-
-
-@pytest.fixture
 def gateway(broker: MemoryBroker) -> Iterator[GatewayService]:
     bus = broker.bus("gateway", "gw1")
     service = GatewayService(bus, port=0, census=Census(lambda: {"scores": [1, 2]}), rate_limit=None)

@@ -47,11 +47,6 @@ def instances_of(found: Series, service: str) -> set[str]:
 
 
 @pytest.fixture
-def broker() -> MemoryBroker:
-    return MemoryBroker()
-
-
-@pytest.fixture
 def gateway(broker: MemoryBroker) -> Iterator[GatewayService]:
     bus = broker.bus("gateway", "gw1")
     service = GatewayService(bus, port=0, census=Census(lambda: {"scores": [1]}), rate_limit=None,

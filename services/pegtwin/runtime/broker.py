@@ -57,7 +57,24 @@ def wait_port(host: str, port: int, timeout: float) -> bool:
     return False
 
 
-class MosquittoBroker:
+class _Listeners:
+    """Where a broker listens: MQTT on ``port``, MQTT over WebSockets on ``ws_port`` (None: not at all)."""
+
+    host: str
+    port: int
+    ws_port: int | None
+
+    @property
+    def url(self) -> str:
+        return f"mqtt://{self.host}:{self.port}"
+
+    @property
+    def ws_url(self) -> str | None:
+        """Where browsers connect (MQTT over WebSockets), None without that listener."""
+        return f"ws://{self.host}:{self.ws_port}" if self.ws_port is not None else None
+
+
+class MosquittoBroker(_Listeners):
     """A private mosquitto with its own config and data directory (tests and the embedded default)."""
 
     kind = "mosquitto"
@@ -77,15 +94,6 @@ class MosquittoBroker:
         self.dir = Path(workdir or self._tmp.name)  # type: ignore[union-attr]
         self.conf = self.dir / "mosquitto.conf"
         self.proc: subprocess.Popen[bytes] | None = None
-
-    @property
-    def url(self) -> str:
-        return f"mqtt://{self.host}:{self.port}"
-
-    @property
-    def ws_url(self) -> str | None:
-        """Where browsers connect (MQTT over WebSockets), None without that listener."""
-        return f"ws://{self.host}:{self.ws_port}" if self.ws_port is not None else None
 
     def write_config(self) -> None:
         # As root, mosquitto drops to the 'mosquitto' user, which cannot read a private temp dir.
@@ -133,7 +141,7 @@ class MosquittoBroker:
             self._tmp.cleanup()
 
 
-class AmqttBroker:
+class AmqttBroker(_Listeners):
     """amqtt running on its own event loop in a daemon thread of this process."""
 
     kind = "amqtt"
@@ -145,14 +153,6 @@ class AmqttBroker:
         self.ws_port = (ws_port or free_port(host)) if ws_port is not None else None
         self._thread: LoopThread | None = None
         self._broker: Any = None
-
-    @property
-    def url(self) -> str:
-        return f"mqtt://{self.host}:{self.port}"
-
-    @property
-    def ws_url(self) -> str | None:
-        return f"ws://{self.host}:{self.ws_port}" if self.ws_port is not None else None
 
     def start(self, timeout: float = 10.0) -> str:
         from amqtt.broker import Broker
