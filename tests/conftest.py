@@ -125,7 +125,7 @@ def open_page() -> Iterator[Callable[..., Any]]:
 
         def opener(width: int = 1280, height: int = 820) -> Any:
             ctx = p.chromium.launch_persistent_context(f"{profile}/{len(contexts)}", executable_path=CHROMIUM,
-                                                       args=CHROMIUM_ARGS, headless=True,
+                                                       args=CHROMIUM_ARGS, headless=True, device_scale_factor=1,
                                                        viewport={"width": width, "height": height})
             contexts.append(ctx)
             pg = ctx.new_page()

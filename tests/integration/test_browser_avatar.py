@@ -9,9 +9,7 @@ from __future__ import annotations
 
 import base64
 import io
-import tempfile
 import time
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -28,30 +26,11 @@ from pegtwin.contracts import topics as t
 from tests.unit.test_animator_core import game, played, solution_of
 
 from .gateway_feed import running_gateway
-from .test_browser_viewer import CHROMIUM, CHROMIUM_ARGS
 
 pytestmark = [pytest.mark.integration, pytest.mark.browser, pytest.mark.render, pytest.mark.slow]
 
 MIN_IOU = 0.8
 DIFF = 12  # a pixel belongs to the avatar where hiding it changes a channel by more than this (of 255)
-
-
-@pytest.fixture
-def page() -> Iterator[Any]:
-    from playwright.sync_api import sync_playwright
-
-    if not Path(CHROMIUM).exists():
-        pytest.fail(f"Chromium not found at {CHROMIUM}: apt-get install chromium (or set PEGTWIN_CHROMIUM)")
-    with sync_playwright() as p, tempfile.TemporaryDirectory(prefix="pegtwin-chromium-") as profile:
-        ctx = p.chromium.launch_persistent_context(profile, executable_path=CHROMIUM, args=CHROMIUM_ARGS,
-                                                   headless=True, viewport={"width": 1280, "height": 820},
-                                                   device_scale_factor=1)
-        pg = ctx.new_page()
-        errors: list[str] = []
-        pg.on("pageerror", lambda e: errors.append(str(e)))
-        pg.errors = errors
-        yield pg
-        ctx.close()
 
 
 def silhouette(with_avatar: np.ndarray, without: np.ndarray) -> np.ndarray:
