@@ -51,6 +51,7 @@ class _Seg:
     path: F64 | None  # (P, 4): t, x, z, unwrapped heading
     events: tuple[tuple[float, str, int, int], ...]  # (time, kind, peg, cell)
     last: bool
+    idle: bool = False  # the idle primitive: a place where a stopped game may end
 
 
 def _segment(seg: PlanSegment) -> _Seg:
@@ -66,7 +67,7 @@ def _segment(seg: PlanSegment) -> _Seg:
         throw=np.array([k.throw for k in keys]), dance=np.array([k.dance for k in keys]),
         path=path,
         events=tuple((e.t + seg.t0, e.kind, e.peg, e.cell) for e in sorted(seg.events, key=lambda e: e.t)),
-        last=seg.last,
+        last=seg.last, idle=seg.primitive == "idle",
     )
 
 
@@ -248,6 +249,21 @@ class Evaluator:
             path=None, events=(), last=False,
         )
         return self._evaluate(hold, n, hold=True)
+
+    def at_idle(self) -> bool:
+        """Whether the avatar idles now: in an idle segment, or holding because the plan has not come."""
+        if self.done:
+            return False
+        cur = self._cur
+        return cur is None or cur.idle or not self.ready()
+
+    def stop(self) -> Frames:
+        """End the game here, at an idle (a stopped game): one hold frame, the last."""
+        frames = self.hold(1)
+        frames.last[-1] = True
+        self._carry.pending.clear()  # at an idle every event of the moves played has happened
+        self.done = True
+        return frames
 
     # --- internals -----------------------------------------------------------------------------
 

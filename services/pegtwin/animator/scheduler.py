@@ -68,6 +68,8 @@ class GameRun:
     catching: bool = False  # a resumed realtime game evaluating its way up to the clock, not yet scheduled
     carried: list[BoardEvent] = field(default_factory=list)  # events of dropped frames, for the next one sent
     skipped: int = 0  # frames evaluated again after a restart and not published
+    follow: bool = False  # a followed game: it holds as long as the player thinks, never given up for it
+    stopping: bool = False  # the game was stopped: it ends at its next idle
     reported: float = -math.inf  # monotonic time of the last progress report
 
     def drain(self) -> None:
@@ -80,6 +82,9 @@ class GameRun:
         Frames before ``skip_before`` (all but the last) are evaluated and dropped: a resumed game.
         """
         self.drain()
+        if self.stopping and self.ev.at_idle():
+            self.buffer.extend(pack_frames(self.ev.stop(), self.game_id))
+            return True
         batch: Frames | None = self.ev.next_batch()
         if batch is None:
             if not allow_hold or self.ev.done:
@@ -156,7 +161,25 @@ class Scheduler:
         with self._cond:
             return len(self._games)
 
-    def add(self, seg: PlanSegment, realtime: bool, fps: int, resume: Resume | None = None) -> bool:
+    def stop(self, game_id: str) -> bool:
+        """Stop a game at its next idle (its last pose says so); False when it is not being animated.
+
+        A game not started yet is refused from now on.
+        """
+        with self._cond:
+            run = self._games.get(game_id)
+            if run is None:
+                if game_id not in self._finished:
+                    self._finished.append(game_id)
+                return False
+            run.stopping = True
+            if not run.realtime and game_id not in self._fast:
+                self._fast.append(game_id)  # a fast game waiting for segments must wake up to end
+            self._cond.notify()
+            return True
+
+    def add(self, seg: PlanSegment, realtime: bool, fps: int, resume: Resume | None = None, *,
+            follow: bool = False) -> bool:
         """Queue a segment of a game (creating the game on its first segment); False when the game is over.
 
         ``resume`` (used when the game is created) says what an earlier process already published.
@@ -167,7 +190,7 @@ class Scheduler:
                 return False
             run = self._games.get(gid)
             if run is None:
-                run = GameRun(gid, self._make(gid, fps), realtime, fps, resume=resume)
+                run = GameRun(gid, self._make(gid, fps), realtime, fps, resume=resume, follow=follow)
                 self._games[gid] = run
                 if realtime and resume is not None:
                     run.catching = True  # scheduled once evaluation has caught up with the clock
@@ -233,7 +256,7 @@ class Scheduler:
         for run in runs:
             if not run.buffer:
                 run.refill(allow_hold=True)
-                if run.holding > HOLD_LIMIT_S * run.fps:
+                if run.holding > HOLD_LIMIT_S * run.fps and not run.follow:
                     log.warning("game %s: no plan for %.0f s, giving it up at frame %d", run.game_id, HOLD_LIMIT_S,
                                 run.published)
                     self._finish(run)

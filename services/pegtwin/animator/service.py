@@ -20,6 +20,7 @@ from ..bus import Bus
 from ..bus.ownership import Ownership
 from ..contracts import GameClaim, GameRequest, PlanResend, PlanSegment
 from ..contracts import topics as tp
+from ..contracts.follow import GameEnd
 from ..lru import BoundedLRU
 from ..metrics import SPACING_BUCKETS, BatchHistogram, service_registry
 from ..statemachine import StateMachine, load_states
@@ -68,6 +69,7 @@ class AnimatorService:
         bus.subscribe_game("plan", self._on_plan)
         bus.subscribe_game("replay", self._on_replay)
         bus.subscribe(tp.REQUESTS_GAME, self._on_request, GameRequest, shared=False)
+        bus.subscribe_game("end", self._on_end, GameEnd)
         bus.on_connect_hooks.append(self._publish_scene)
         self.scheduler.start()
 
@@ -91,6 +93,12 @@ class AnimatorService:
         if req.game_id is not None:
             self._requests.put(req.game_id, req)
 
+    def _on_end(self, topic: str, end: GameEnd) -> None:
+        """Stop the avatar at its next idle; a game not animated here is refused from now on."""
+        self._resuming.pop(end.game_id, None)
+        if not self.scheduler.stop(end.game_id):
+            self.own.release(end.game_id)
+
     def _on_plan(self, topic: str, seg: PlanSegment) -> None:
         if not self.own.acquire(seg.game_id):
             return
@@ -109,7 +117,7 @@ class AnimatorService:
             return
         req = self._requests.get(seg.game_id)
         realtime, fps = (req.realtime, req.fps) if req is not None else (seg.realtime, seg.fps)
-        self.scheduler.add(seg, realtime, fps)
+        self.scheduler.add(seg, realtime, fps, follow=req is not None and req.follow)
 
     # --- recovery --------------------------------------------------------------------------------------------
 

@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 
 from ..contracts import GameRequest, GameStatus, Message, Move, Pose, ServiceStatus, Solution
 from ..contracts import topics as t
+from ..contracts.follow import GameEnd
 from ..contracts.dashboard import GameSummary, JsonView, LastMove, MoveView, ServiceSummary
 from ..contracts.service import DeadLetter
 
@@ -80,6 +81,7 @@ class DashboardProjection:
         self._instances: dict[str, dict[str, ServiceStatus]] = {s: {} for s in SERVICES}
         self._available: dict[str, bool] = {}
         self._dead_letters: dict[str, int] = {}
+        self._ended: dict[str, None] = {}  # stopped games (bounded): their late messages make no summary
 
     def _game(self, game_id: str) -> _GameView:
         game = self._games.get(game_id)
@@ -103,6 +105,10 @@ class DashboardProjection:
             return []
         game_id = t.game_id_of(topic)
         if game_id is None:
+            return []
+        if isinstance(msg, GameEnd):
+            return self.forget(game_id)
+        if game_id in self._ended:
             return []
         game = self._game(game_id)
         out: list[Outgoing] = []
@@ -153,10 +159,19 @@ class DashboardProjection:
         return out
 
     def forget(self, game_id: str) -> list[Outgoing]:
-        """A game's retained JSON cleared (it ended and its retained state went): empty retained payloads."""
-        if self._games.pop(game_id, None) is None:
-            return []
-        return [Outgoing(t.json_game(game_id), b"", True, GameSummary.TYPE)]
+        """A game's retained JSON cleared (it was stopped and its retained state went): empty retained payloads.
+
+        Its later messages (the solver's last status) are ignored, so no summary comes back.
+        """
+        self._ended[game_id] = None
+        while len(self._ended) > self.max_games * 16:
+            self._ended.pop(next(iter(self._ended)))
+        self._games.pop(game_id, None)
+        out = [Outgoing(t.json_game(game_id), b"", True, GameSummary.TYPE)]  # also one an earlier gateway left
+        if self._current == game_id:
+            self._current = None
+            out.append(Outgoing(t.JSON_CURRENT, b"", True, GameSummary.TYPE))
+        return out
 
     def _service(self, status: ServiceStatus, now: float) -> list[Outgoing]:
         live = self._instances.setdefault(status.service, {})

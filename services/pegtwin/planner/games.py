@@ -25,6 +25,7 @@ from .plan import GamePlanner, IllegalMove
 HINTS_KEPT = 4096  # start boards and totals of games not (yet) seen, e.g. retained solutions at start-up
 FINISHED_KEPT = 4096  # ids of finished games, so late repeats of their moves are dropped
 IDLE_EXPIRY_S = 3600.0  # a game with no input for this long is forgotten
+HURRY_SLACK_S = 0.1  # a followed game whose avatar is busier than this when a move arrives catches up
 
 
 @dataclass
@@ -49,6 +50,7 @@ class _Hint:
     total: int | None = None
     realtime: bool = True
     fps: int = 60
+    follow: bool = False
 
 
 class _GameInPlanning:
@@ -59,6 +61,8 @@ class _GameInPlanning:
         self.start = hint.start  # None: assumed to be the board's standard start
         self.total = hint.total
         self.pacing = (hint.realtime, hint.fps)
+        self.follow = hint.follow  # a followed game: each move planned as it arrives, the avatar catching up
+        self.busy_until = now  # planner clock time at which the avatar is through what is planned (followed)
         self.planner: GamePlanner | None = None
         self.pending: dict[int, Move] = {}
         self.played: list[Jump] = []
@@ -85,9 +89,11 @@ class PlanBook:
         if request.game_id is None or request.game_id in self.games:
             return
         hint = self._hint(request.game_id)
-        hint.realtime, hint.fps = request.realtime, request.fps
+        hint.realtime, hint.fps, hint.follow = request.realtime, request.fps, request.follow
         if request.board is not None:
             hint.start = frozenset(request.board)
+        elif request.follow:
+            hint.start = frozenset(self.board.start)  # a followed game names its start: no solution will come
 
     def check(self, move: Move) -> str | None:
         """Why no game on this board can contain ``move``, whatever came before it; None when one can.
@@ -127,7 +133,7 @@ class PlanBook:
                 out.rejects.append((move, f"move {move.seq} conflicts with the move {move.seq} already received"))
             return out
         game.pending[move.seq] = move
-        out.extend(self._advance(game))
+        out.extend(self._advance(game, now=now))
         return out
 
     def on_solution(self, solution: Solution, now: float = 0.0) -> Outcome:
@@ -164,6 +170,14 @@ class PlanBook:
             return Outcome(dropped=[status.game_id])
         return Outcome()
 
+    def forget(self, game_id: str) -> Outcome:
+        """A game stopped (``pegtwin.game_end``): nothing more is planned for it, late moves are dropped."""
+        self.hints.pop(game_id, None)
+        self.finished.put(game_id, None)
+        if self.games.pop(game_id, None) is None:
+            return Outcome()
+        return Outcome(dropped=[game_id])
+
     def expire(self, now: float) -> Outcome:
         """Forget games that have been silent too long (their solver is gone)."""
         stale = [g for g, game in self.games.items() if now - game.touched > IDLE_EXPIRY_S]
@@ -186,7 +200,7 @@ class PlanBook:
         game.touched = now
         return game
 
-    def _advance(self, game: _GameInPlanning, final: bool = False) -> Outcome:
+    def _advance(self, game: _GameInPlanning, final: bool = False, now: float = 0.0) -> Outcome:
         """Plan every move that is next in line, then finish when the game is known to be over."""
         out = Outcome()
         while len(game.played) + 1 in game.pending:
@@ -202,7 +216,11 @@ class PlanBook:
                 left = len(game.planner.pegs) - 1
                 if move.pegs_left != left and game.planner.legal(_jump(move)) is None:
                     raise IllegalMove(f"it leaves {move.pegs_left} pegs, the board would have {left}")
-                out.segments += game.planner.plan_move(move.from_cell, move.over_cell, move.to_cell, seq)
+                hurry = game.follow and (game.busy_until > now + HURRY_SLACK_S or seq + 1 in game.pending)
+                planned = game.planner.plan_move(move.from_cell, move.over_cell, move.to_cell, seq, hurry=hurry)
+                if game.follow:  # the avatar holds while it waits: its next move starts no earlier than now
+                    game.busy_until = max(game.busy_until, now) + sum(s.duration for s in planned)
+                out.segments += planned
             except IllegalMove as exc:
                 del game.pending[seq]
                 if not game.played:

@@ -121,13 +121,15 @@ class GamePlanner:
         x, y, z = self.board.world(cell)
         return (x, y + self.board.geometry.peg_height, z)
 
-    def _go(self, primitive: Primitive, cell: int, standing: Iterable[int], held: int | None) -> list[PlanSegment]:
-        """Run (or carry) to the best place beside ``cell``, ending face to it."""
+    def _go(self, primitive: Primitive, cell: int, standing: Iterable[int], held: int | None,
+            hurry: bool = False) -> list[PlanSegment]:
+        """Run (or carry) to the best place beside ``cell`` (the nearest, in a hurry), ending face to it."""
         graph = self.graph
         standing = list(standing)
         occupied = self._mask(standing)
         others = occupied & ~(1 << cell)
-        goals = {n: self.library.free_side_cost * graph.pegs_near(n, others) for n in graph.stand[cell]}
+        cost = 0.0 if hurry else self.library.free_side_cost
+        goals = {n: cost * graph.pegs_near(n, others) for n in graph.stand[cell]}
         path = graph.search(self.node, goals, occupied)
         goal = path[-1]
         gx, gz = graph.point(goal)
@@ -152,8 +154,13 @@ class GamePlanner:
             return []
         return [self._segment("idle", self.library.opening_idle)]
 
-    def plan_move(self, from_cell: int, over_cell: int, to_cell: int, seq: int | None = None) -> list[PlanSegment]:
-        """The segments of the next move; raises IllegalMove and leaves the state untouched."""
+    def plan_move(self, from_cell: int, over_cell: int, to_cell: int, seq: int | None = None, *,
+                  hurry: bool = False) -> list[PlanSegment]:
+        """The segments of the next move; raises IllegalMove and leaves the state untouched.
+
+        ``hurry``: the avatar is behind the player of a followed game: it stands at the nearest place beside
+        each peg (not the freest), picks and places at the library's quickest and idles only a moment.
+        """
         if self.finished:
             raise IllegalMove("the game's plan is already finished")
         if seq is not None and seq != self.seq + 1:
@@ -163,31 +170,34 @@ class GamePlanner:
             raise IllegalMove(why)
         saved = (self.node, self.heading, self.t, self.index, self.seq)
         try:
-            return self._plan_move(from_cell, over_cell, to_cell)
+            return self._plan_move(from_cell, over_cell, to_cell, hurry)
         except NoPath as exc:
             self.node, self.heading, self.t, self.index, self.seq = saved
             raise IllegalMove(f"move {from_cell}->{to_cell}: {exc}") from None
 
-    def _plan_move(self, from_cell: int, over_cell: int, to_cell: int) -> list[PlanSegment]:
+    def _plan_move(self, from_cell: int, over_cell: int, to_cell: int, hurry: bool = False) -> list[PlanSegment]:
         out = self.opening()
         self.seq += 1
         lib = self.library
         peg, jumped = self.pegs[from_cell], self.pegs[over_cell]
-        out += self._go("run", from_cell, self.pegs, None)
+        out += self._go("run", from_cell, self.pegs, None, hurry)
         pick = lib["pick"]
         assert pick.contact is not None
-        out.append(self._segment("pick", pick.duration, target=self._peg_top(from_cell), peg=peg, cell=from_cell,
-                              events=[PlanEvent(t=pick.contact * pick.duration, kind="grab", peg=peg,
+        pick_s = _quick(pick.duration, pick.duration_range) if hurry else pick.duration
+        out.append(self._segment("pick", pick_s, target=self._peg_top(from_cell), peg=peg, cell=from_cell,
+                              events=[PlanEvent(t=pick.contact * pick_s, kind="grab", peg=peg,
                                                 cell=from_cell)]))
-        out += self._go("carry", to_cell, [c for c in self.pegs if c != from_cell], peg)
+        out += self._go("carry", to_cell, [c for c in self.pegs if c != from_cell], peg, hurry)
         place = lib["place"]
         assert place.contact is not None
-        t_release = place.contact * place.duration
-        out.append(self._segment("place", place.duration, target=self._peg_top(to_cell), peg=peg, cell=to_cell,
+        place_s = _quick(place.duration, place.duration_range) if hurry else place.duration
+        t_release = place.contact * place_s
+        out.append(self._segment("place", place_s, target=self._peg_top(to_cell), peg=peg, cell=to_cell,
                               held=peg, events=[PlanEvent(t=t_release, kind="release", peg=peg, cell=to_cell),
                                                 PlanEvent(t=t_release, kind="remove", peg=jumped, cell=over_cell)]))
         self.ledger.play((from_cell, over_cell, to_cell))
-        out.append(self._segment("idle", lib.idle_between_moves))
+        idle = lib["idle"].duration_range[0] if hurry else lib.idle_between_moves
+        out.append(self._segment("idle", idle))
         return out
 
     def finish(self) -> list[PlanSegment]:
@@ -199,6 +209,11 @@ class GamePlanner:
         out.append(self._segment("dance", self.library["dance"].duration, last=True))
         self.finished = True
         return out
+
+
+def _quick(default: float, bounds: tuple[float, float]) -> float:
+    """A pick or place in a hurry: half its usual time, never under the library's least."""
+    return max(bounds[0], default / 2)
 
 
 def plan_game(game_id: str, moves: Sequence[Jump], *, board: Board | None = None, library: Library | None = None,

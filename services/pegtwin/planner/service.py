@@ -23,6 +23,7 @@ from ..bus import Bus
 from ..bus.ownership import Ownership
 from ..contracts import GameClaim, GameRequest, GameStatus, Move, PlanResend, PlanSegment, Solution, encode
 from ..contracts import topics as t
+from ..contracts.follow import GameEnd
 from ..lru import BoundedLRU
 from ..metrics import LATENCY_BUCKETS, service_registry
 from .games import Outcome, PlanBook
@@ -58,6 +59,7 @@ class PlannerService:
         bus.subscribe_game("solution", self._on_solution)
         bus.subscribe_game("status", self._on_status)
         bus.subscribe_game("resend", self._on_resend)
+        bus.subscribe_game("end", self._on_end, GameEnd)
         # a request naming its game and board says where a mid-game game starts before its first move arrives
         bus.subscribe(t.REQUESTS_GAME, self._on_request, GameRequest)
 
@@ -94,6 +96,14 @@ class PlannerService:
 
     def _on_request(self, topic: str, request: GameRequest) -> None:
         self.book.on_request(request)
+
+    def _on_end(self, topic: str, end: GameEnd) -> None:
+        """A stopped game is forgotten: no more segments, its claim and kept plan go."""
+        self._plans.pop(end.game_id, None)
+        self._resuming.pop(end.game_id, None)
+        self._resends.pop(end.game_id, None)
+        self._emit(topic, self.book.forget(end.game_id))
+        self.own.release(end.game_id)
 
     # --- recovery --------------------------------------------------------------------------------------------
 

@@ -80,6 +80,7 @@ class LiveRenderer:
         self._scene_serial = 0
         self._games: dict[str, _GameRenderState] = {}
         self._starts: dict[str, frozenset[int]] = {}  # a game's own start board (from its solution)
+        self._ended: dict[str, None] = {}  # stopped games (oldest first, bounded): their late poses are ignored
         self._painter: Painter | None = None
         self._painter_serial = -1
         self._thread: threading.Thread | None = None
@@ -111,6 +112,8 @@ class LiveRenderer:
             if scene is not None and len(pose.rotations) != 16 * len(scene.skeleton.joints):
                 raise ValueError(f"pose carries {len(pose.rotations) // 16} rotations, "
                                  f"skeleton has {len(scene.skeleton.joints)} joints")
+            if pose.game_id in self._ended:
+                return
             game = self._games.get(pose.game_id)
             if game is None:
                 start = self._starts.get(pose.game_id)
@@ -127,6 +130,21 @@ class LiveRenderer:
             game.pending = pose
             game.last_seen = self._clock()
             self._cv.notify_all()
+
+    def end(self, game_id: str) -> bool:
+        """Stop rendering a game (``pegtwin.game_end``): its state goes and its later poses are ignored.
+
+        True when the game was being rendered.
+        """
+        with self._cv:
+            self._ended[game_id] = None
+            while len(self._ended) > MAX_STARTS:
+                self._ended.pop(next(iter(self._ended)))
+            self._starts.pop(game_id, None)
+            game = self._games.pop(game_id, None)
+        if game is not None and self.on_done is not None:
+            self.on_done(game_id)
+        return game is not None
 
     def set_start(self, game_id: str, start: Iterable[int]) -> None:
         """A game that does not begin at the standard start (a board request): its pegs before move 1.

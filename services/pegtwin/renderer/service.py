@@ -10,6 +10,7 @@ from prometheus_client import Counter, Gauge, Histogram
 from ..bus import Bus
 from ..bus.ownership import Ownership
 from ..contracts import topics
+from ..contracts.follow import GameEnd
 from ..contracts.frame import Frame, RenderStats
 from ..contracts.game import Solution
 from ..contracts.pose import Pose
@@ -51,6 +52,7 @@ class RendererService:
         bus.subscribe(topics.SCENE, self._on_scene, Scene)
         bus.subscribe_game("pose", self._on_pose)
         bus.subscribe_game("solution", self._on_solution)
+        bus.subscribe_game("end", self._on_end, GameEnd)
         if render_thread:
             self.core.start()
 
@@ -60,6 +62,11 @@ class RendererService:
     def _on_solution(self, topic: str, solution: Solution) -> None:
         """A game's own start board: board requests do not begin at the standard start."""
         self.core.set_start(solution.game_id, solution.start)  # kept for any game: claiming happens on poses
+
+    def _on_end(self, topic: str, end: GameEnd) -> None:
+        """A stopped game: no more frames; its claim goes with it (``_done``), or here when never rendered."""
+        if not self.core.end(end.game_id):
+            self.own.release(end.game_id)
 
     def _on_pose(self, topic: str, pose: Pose) -> None:
         if not self.own.acquire(pose.game_id):
