@@ -9,6 +9,7 @@ from pegtwin.checks.plan import check_plan
 from pegtwin.contracts import GameRequest, GameStatus, Move, MoveStep, PlanSegment, Solution
 from pegtwin.game.rules import Jump
 from pegtwin.planner.games import IDLE_EXPIRY_S, PlanBook
+from pegtwin.planner.library import load_library
 from pegtwin.planner.plan import random_game
 
 from .test_planner_plan import TABLE_VI
@@ -199,3 +200,30 @@ def test_a_rejected_first_move_lets_a_later_solution_set_the_start() -> None:
     assert not out.rejects
     out = book.on_move(move)  # redelivered
     assert out.finished == ["y"] and check_plan(out.segments, [(30, 31, 32)], start=start) == []
+
+
+def test_a_followed_games_avatar_catches_up_when_the_player_is_faster_and_drops_no_move() -> None:
+    lib = load_library()
+    book = PlanBook()
+    book.on_request(GameRequest(game_id="f1", follow=True))
+    jumps = TABLE_VI[:5]
+    moves = moves_of("f1", jumps)
+    arrivals = [0.0, 0.3, 0.6, 500.0, 1000.0]  # three moves in a burst, then a slow player
+    segs = []
+    for move, now in zip(moves, arrivals, strict=True):
+        segs += book.on_move(move, now).segments
+
+    def picks(seq: int) -> list[float]:
+        return [s.duration for s in segs if s.seq == seq and s.primitive == "pick"]
+
+    def idles(seq: int) -> list[float]:
+        return [s.duration for s in segs if s.seq == seq and s.primitive == "idle"]
+
+    assert picks(1) == [lib["pick"].duration] and idles(1)[-1] == lib.idle_between_moves
+    for seq in (2, 3):  # the avatar is still on move 1: quicker picks, a moment's idle
+        assert picks(seq)[0] < lib["pick"].duration
+        assert idles(seq)[-1] == lib["idle"].duration_range[0]
+    for seq in (4, 5):  # it caught up long before: the usual pace again
+        assert picks(seq) == [lib["pick"].duration] and idles(seq)[-1] == lib.idle_between_moves
+    assert [s.index for s in segs] == list(range(len(segs)))
+    assert check_plan(segs, jumps, complete=False) == []  # every move, in order, legal and reachable
