@@ -11,7 +11,9 @@ from typing import Any
 
 from pydantic import ValidationError
 
-from ..contracts import GameRequest
+from ..boards import Board
+from ..contracts import BoardObservation, GameRequest
+from ..game.rules import after, jump_lines, why_illegal
 
 MAX_BODY = 64 * 1024
 ENVELOPE = ("type", "version", "ts")  # set by the gateway, never by a client
@@ -65,3 +67,46 @@ def validation_reason(exc: ValidationError) -> str:
         loc = ".".join(str(p) for p in e["loc"]) or "body"
         parts.append(f"{loc}: {e['msg']}")
     return "; ".join(parts)
+
+
+def parse_observation(body: bytes | str, game_id: str, board: Board, believed: list[int] | None,
+                      seq: int) -> BoardObservation:
+    """A play-mode body, ``{"cells": [...]}`` (the board as seen) or ``{"move": {"from_cell": F, "to_cell": T}}``
+    (a jump on the believed board, checked here so an illegal click is refused with its reason), as the
+    observation the gateway publishes with sensor counter ``seq``.
+    """
+    if len(body) > MAX_BODY:
+        raise InvalidRequest(f"body of {len(body)} bytes exceeds {MAX_BODY}")
+    try:
+        data: Any = json.loads(body) if body else None
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise InvalidRequest(f"body is not JSON: {exc}") from None
+    if not isinstance(data, dict) or len(set(data) & {"cells", "move"}) != 1 or set(data) - {"cells", "move"}:
+        raise InvalidRequest('body must be {"cells": [...]} or {"move": {"from_cell": F, "to_cell": T}}')
+    if "cells" in data:
+        cells = data["cells"]
+        if not isinstance(cells, list) or not all(isinstance(c, int) and not isinstance(c, bool) for c in cells):
+            raise InvalidRequest("cells: a list of cell numbers")
+        bad = sorted(set(cells) - board.cell_set)
+        if bad:
+            raise InvalidRequest(f"cells: {', '.join(map(str, bad))} are not holes of this board")
+    else:
+        move = data["move"]
+        if not isinstance(move, dict) or set(move) - {"from_cell", "to_cell", "over_cell"} \
+                or not all(isinstance(move.get(k), int) for k in ("from_cell", "to_cell")):
+            raise InvalidRequest('move: {"from_cell": F, "to_cell": T} with cell numbers')
+        if believed is None:
+            raise InvalidRequest("the game's board is not known yet (no analysis from the solver); try again")
+        f, to = int(move["from_cell"]), int(move["to_cell"])
+        over = next((o for ff, o, tt in jump_lines(board) if ff == f and tt == to), None)
+        if over is None:
+            raise InvalidRequest(f"illegal move: {f} -> {to} is not a jump on the {board.name} board "
+                                 "(a peg jumps over one neighbour into the hole beyond)")
+        why = why_illegal(board, frozenset(believed), (f, over, to))
+        if why is not None:
+            raise InvalidRequest(f"illegal move: {why}")
+        cells = sorted(after(frozenset(believed), (f, over, to)))
+    try:
+        return BoardObservation(game_id=game_id, seq=seq, cells=cells, source="viewer")
+    except ValidationError as exc:
+        raise InvalidRequest(validation_reason(exc)) from None

@@ -1,6 +1,6 @@
 """The gateway's HTTP and WebSocket routes (aiohttp); all logic lives in the hub, state and api modules.
 
-Routes: the viewer (``/``, ``/static/``), ``POST /api/games``, ``GET /api/games[/{id}]``,
+Routes: the viewer (``/``, ``/static/``), ``POST /api/games``, ``POST /api/games/{id}/observe`` (play mode), ``GET /api/games[/{id}]``,
 ``GET /api/census``, ``GET /api/board``, ``GET /api/services``, ``/ws/games/{id}``,
 ``/api/games/{id}/video.mjpeg``, ``/api/games/{id}/frame.jpg``, ``/avatar.glb``, ``/healthz`` and ``/metrics``.
 
@@ -26,7 +26,7 @@ from ..boards import load_board
 from ..contracts import GAME_ID_PATTERN
 from .api import MAX_BODY, InvalidRequest, parse_game_request
 from .census import Census, CensusNotReady
-from .hub import ALL_VIEWER_CHANNELS, DEFAULT_VIEWER_CHANNELS, GameExists, Hub
+from .hub import ALL_VIEWER_CHANNELS, DEFAULT_VIEWER_CHANNELS, GameExists, GameNotFollowed, Hub
 from .metrics import CONTENT_TYPE, Fleet, exposition
 from .ratelimit import RateLimiter, retry_after_header
 
@@ -116,6 +116,47 @@ async def create_game(request: web.Request) -> web.Response:
          "viewer": f"/?game={game_id}"},
         status=202, headers={"Location": base},
     )
+
+
+async def observe(request: web.Request) -> web.Response:
+    """Play mode: a click in the viewer (or any client) as an observation of a followed game.
+
+    Guarded like ``POST /api/games`` (the same per-client bucket, body cap and content type); 202 with the
+    observation's seq and cells, 422 with the reason for an illegal move, 409 when the game is not followed.
+    """
+    hub = request.app[HUB]
+    game_id = _game_id(request)
+    limiter = request.app[LIMITER]
+    if limiter is not None:
+        wait = limiter.take(request.remote or "unknown", time.monotonic())
+        if wait is not None:
+            hub.metrics.count_request("rate_limited")
+            return _error(429, f"too many requests from this client (limit {limiter.limit}); retry in {wait:.1f} s",
+                          headers={"Retry-After": retry_after_header(wait)})
+    if request.content_length is not None and request.content_length > MAX_BODY:
+        hub.metrics.count_request("too_large")
+        return _error(413, f"body of {request.content_length} bytes exceeds {MAX_BODY}")
+    if not _json_type(request):
+        hub.metrics.count_request("invalid")
+        return _error(415, f"body must be JSON (Content-Type: application/json), not {request.content_type[:80]}")
+    try:
+        body = await request.read()
+    except web.HTTPRequestEntityTooLarge:
+        hub.metrics.count_request("too_large")
+        return _error(413, f"body exceeds {MAX_BODY} bytes")
+    if not request.app[CONNECTED]():
+        hub.metrics.count_request("unavailable")
+        return _error(503, "the gateway is not connected to the broker; try again shortly")
+    try:
+        obs = hub.observe(game_id, body, load_board(), time.time_ns() // 1_000_000)
+    except GameNotFollowed as exc:
+        hub.metrics.count_request("conflict")
+        return _error(409, str(exc))
+    except InvalidRequest as exc:
+        hub.metrics.count_request("invalid")
+        return _error(422, str(exc))
+    hub.metrics.count_request("accepted")
+    return web.json_response({"game_id": game_id, "seq": obs.seq, "cells": sorted(obs.cells)}, status=202)
 
 
 async def list_games(request: web.Request) -> web.Response:
@@ -281,6 +322,7 @@ def make_app(hub: Hub, census_table: Census, connected: Callable[[], bool],
     app.router.add_get("/", index)
     app.router.add_static("/static/", static_dir(), append_version=False)
     app.router.add_post("/api/games", create_game)
+    app.router.add_post("/api/games/{game_id}/observe", observe)
     app.router.add_get("/api/games", list_games)
     app.router.add_get("/api/games/{game_id}", get_game)
     app.router.add_get("/api/games/{game_id}/video.mjpeg", video)

@@ -16,11 +16,14 @@ from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-from ..contracts import DeadLetter, Frame, GameRequest, Message, ServiceStatus
+from ..boards import Board
+from ..contracts import BoardObservation, DeadLetter, Frame, GameRequest, Message, ServiceStatus
+from .api import parse_observation
 from .metrics import Metrics
 from .state import Games, is_durable
 
-ALL_VIEWER_CHANNELS = frozenset({"scene", "status", "solution", "moves", "plan", "pose", "frame", "stats"})
+ALL_VIEWER_CHANNELS = frozenset({"scene", "status", "solution", "moves", "plan", "pose", "frame", "stats", "analysis",
+                                 "resync"})
 DEFAULT_VIEWER_CHANNELS = ALL_VIEWER_CHANNELS - {"frame", "stats"}  # frames go to the MJPEG stream
 
 
@@ -101,13 +104,19 @@ class MjpegViewer:
         return jpeg
 
 
+class GameNotFollowed(LookupError):
+    """An observation for a game that is not being followed."""
+
+
 class Hub:
     """Game state, viewers and counters; every method runs on the gateway's event loop."""
 
-    def __init__(self, games: Games, metrics: Metrics, publish_request: Callable[[GameRequest], None]) -> None:
+    def __init__(self, games: Games, metrics: Metrics, publish_request: Callable[[GameRequest], None], *,
+                 publish_observation: Callable[[BoardObservation], None] | None = None) -> None:
         self.games = games
         self.metrics = metrics
         self._publish_request = publish_request
+        self._publish_observation = publish_observation
         self.viewers: dict[str, set[Viewer]] = {}
         self.mjpeg: dict[str, set[MjpegViewer]] = {}
         self.services: dict[tuple[str, str], ServiceStatus] = {}
@@ -157,6 +166,25 @@ class Hub:
         self._publish_request(request)
         self.games.ensure(request.game_id).request = request
         return request.game_id
+
+    def observe(self, game_id: str, body: bytes, board: Board, now_ms: int) -> BoardObservation:
+        """A play-mode click as an observation of a followed game, published; InvalidRequest says why not,
+        GameNotFollowed when the game is not one this gateway sees being followed."""
+        game = self.games.get(game_id)
+        following = game is not None and (game.analysis is not None or game.phase == "following"
+                                          or (game.request is not None and game.request.follow))
+        if game is None or not following or game.finished or self._publish_observation is None:
+            phase = game.phase if game is not None else "unknown"
+            raise GameNotFollowed(f"game {game_id!r} is not a followed game in play (phase {phase}); start one "
+                                  'with POST /api/games {"follow": true}')
+        analysed = game.analysis.seq if game.analysis is not None else 0
+        # a click before the solver answered the last one plays on the board that one made
+        believed = game.observed_cells if game.observed_seq > analysed else \
+            (game.analysis.cells if game.analysis is not None else None)
+        obs = parse_observation(body, game_id, board, believed, max(game.observed_seq + 1, analysed + 1, now_ms))
+        game.observed_seq, game.observed_cells = obs.seq, sorted(obs.cells)
+        self._publish_observation(obs)
+        return obs
 
     def join(self, game_id: str, channels: frozenset[str] = DEFAULT_VIEWER_CHANNELS) -> Viewer:
         """Register a WebSocket viewer and queue what it needs to catch up, with no gap before live messages."""

@@ -19,7 +19,7 @@ from aiohttp import web
 
 from .. import __version__
 from ..bus import Bus
-from ..contracts import BoardCensus, DeadLetter, DecodeError, GameRequest, Message, Scene, ServiceStatus, decode
+from ..contracts import BoardCensus, BoardObservation, DeadLetter, DecodeError, GameRequest, Message, Scene, ServiceStatus, decode
 from ..contracts import topics as t
 from ..contracts.metrics import MetricsReport
 from ..foxglove.live import FoxgloveEndpoint
@@ -118,7 +118,7 @@ class GatewayService:
         self._loop.call_later(DASHBOARD_TICK_S, self._dashboard_tick)
 
     async def _serve(self) -> None:
-        self.hub = Hub(self.games, self.metrics, self._publish_request)
+        self.hub = Hub(self.games, self.metrics, self._publish_request, publish_observation=self._publish_observation)
         self.metrics.watch_games(self.hub.games.phases)
         app = make_app(self.hub, self.census, lambda: self.bus.connected, self.fleet,
                        self.limiter)
@@ -140,6 +140,9 @@ class GatewayService:
     def _publish_request(self, request: GameRequest) -> None:
         self.bus.publish(t.REQUESTS_GAME, request)
         self._project(t.REQUESTS_GAME, request)
+
+    def _publish_observation(self, obs: BoardObservation) -> None:
+        self.bus.publish(t.game(obs.game_id, "observed"), obs)
 
     def _project(self, topic: str, msg: Message) -> None:
         with self._dashboard_lock:

@@ -14,12 +14,12 @@ from collections import OrderedDict
 from dataclasses import dataclass, field
 from typing import Any
 
-from ..contracts import Frame, GameRequest, GameStatus, Message, Move, PlanSegment, Pose, Scene, Solution
+from ..contracts import BoardAnalysis, Frame, GameRequest, GameStatus, Message, Move, PlanSegment, Pose, Scene, Solution
 from ..contracts import topics as t
 
 FINISHED_PHASES = frozenset({"done", "failed"})
 # Channels whose every message a late joiner needs; the others are telemetry where the newest is enough.
-DURABLE_CHANNELS = frozenset({"status", "solution", "moves", "plan", "scene"})
+DURABLE_CHANNELS = frozenset({"status", "solution", "moves", "plan", "scene", "analysis", "resync"})
 
 
 def channel_of(topic: str) -> str | None:
@@ -54,6 +54,10 @@ class GameState:
     moves: dict[int, Move] = field(default_factory=dict)
     move_payloads: dict[int, bytes] = field(default_factory=dict)
     plan_payloads: dict[int, bytes] = field(default_factory=dict)
+    analysis: BoardAnalysis | None = None  # a followed game's latest (the believed board, the hint)
+    analysis_payload: bytes | None = None
+    observed_seq: int = 0  # the last observation seq this gateway sent for the game (play mode)
+    observed_cells: list[int] = field(default_factory=list)  # and the board it showed
     last_pose: Pose | None = None
     last_pose_payload: bytes | None = None
     last_frame: Frame | None = None
@@ -87,6 +91,8 @@ class GameState:
         elif isinstance(msg, Move):
             self.moves[msg.seq] = msg
             self.move_payloads[msg.seq] = payload
+        elif isinstance(msg, BoardAnalysis):
+            self.analysis, self.analysis_payload = msg, payload
         elif isinstance(msg, PlanSegment):
             self.plan_payloads[msg.index] = payload
             self.plan_segments = len(self.plan_payloads)
@@ -106,6 +112,8 @@ class GameState:
             out.append(("solution", self.solution_payload))
         out.extend(("moves", self.move_payloads[s]) for s in sorted(self.move_payloads))
         out.extend(("plan", self.plan_payloads[i]) for i in sorted(self.plan_payloads))
+        if self.analysis_payload is not None:
+            out.append(("analysis", self.analysis_payload))
         if self.last_pose_payload is not None:
             out.append(("pose", self.last_pose_payload))
         return out
