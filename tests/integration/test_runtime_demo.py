@@ -89,3 +89,24 @@ def test_ctrl_c_stops_every_process_and_keeps_the_recording(tmp_path: Path) -> N
     assert not wait_port(host, int(port), 0.5), "the embedded broker must be stopped too"
     assert list(read_recording(out / "recording.mcap")), "the partial recording must stay readable"
     assert not os.path.exists(out / "game.csv")
+
+
+def test_demo_follow_mirrors_board_sim_and_writes_the_inferred_game(tmp_path: Path) -> None:
+    """board-sim plays a random game quickly; the twin follows it to its dead end and writes its files."""
+    out = tmp_path / "follow"
+    proc = subprocess.run([sys.executable, "-m", "pegtwin", "demo", "--follow", "--player", "random", "--pace",
+                           "0.05-0.2", "--no-browser", "--out", str(out), "--port", str(free_port()),
+                           "--timeout", "400"], capture_output=True, text=True, timeout=480)
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    assert "board-sim plays game" in proc.stdout
+    broker = re.search(r"broker (mqtt://\S+)", proc.stdout)
+    assert broker and processes_on(broker.group(1)) == []
+    records = list(read_recording(out / "recording.mcap"))
+    channels = {r.topic.rsplit("/", 1)[1] for r in records if t.game_id_of(r.topic)}
+    assert {"observed", "moves", "analysis", "plan", "pose", "frame"} <= channels
+    moves = {decode(r.payload).seq for r in records if r.topic.endswith("/moves")}  # type: ignore[attr-defined]
+    rows = list(csv.reader((out / "game.csv").open()))
+    assert len(rows) == len(moves) + 1 and len(moves) >= 5  # a header, then every move the twin inferred
+    check = subprocess.run([sys.executable, "-m", "pegtwin", "check", str(out / "recording.mcap")],
+                           capture_output=True, text=True, timeout=300)
+    assert check.returncode == 0, check.stdout + check.stderr

@@ -11,7 +11,7 @@ import pytest
 from PIL import Image
 
 from pegtwin.cli import CliError, build_parser
-from pegtwin.contracts import Frame, GameRequest, GameStatus, Pose, encode
+from pegtwin.contracts import Frame, GameRequest, GameStatus, Move, Pose, encode
 from pegtwin.contracts import topics as t
 from pegtwin.recording import RecordingWriter, read_recording
 from pegtwin.runtime.options import DemoOptions
@@ -98,3 +98,32 @@ def test_streamed_frames_become_a_constant_rate_mp4(tmp_path: Path) -> None:
     means = [sum(f[rows * 10:]) / len(f[rows * 10:]) for f in frames]
     assert means[0] < 20 and 100 < means[1] < 140 and 100 < means[2] < 140 and means[3] > 230  # skipped: repeat
     assert frames_to_mp4(path, "nothing-here", tmp_path / "n.mp4", fps=10) == 0
+
+
+def test_follow_options_run_board_sim_as_the_person_and_refuse_what_a_followed_game_cannot_use(
+        tmp_path: Path) -> None:
+    opts = DemoOptions.from_args(args("--follow", "--player", "random", "--pace", "0.5-1", "--out", str(tmp_path)))
+    assert opts.follow and opts.request.follow and opts.request.score is None
+    assert opts.board_sim_args("mqtt://127.0.0.1:1") == [
+        "board-sim", opts.game_id, "--broker", "mqtt://127.0.0.1:1", "--player", "random", "--pace", "0.5-1"]
+    plain = DemoOptions.from_args(args("--follow", "--out", str(tmp_path)))
+    assert (plain.player, plain.pace) == ("greedy", "2-6")  # board-sim's own defaults: a person's pace
+    assert not DemoOptions.from_args(args("--out", str(tmp_path))).follow
+    for argv, says in ((["--follow", "--score", "3"], "--score"), (["--follow", "--fast"], "--fast"),
+                       (["--follow", "--pace", "6-2"], "MIN <= MAX"), (["--follow", "--pace", "x"], "MIN-MAX"),
+                       (["--player", "best"], "--follow")):
+        with pytest.raises(CliError, match=says):
+            DemoOptions.from_args(args(*argv, "--out", str(tmp_path)))
+
+
+def test_a_followed_game_becomes_its_csv_from_the_inferred_moves(tmp_path: Path) -> None:
+    with RecordingWriter(tmp_path / "r.mcap") as rec:
+        w = GameWatcher("fg", rec)
+        w.on_raw(t.REQUESTS_GAME, encode(GameRequest(game_id="fg", follow=True)))
+        assert w.followed_solution() is None
+        for seq, (f, o, to) in ((2, (19, 18, 17)), (1, (10, 17, 24))):
+            w.on_raw(t.game("fg", "moves"), encode(Move(game_id="fg", seq=seq, from_cell=f, over_cell=o,
+                                                        to_cell=to, pegs_left=32 - seq)))
+        sol = w.followed_solution()
+    assert sol is not None and sol.score == 30 and len(sol.start) == 32
+    assert [(m.from_cell, m.to_cell) for m in sol.moves] == [(10, 24), (19, 17)]

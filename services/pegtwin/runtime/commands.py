@@ -30,6 +30,11 @@ def add_commands(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-
     what.add_argument("--score", type=int, default=None, help="target number of pegs left (default 1)")
     what.add_argument("--board", default=None,
                       help="comma-separated occupied cells of a board to continue from, e.g. 10,17,24")
+    d.add_argument("--follow", action="store_true",
+                   help="mirror a person instead: pegtwin board-sim plays a board, the twin follows it")
+    d.add_argument("--player", choices=("best", "random", "greedy"), default=None,
+                   help="--follow: how the person plays (default greedy; best: the twin's hint)")
+    d.add_argument("--pace", default=None, help="--follow: seconds a move, MIN-MAX (default 2-6)")
     d.add_argument("--out", default="pegtwin-demo", help="directory for game.csv, game.mp4, recording.mcap")
     d.add_argument("--no-browser", action="store_true", help="do not open the viewer in a browser")
     d.add_argument("--broker", default=None, help="mqtt://host:port; without it an embedded broker is started")

@@ -8,14 +8,21 @@ an MP4 from the frames the renderer streamed (:mod:`.transcode`). The
 supervisor (:mod:`.stack`) names a service that keeps crashing, and the demo
 stops with its reason. Ctrl-C stops every process and still leaves a readable
 recording.
+
+With ``--follow`` the game is a person's: ``pegtwin board-sim`` (its own process, a client like any other)
+asks for the followed game and plays the board at a person's pace; the twin follows it, the avatar mirrors
+each move, and game.csv holds the moves the solver inferred.
 """
 
 from __future__ import annotations
 
 import logging
 import os
+import subprocess
+import sys
 import time
 from collections.abc import Callable
+from typing import IO
 
 from rich.console import Console
 
@@ -68,6 +75,8 @@ class _Demo:
         self.rec_path = opts.out / "recording.mcap"
         self.recording: RecordingWriter | None = None
         self.bus: Bus | None = None
+        self.board_sim: subprocess.Popen[bytes] | None = None
+        self._board_sim_log: IO[bytes] | None = None
 
     def _supervisor_says(self, text: str) -> None:
         self.console.print(text, markup=False, highlight=False)
@@ -75,7 +84,10 @@ class _Demo:
     def play(self) -> int:
         watcher = self._start()
         self._open_viewer()
-        self._request()
+        if self.opts.follow:
+            self._start_board_sim()
+        else:
+            self._request()
         code = follow(watcher, self.console, self.opts.timeout, str(self.logs), self._gave_up)
         if code == 0:
             self._finish(watcher)
@@ -107,7 +119,18 @@ class _Demo:
 
     def _gave_up(self) -> str | None:
         failure = self.stack.failure
+        if failure is None and self.board_sim is not None and self.board_sim.poll() not in (None, 0):
+            failure = f"board-sim stopped with exit code {self.board_sim.returncode}"
         return f"{failure} (logs in {self.logs})" if failure is not None else None
+
+    def _start_board_sim(self) -> None:
+        """The person at the board: board-sim asks for the followed game, then plays it."""
+        args = self.opts.board_sim_args(self.stack.broker_url)
+        self._board_sim_log = open(self.logs / "board-sim.log", "wb")  # noqa: SIM115 (closed in close())
+        self.board_sim = subprocess.Popen([sys.executable, "-m", "pegtwin", *args], stdout=self._board_sim_log,
+                                          stderr=subprocess.STDOUT)
+        self.console.print(f"board-sim plays game {self.opts.game_id} as a {self.opts.player} player, "
+                           f"{self.opts.pace} s a move")
 
     def _open_viewer(self) -> None:
         viewer = f"{self.base}/?game={self.opts.game_id}"
@@ -126,8 +149,9 @@ class _Demo:
     def _finish(self, watcher: GameWatcher) -> None:
         """Close the recording, then write the files from it and list them."""
         self._close_recording()
-        written = [*write_outputs(self.rec_path, self.opts, watcher.solution, self.console), self.rec_path]
-        s = watcher.solution
+        solution = watcher.solution or watcher.followed_solution()
+        written = [*write_outputs(self.rec_path, self.opts, solution, self.console), self.rec_path]
+        s = solution
         if s is not None:
             self.console.print(f"[green]done[/]: {len(s.moves)} moves, {s.score} peg(s) left"
                                + (f" (best possible {s.best})" if s.best else ""))
@@ -144,6 +168,14 @@ class _Demo:
 
     def close(self) -> None:
         self._close_recording()
+        if self.board_sim is not None and self.board_sim.poll() is None:
+            self.board_sim.terminate()
+            try:
+                self.board_sim.wait(10)
+            except subprocess.TimeoutExpired:
+                self.board_sim.kill()
+        if self._board_sim_log is not None:
+            self._board_sim_log.close()
         self.stack.close()
 
 

@@ -24,6 +24,12 @@ class DemoOptions:
     port: int
     timeout: float
     video: str = "stream"
+    player: str | None = None  # --follow: board-sim's player (best, random, greedy); None: the solver plays
+    pace: str | None = None  # --follow: board-sim's seconds a move, MIN-MAX
+
+    @property
+    def follow(self) -> bool:
+        return self.player is not None
 
     @property
     def game_id(self) -> str:
@@ -32,6 +38,10 @@ class DemoOptions:
 
     @classmethod
     def from_args(cls, args: argparse.Namespace) -> DemoOptions:
+        if getattr(args, "follow", False):
+            return cls._following(args)
+        if getattr(args, "player", None) is not None or getattr(args, "pace", None) is not None:
+            raise CliError("--player and --pace describe the person board-sim plays as: add --follow")
         board = _board(args.board)
         score = args.score if args.score is not None or board is not None else 1
         try:
@@ -42,6 +52,31 @@ class DemoOptions:
         out = _writable_dir(Path(args.out))
         video = args.video if args.video != "auto" else ("render" if args.fast else "stream")
         return cls(request, out, not args.no_browser, args.broker, args.port, args.timeout, video)
+
+
+    @classmethod
+    def _following(cls, args: argparse.Namespace) -> DemoOptions:
+        """--follow: board-sim plays a real board at a person's pace and asks for the followed game itself."""
+        if args.score is not None or args.board is not None:
+            raise CliError("--follow plays from the standard start: leave out --score and --board")
+        if args.fast:
+            raise CliError("--follow mirrors a person in real time: leave out --fast")
+        pace = args.pace or "2-6"
+        try:
+            lo, hi = (float(x) for x in pace.split("-", 1))
+        except ValueError:
+            raise CliError(f"--pace must be MIN-MAX seconds a move, e.g. 2-6, not {pace!r}") from None
+        if not 0 <= lo <= hi:
+            raise CliError(f"--pace {pace}: need 0 <= MIN <= MAX")
+        request = GameRequest(game_id=f"demo-{uuid.uuid4().hex[:8]}", follow=True)
+        out = _writable_dir(Path(args.out))
+        return cls(request, out, not args.no_browser, args.broker, args.port, args.timeout, "stream",
+                   args.player or "greedy", pace)
+
+    def board_sim_args(self, broker_url: str) -> list[str]:
+        """``pegtwin board-sim``'s command line for this demo (its own defaults for rate and noise)."""
+        assert self.follow and self.pace is not None and self.player is not None
+        return ["board-sim", self.game_id, "--broker", broker_url, "--player", self.player, "--pace", self.pace]
 
 
 def _board(text: str | None) -> list[int] | None:

@@ -9,14 +9,17 @@ from ..contracts import (
     DeadLetter,
     DecodeError,
     Frame,
+    GameRequest,
     GameStatus,
     Message,
     Move,
+    MoveStep,
     Pose,
     ServiceStatus,
     Solution,
     decode,
 )
+from ..boards import load_board
 from ..contracts import topics as t
 from ..recording import RecordingWriter
 
@@ -41,6 +44,8 @@ class GameWatcher:
         self.frames = 0
         self.last_frame_at = 0.0
         self.dead_letters: list[str] = []
+        self.move_list: dict[int, Move] = {}  # a followed game's moves, for its CSV (no solution comes)
+        self.start: list[int] | None = None  # a followed game's start board (its request's)
 
     def on_raw(self, topic: str, payload: bytes) -> None:
         if not payload:
@@ -69,7 +74,11 @@ class GameWatcher:
         elif isinstance(msg, Solution):
             self.solution = msg
             self.total = len(msg.moves)
+        elif isinstance(msg, GameRequest):
+            if msg.follow:
+                self.start = msg.board
         elif isinstance(msg, Move):
+            self.move_list.setdefault(msg.seq, msg)
             self.moves = max(self.moves, msg.seq)
             self.total = msg.total or self.total
         elif isinstance(msg, Pose):
@@ -93,6 +102,18 @@ class GameWatcher:
                 self.online.add(status.service)
             elif status.state == "offline":
                 self.online.discard(status.service)
+
+    def followed_solution(self) -> Solution | None:
+        """A followed game as a solution (the moves the solver inferred, in order), when it has moves."""
+        with self.lock:
+            seqs = sorted(self.move_list)
+            if not seqs or seqs != list(range(1, len(seqs) + 1)):
+                return None
+            moves = [self.move_list[s] for s in seqs]
+            start = self.start if self.start is not None else sorted(load_board().start)
+        return Solution(game_id=self.game_id, start=start, score=moves[-1].pegs_left, source="search",
+                        moves=[MoveStep(from_cell=m.from_cell, over_cell=m.over_cell, to_cell=m.to_cell)
+                               for m in moves])
 
     @property
     def failed(self) -> str | None:
