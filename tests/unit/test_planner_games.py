@@ -205,11 +205,12 @@ def test_a_rejected_first_move_lets_a_later_solution_set_the_start() -> None:
 def test_a_followed_games_avatar_catches_up_when_the_player_is_faster_and_drops_no_move() -> None:
     lib = load_library()
     book = PlanBook()
-    book.on_request(GameRequest(game_id="f1", follow=True))
+    opening = book.on_request(GameRequest(game_id="f1", follow=True), -10.0).segments
+    assert [s.primitive for s in opening] == ["idle"]  # the avatar comes on at the request and waits
     jumps = TABLE_VI[:5]
     moves = moves_of("f1", jumps)
     arrivals = [0.0, 0.3, 0.6, 500.0, 1000.0]  # three moves in a burst, then a slow player
-    segs = []
+    segs = list(opening)
     for move, now in zip(moves, arrivals, strict=True):
         segs += book.on_move(move, now).segments
 

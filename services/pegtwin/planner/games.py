@@ -84,16 +84,32 @@ class PlanBook:
     def is_finished(self, game_id: str) -> bool:
         return game_id in self.finished
 
-    def on_request(self, request: GameRequest) -> None:
-        """A request that names its game tells its pacing, and a board request where it starts, before any move."""
-        if request.game_id is None or request.game_id in self.games:
-            return
+    def on_request(self, request: GameRequest, now: float = 0.0) -> Outcome:
+        """A request that names its game tells its pacing, and a board request where it starts, before any move.
+
+        A followed game starts here: the avatar comes on at once and idles until the person's first move.
+        """
+        if request.game_id is None or request.game_id in self.games or request.game_id in self.finished:
+            return Outcome()
         hint = self._hint(request.game_id)
         hint.realtime, hint.fps, hint.follow = request.realtime, request.fps, request.follow
         if request.board is not None:
             hint.start = frozenset(request.board)
         elif request.follow:
             hint.start = frozenset(self.board.start)  # a followed game names its start: no solution will come
+        if not request.follow:
+            return Outcome()
+        game = self._game(request.game_id, now)
+        try:
+            game.planner = GamePlanner(game.game_id, board=self.board, library=self.library, start=game.start,
+                                       pacing=game.pacing)
+        except IllegalMove:  # a start naming cells that are no holes: the solver fails the request with why
+            del self.games[game.game_id]
+            return Outcome()
+        # the avatar holds after it for as long as the person thinks: a short opening never delays the first move
+        opening = game.planner.opening(self.library["idle"].duration_range[0])
+        game.busy_until = now + sum(seg.duration for seg in opening)
+        return Outcome(segments=opening)
 
     def check(self, move: Move) -> str | None:
         """Why no game on this board can contain ``move``, whatever came before it; None when one can.

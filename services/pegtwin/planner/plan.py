@@ -148,11 +148,11 @@ class GamePlanner:
         return [self._segment(primitive, samples[-1].t, samples, cell=cell, held=held,
                               peg=held if held is not None else self.pegs.get(cell))]
 
-    def opening(self) -> list[PlanSegment]:
-        """The first segment of the game (idle at the start place), once."""
+    def opening(self, duration: float | None = None) -> list[PlanSegment]:
+        """The first segment of the game (idle at the start place, the library's opening idle by default), once."""
         if self.index:
             return []
-        return [self._segment("idle", self.library.opening_idle)]
+        return [self._segment("idle", self.library.opening_idle if duration is None else duration)]
 
     def plan_move(self, from_cell: int, over_cell: int, to_cell: int, seq: int | None = None, *,
                   hurry: bool = False) -> list[PlanSegment]:

@@ -95,7 +95,9 @@ class PlannerService:
         self._emit(topic, self.book.on_status(status, self._clock()))
 
     def _on_request(self, topic: str, request: GameRequest) -> None:
-        self.book.on_request(request)
+        if request.follow and request.game_id is not None and not self.own.acquire(request.game_id):
+            return  # another planner instance plans this followed game
+        self._emit(topic, self.book.on_request(request, self._clock()))
 
     def _on_end(self, topic: str, end: GameEnd) -> None:
         """A stopped game is forgotten: no more segments, its claim and kept plan go."""
