@@ -1073,6 +1073,7 @@ components:
           cell: null
           held: null
           last: false
+          board: null
           realtime: true
           fps: 60
     pose:
@@ -1115,6 +1116,7 @@ components:
             peg: 25
             cell: 25
           last: false
+          board: null
     render_stats:
       name: pegtwin.render_stats
       title: RenderStats

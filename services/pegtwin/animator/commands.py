@@ -9,7 +9,7 @@ from collections.abc import Iterator
 
 from ..checks.poses import Collector, GameReport, check_collected
 from ..cli import CliError
-from ..contracts import DecodeError, Message, Move, Pose, Scene, Solution, decode
+from ..contracts import BoardResync, DecodeError, Message, Move, Pose, Scene, Solution, decode
 from ..contracts import topics as tp
 from ..runtime.serve import add_bus_args, bus_from_args, serve
 from .service import attach
@@ -55,7 +55,7 @@ def _live(args: argparse.Namespace) -> Collector:
 
     bus = bus_from_args("gateway", args, announce=False)
     bus.subscribe(tp.SCENE, on, Scene)
-    for ch, typ in (("solution", Solution), ("moves", Move), ("pose", Pose)):
+    for ch, typ in (("solution", Solution), ("moves", Move), ("pose", Pose), ("resync", BoardResync)):
         bus.subscribe(tp.game(gid, ch), on, typ)
     try:
         bus.start(timeout=10.0)

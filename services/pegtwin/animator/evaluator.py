@@ -52,6 +52,7 @@ class _Seg:
     events: tuple[tuple[float, str, int, int], ...]  # (time, kind, peg, cell)
     last: bool
     idle: bool = False  # the idle primitive: a place where a stopped game may end
+    board: tuple[int, ...] | None = None  # a new start (a followed game's resync) at the segment's first frame
 
 
 def _segment(seg: PlanSegment) -> _Seg:
@@ -67,7 +68,7 @@ def _segment(seg: PlanSegment) -> _Seg:
         throw=np.array([k.throw for k in keys]), dance=np.array([k.dance for k in keys]),
         path=path,
         events=tuple((e.t + seg.t0, e.kind, e.peg, e.cell) for e in sorted(seg.events, key=lambda e: e.t)),
-        last=seg.last, idle=seg.primitive == "idle",
+        last=seg.last, idle=seg.primitive == "idle", board=None if seg.board is None else tuple(seg.board),
     )
 
 
@@ -90,6 +91,7 @@ class Frames:
     held_pos: F64
     events: list[list[BoardEvent]]
     last: list[bool]
+    board: list[list[int] | None] = field(default_factory=list)  # per frame: a new start there, or None
 
     def __len__(self) -> int:
         return len(self.frame)
@@ -108,7 +110,7 @@ class Frames:
                 speed=self.speed[i], throw=self.throw[i], dance=self.dance[i],
                 root_pos=tuple(rp[i]), root_rot=tuple(rr[i]), rotations=pack_rotations(self.local[i]),
                 held_peg=held, held_pos=tuple(hp[i]) if held is not None else None,
-                events=self.events[i], last=self.last[i],
+                events=self.events[i], last=self.last[i], board=self.board[i] if self.board else None,
             )
             if ts is not None:
                 fields["ts"] = ts
@@ -165,6 +167,7 @@ class Evaluator:
         self._carry = _Carry(*start)
         self._reach: Reach | None = None
         self._seq = 0
+        self._new_board: tuple[int, ...] | None = None  # a resync's board, for the next frame evaluated
         rig = skel.rig
         self._parents, self._offsets = rig.parents, rig.offsets
         self._hand = rig.index[clips.grasp_hand]
@@ -271,6 +274,9 @@ class Evaluator:
         self._cur = seg
         self._next_index = seg.index + 1
         self._seq = seg.seq
+        if seg.board is not None:
+            self._new_board = seg.board
+            self._carry.held = None  # a new start: nothing in hand, every peg on its cell
         self._carry.pending.extend(seg.events)
         self._carry.pending.sort(key=lambda e: e[0])
         reach = [e for e in seg.events if e[1] in ("grab", "release")]
@@ -386,10 +392,13 @@ class Evaluator:
         held_pos = hand - UP * self._peg_h
         c.x, c.z, c.heading, c.phase = float(x[-1]), float(z[-1]), float(h[-1]), float(phase[-1])
         self.frame += n
+        board: list[list[int] | None] = [None] * n
+        if self._new_board is not None:
+            board[0], self._new_board = list(self._new_board), None
         return Frames(
             frame=k.tolist(), t=t.tolist(), seq=[seg.seq] * n, state=track.state, speed=sp_l, throw=th_l,
             dance=da_l, root_pos=root_pos, root_rot=root_rot, local=local, hand=hand, held_peg=held,
-            held_pos=held_pos, events=events, last=[False] * n,
+            held_pos=held_pos, events=events, last=[False] * n, board=board,
         )
 
     def _blend(self, state: list[str], prev: list[str], w: F64, x_in: ClipInput,

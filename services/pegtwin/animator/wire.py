@@ -60,7 +60,7 @@ def pack_frames(frames: Frames, game_id: str) -> list[Outgoing]:
             root_pos=rp[i], root_rot=rr[i], rotations=pack_rotations(frames.local[i]),
             held_peg=held, held_pos=hp[i] if held is not None else None,
             events=[{k: getattr(e, k) for k in _EVENT_FIELDS} for e in frames.events[i]],
-            last=frames.last[i],
+            last=frames.last[i], board=frames.board[i] if frames.board else None,
         )
         payload = msgpack.packb({k: values[k] for k in _FIELDS}, use_bin_type=True)
         out.append(_outgoing(payload, frames.frame[i], frames.last[i]))

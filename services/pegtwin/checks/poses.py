@@ -22,7 +22,7 @@ from typing import NoReturn
 import numpy as np
 
 from ..animator.kernels import forward_batch
-from ..contracts import Message, Move, Pose, Scene, Solution
+from ..contracts import BoardResync, Message, Move, Pose, Scene, Solution
 from ..contracts import topics as tp
 from ..contracts.pose import BoardEvent
 from ..game.ledger import LedgerError, PegLedger
@@ -81,6 +81,7 @@ class GameMessages:
     solution: Solution | None = None
     moves: dict[int, Move] = field(default_factory=dict)
     poses: list[Pose] = field(default_factory=list)
+    resyncs: dict[int, frozenset[int]] = field(default_factory=dict)  # a followed game's: moves before -> board
 
 
 class _Stop(Exception):
@@ -98,6 +99,7 @@ class _Run:
     boards: list[frozenset[int]]
     pos: np.ndarray  # frames x joints x 3, world
     ledger: PegLedger
+    resyncs: set[frozenset[int]] = field(default_factory=set)  # boards the solver took as new starts
     move: int = 0  # moves completed in the stream, judged when the seq moves on
 
     def fail(self, i: int, rule: str, detail: str) -> NoReturn:
@@ -118,9 +120,11 @@ class Collector:
         gid = tp.game_id_of(topic)
         if gid is None:
             return
-        if isinstance(msg, Pose | Solution | Move):
+        if isinstance(msg, Pose | Solution | Move | BoardResync):
             game = self.games.setdefault(gid, GameMessages())
-            if isinstance(msg, Pose):
+            if isinstance(msg, BoardResync):
+                game.resyncs[msg.moves_played] = frozenset(msg.cells)  # the last for a point counts
+            elif isinstance(msg, Pose):
                 game.poses.append(msg)
             elif isinstance(msg, Solution):
                 game.solution = msg
@@ -173,7 +177,7 @@ class Checker:
             steps = [(game.moves[s].from_cell, game.moves[s].over_cell, game.moves[s].to_cell) for s in seqs]
         else:
             raise _Stop(Violation(gid, None, None, "solver", "neither a solution nor moves of the game were seen"))
-        boards = [start]
+        boards = [game.resyncs.get(0, start)]
         for i, jump in enumerate(steps, start=1):
             try:  # the scene names the holes, not the jump lines: the pegs are what can be checked
                 boards.append(apply_jump(None, boards[-1], jump))
@@ -181,6 +185,7 @@ class Checker:
                 f, o, t = jump
                 raise _Stop(Violation(gid, None, None, "solver", f"move {i} ({f} over {o} to {t}) is not legal: "
                                                                  f"{exc}")) from None
+            boards[-1] = game.resyncs.get(i, boards[-1])  # a resync after move i: the game goes on from there
         return boards
 
     def _check(self, gid: str, game: GameMessages, report: GameReport) -> None:
@@ -188,7 +193,9 @@ class Checker:
         report.moves = len(boards) - 1
         if not game.poses:
             raise _Stop(Violation(gid, None, None, "poses", "no poses"))
-        run = _Run(gid, game.poses, boards, self._forward(gid, game.poses), PegLedger(boards[0]))
+        first = frozenset(game.solution.start) if game.solution is not None else frozenset(self.scene.board.start)
+        run = _Run(gid, game.poses, boards, self._forward(gid, game.poses), PegLedger(first),
+                   set(game.resyncs.values()))
         if run.poses[0].frame != 0:
             run.fail(0, "frames", f"the stream starts at frame {run.poses[0].frame}: earlier poses were not seen")
         for i in range(len(run.poses)):
@@ -198,6 +205,7 @@ class Checker:
                 self._rule_speed(run, i)
                 self._rule_move_boards(run, i)
             self._rule_feet(run, i)
+            self._rule_new_start(run, i)
             report.events += self._rule_events(run, i)
             self._rule_held(run, i)
         self._rule_end(run)
@@ -242,6 +250,19 @@ class Checker:
         if p.seq != prev.seq:
             run.move = self._move_done(prev.seq, p.seq, run.move, run.ledger, run.boards,
                                        partial(run.fail, i, "board"))
+
+    @staticmethod
+    def _rule_new_start(run: _Run, i: int) -> None:
+        """A pose's new start is a board the solver resynced to, taken with nothing in hand."""
+        p = run.poses[i]
+        if p.board is None:
+            return
+        board = frozenset(p.board)
+        if board not in run.resyncs:
+            run.fail(i, "board", f"a new start at {sorted(board)} that no resync of the solver's named")
+        if run.ledger.held is not None:
+            run.fail(i, "held", f"a new start while peg {run.ledger.held} is in hand")
+        run.ledger = PegLedger(board)
 
     def _rule_feet(self, run: _Run, i: int) -> None:
         """No foot goes below the board."""

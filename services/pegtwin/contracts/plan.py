@@ -80,5 +80,9 @@ class PlanSegment(Message):
     cell: int | None = Field(default=None, ge=0, le=48, description="the cell run to, picked from or placed into")
     held: int | None = Field(default=None, ge=0, le=48, description="the peg in hand when the segment starts")
     last: bool = Field(default=False, description="the game's final segment")
+    board: list[Cell] | None = Field(default=None, max_length=49,
+                                     description="a new start from this segment on (a followed game's resync): "
+                                     "the occupied cells (0..48, row-major), each peg named again by its cell; "
+                                     "null in every other segment")
     realtime: bool = Field(default=True, description="the request's pacing, copied so the animator need not see it")
     fps: int = Field(default=60, ge=1, le=240, description="the request's frame rate, copied likewise")

@@ -6,7 +6,7 @@ from typing import Annotated, Literal
 
 from pydantic import Field
 
-from .base import TYPE_DOC, Binary, GameId, Message, Quat, Vec3, base64_schema
+from .base import TYPE_DOC, Binary, Cell, GameId, Message, Quat, Vec3, base64_schema
 from .game import MAX_MOVE_SEQ
 from .plan import AnimState, BoardEvent
 
@@ -44,3 +44,7 @@ class Pose(Message):
     events: list[BoardEvent] = Field(default_factory=list, max_length=16,
                                      description="board events that happen at this frame, in order")
     last: bool = Field(default=False, description="the game's final pose; no more follow")
+    board: list[Cell] | None = Field(default=None, max_length=49,
+                                     description="a new start at this frame (a followed game's resync), before its "
+                                     "events: the occupied cells (0..48, row-major), each peg named again by its "
+                                     "cell, nothing in hand; null in every other pose")

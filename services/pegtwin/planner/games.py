@@ -15,6 +15,7 @@ from collections.abc import Iterable
 from dataclasses import dataclass, field
 
 from ..boards import Board, load_board
+from ..contracts.follow import BoardResync
 from ..contracts.game import GameRequest, GameStatus, Move, Solution
 from ..contracts.plan import PlanSegment
 from ..game.rules import Jump, not_a_jump, why_illegal
@@ -65,6 +66,7 @@ class _GameInPlanning:
         self.busy_until = now  # planner clock time at which the avatar is through what is planned (followed)
         self.planner: GamePlanner | None = None
         self.pending: dict[int, Move] = {}
+        self.resyncs: dict[int, frozenset[int]] = {}  # moves played before it -> the board a resync takes
         self.played: list[Jump] = []
         self.touched = now
 
@@ -186,6 +188,15 @@ class PlanBook:
             return Outcome(dropped=[status.game_id])
         return Outcome()
 
+    def on_resync(self, resync: BoardResync, now: float = 0.0) -> Outcome:
+        """A followed game's new start, planned once every move before it has been (``moves_played``)."""
+        game = self.games.get(resync.game_id)
+        if game is None or resync.game_id in self.finished:
+            return Outcome()
+        game.touched = now
+        game.resyncs[resync.moves_played] = frozenset(resync.cells)
+        return self._advance(game, now=now)
+
     def forget(self, game_id: str) -> Outcome:
         """A game stopped (``pegtwin.game_end``): nothing more is planned for it, late moves are dropped."""
         self.hints.pop(game_id, None)
@@ -219,6 +230,7 @@ class PlanBook:
     def _advance(self, game: _GameInPlanning, final: bool = False, now: float = 0.0) -> Outcome:
         """Plan every move that is next in line, then finish when the game is known to be over."""
         out = Outcome()
+        self._rebase(game, out)
         while len(game.played) + 1 in game.pending:
             seq = len(game.played) + 1
             move = game.pending[seq]
@@ -247,6 +259,7 @@ class PlanBook:
                 break
             del game.pending[seq]
             game.played.append(_jump(move))
+            self._rebase(game, out)
         planner = game.planner
         ended = planner is not None and (planner.dead_end or len(game.played) == game.total)
         if ended and planner is not None:
@@ -255,6 +268,17 @@ class PlanBook:
             del self.games[game.game_id]
             self.finished.put(game.game_id, None)
         return out
+
+    @staticmethod
+    def _rebase(game: _GameInPlanning, out: Outcome) -> None:
+        """The resync due after the moves planned so far, if one came (the last one for that point counts)."""
+        cells = game.resyncs.pop(len(game.played), None)
+        if cells is None or game.planner is None:
+            return
+        try:
+            out.segments += game.planner.rebase(cells)
+        except IllegalMove:
+            return  # the solver checked the cells; a finished plan takes no new start
 
     def _fits_standard_start(self, move: Move) -> bool:
         """A first move that is legal from the standard start and leaves the right number of pegs."""

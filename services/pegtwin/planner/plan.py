@@ -90,7 +90,7 @@ class GamePlanner:
     def _segment(self, primitive: Primitive, duration: float, samples: Sequence[Sample] | None = None, *,
                  events: Sequence[PlanEvent] = (), target: tuple[float, float, float] | None = None,
                  peg: int | None = None, cell: int | None = None, held: int | None = None,
-                 last: bool = False) -> PlanSegment:
+                 last: bool = False, board: list[int] | None = None) -> PlanSegment:
         """The next segment; without ``samples`` the avatar stays where it stands, facing as it does."""
         if samples is None:
             x, z = self.graph.point(self.node)
@@ -109,7 +109,7 @@ class GamePlanner:
             "state": spec.state, "t0": self.t, "duration": duration, "params": params,
             "path": [{"t": s.t, "x": s.x, "z": s.z, "heading": s.heading} for s in samples],
             "events": list(events), "target": target, "peg": peg, "cell": cell, "held": held, "last": last,
-            "realtime": self.realtime, "fps": self.fps,
+            "realtime": self.realtime, "fps": self.fps, "board": board,
         })
         end = samples[-1]
         self.index += 1
@@ -198,6 +198,23 @@ class GamePlanner:
         self.ledger.play((from_cell, over_cell, to_cell))
         idle = lib["idle"].duration_range[0] if hurry else lib.idle_between_moves
         out.append(self._segment("idle", idle))
+        return out
+
+    def rebase(self, cells: Iterable[int]) -> list[PlanSegment]:
+        """A followed game's resync: the board is ``cells`` from now on, each peg named again by its cell.
+
+        One short idle segment carries the new board, so it takes effect in the pose stream right where the
+        moves before it end.
+        """
+        board = frozenset(cells)
+        bad = sorted(board - self.board.cell_set)
+        if bad:
+            raise IllegalMove(f"resync board names cells that are not holes: {bad}")
+        if self.finished:
+            raise IllegalMove("the game's plan is already finished")
+        out = self.opening(self.library["idle"].duration_range[0])
+        self.ledger = PegLedger(board)
+        out.append(self._segment("idle", self.library["idle"].duration_range[0], board=sorted(board)))
         return out
 
     def finish(self) -> list[PlanSegment]:

@@ -23,7 +23,7 @@ from ..bus import Bus
 from ..bus.ownership import Ownership
 from ..contracts import GameClaim, GameRequest, GameStatus, Move, PlanResend, PlanSegment, Solution, encode
 from ..contracts import topics as t
-from ..contracts.follow import GameEnd
+from ..contracts.follow import BoardResync, GameEnd
 from ..lru import BoundedLRU
 from ..metrics import LATENCY_BUCKETS, service_registry
 from .games import Outcome, PlanBook
@@ -60,6 +60,7 @@ class PlannerService:
         bus.subscribe_game("status", self._on_status)
         bus.subscribe_game("resend", self._on_resend)
         bus.subscribe_game("end", self._on_end, GameEnd)
+        bus.subscribe_game("resync", self._on_resync, BoardResync)
         # a request naming its game and board says where a mid-game game starts before its first move arrives
         bus.subscribe(t.REQUESTS_GAME, self._on_request, GameRequest)
 
@@ -98,6 +99,11 @@ class PlannerService:
         if request.follow and request.game_id is not None and not self.own.acquire(request.game_id):
             return  # another planner instance plans this followed game
         self._emit(topic, self.book.on_request(request, self._clock()))
+
+    def _on_resync(self, topic: str, resync: BoardResync) -> None:
+        if resync.game_id in self._resuming or not self.own.acquire(resync.game_id):
+            return
+        self._emit(topic, self.book.on_resync(resync, self._clock()))
 
     def _on_end(self, topic: str, end: GameEnd) -> None:
         """A stopped game is forgotten: no more segments, its claim and kept plan go."""

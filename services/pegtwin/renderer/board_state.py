@@ -8,7 +8,8 @@ from what a pose says directly: a peg a pose holds is never left standing, and
 a held peg that vanishes without a ``release`` is put in the free hole nearest
 to where it was last held.  Who stands where is the game's peg ledger
 (``pegtwin.game.ledger``), driven by its forcing operations: a viewer heals,
-the checkers judge.
+the checkers judge.  A pose with a ``board`` (a followed game's resync) is a new start: the ledger begins
+again from that board, its pegs named by their cells.
 """
 
 from __future__ import annotations
@@ -30,10 +31,11 @@ class BoardState:
 
     def __init__(self, start: Iterable[int], cells: Mapping[int, F64]) -> None:
         self.cells = {int(c): np.asarray(p, dtype=np.float64) for c, p in cells.items()}
-        self.start = frozenset(int(c) for c in start)
-        unknown = self.start - self.cells.keys()
+        self.origin = frozenset(int(c) for c in start)  # the game's start; ``start`` is the last new start
+        unknown = self.origin - self.cells.keys()
         if unknown:
             raise ValueError(f"start names cells {sorted(unknown)} that are not holes")
+        self.start = self.origin
         self.ledger = PegLedger(self.start)
         self.reset()
 
@@ -44,6 +46,8 @@ class BoardState:
         return cls(b.start if start is None else start, {c.cell: np.array([c.x, c.y, c.z]) for c in b.cells})
 
     def reset(self) -> None:
+        if self.start != self.origin:
+            self.start, self.ledger = self.origin, PegLedger(self.origin)
         self.ledger.reset()
         self.held_pos: F64 | None = None
         self.removed: set[int] = set()
@@ -64,12 +68,16 @@ class BoardState:
         self.ledger.held = peg
 
     def _check(self, pose: Pose) -> None:
+        names = self.start if pose.board is None else frozenset(pose.board)
+        unknown = (names if pose.board is not None else frozenset()) - self.cells.keys()
+        if unknown:
+            raise ValueError(f"pose's new board names cells {sorted(unknown)} that are not holes")
         for ev in pose.events:
-            if ev.peg not in self.start:
+            if ev.peg not in names:
                 raise ValueError(f"event {ev.kind} names peg {ev.peg}, which no starting cell holds")
             if ev.cell not in self.cells:
                 raise ValueError(f"event {ev.kind} names cell {ev.cell}, which is not a hole")
-        if pose.held_peg is not None and pose.held_peg not in self.start:
+        if pose.held_peg is not None and pose.held_peg not in names:
             raise ValueError(f"pose holds peg {pose.held_peg}, which no starting cell holds")
 
     def apply(self, pose: Pose) -> None:
@@ -78,6 +86,11 @@ class BoardState:
         if pose.frame == 0 or pose.frame < self.last_frame:
             self.reset()  # a new run of the game starts from its start board
         self.last_frame = pose.frame
+        if pose.board is not None:  # a resync: a new start, pegs named again by their cells
+            self.start = frozenset(pose.board)
+            self.ledger = PegLedger(self.start)
+            self.held_pos = None
+            self.removed = set()
         for ev in pose.events:
             if ev.kind == "grab":
                 self.ledger.take(ev.peg)
