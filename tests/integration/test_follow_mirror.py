@@ -168,7 +168,7 @@ def test_a_stopped_followed_game_ends_at_an_idle_and_leaves_nothing_retained(twi
         assert _retained_of(broker_url, game_id)  # status, analysis, claims, the dashboard's JSON: all there
         hand.publish(t.game(game_id, "end"), GameEnd(game_id=game_id, reason="test"))
         assert seen.wait_for(lambda items: any(isinstance(m, Pose) and m.last for _, m in items), 60)
-        last: Any = [m for m in seen.of(Pose) if m.last][0]
+        last: Any = next(m for m in seen.of(Pose) if m.last)
         assert last.state == "Idle" and last.held_peg is None and not any(m.dance for m in seen.of(Pose))
 
         def nothing_left() -> bool:

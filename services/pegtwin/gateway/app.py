@@ -1,7 +1,7 @@
 """The gateway's HTTP and WebSocket routes (aiohttp); all logic lives in the hub, state and api modules.
 
-Routes: the viewer (``/``, ``/static/``), ``POST /api/games``, ``POST /api/games/{id}/observe`` (play mode), ``GET /api/games[/{id}]``,
-``GET /api/census``, ``GET /api/board``, ``GET /api/services``, ``/ws/games/{id}``,
+Routes: the viewer (``/``, ``/static/``), ``POST /api/games``, ``POST /api/games/{id}/observe`` (play mode),
+``GET /api/games[/{id}]``, ``GET /api/census``, ``GET /api/board``, ``GET /api/services``, ``/ws/games/{id}``,
 ``/api/games/{id}/video.mjpeg``, ``/api/games/{id}/frame.jpg``, ``/avatar.glb``, ``/healthz`` and ``/metrics``.
 
 ``POST /api/games`` is guarded in order of cost: a per-client token bucket (429 with ``Retry-After``),

@@ -14,8 +14,8 @@ from dataclasses import dataclass, field
 
 from ..contracts import GameRequest, GameStatus, Message, Move, Pose, ServiceStatus, Solution
 from ..contracts import topics as t
-from ..contracts.follow import GameEnd
 from ..contracts.dashboard import GameSummary, JsonView, LastMove, MoveView, ServiceSummary
+from ..contracts.follow import GameEnd
 from ..contracts.service import DeadLetter
 
 SERVICES = ("solver", "planner", "animator", "renderer", "gateway")

@@ -19,7 +19,17 @@ from aiohttp import web
 
 from .. import __version__
 from ..bus import Bus
-from ..contracts import BoardCensus, BoardObservation, DeadLetter, DecodeError, GameRequest, Message, Scene, ServiceStatus, decode
+from ..contracts import (
+    BoardCensus,
+    BoardObservation,
+    DeadLetter,
+    DecodeError,
+    GameRequest,
+    Message,
+    Scene,
+    ServiceStatus,
+    decode,
+)
 from ..contracts import topics as t
 from ..contracts.metrics import MetricsReport
 from ..foxglove.live import FoxgloveEndpoint

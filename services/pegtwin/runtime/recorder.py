@@ -5,6 +5,7 @@ from __future__ import annotations
 import threading
 import time
 
+from ..boards import load_board
 from ..contracts import (
     DeadLetter,
     DecodeError,
@@ -19,7 +20,6 @@ from ..contracts import (
     Solution,
     decode,
 )
-from ..boards import load_board
 from ..contracts import topics as t
 from ..recording import RecordingWriter
 
