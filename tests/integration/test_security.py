@@ -15,7 +15,7 @@ from paho.mqtt.enums import CallbackAPIVersion, MQTTProtocolVersion
 from paho.mqtt.reasoncodes import ReasonCode
 
 from pegtwin.bus import Bus, BusError, parse_broker_url
-from pegtwin.contracts import GameRequest, Move, encode
+from pegtwin.contracts import GameRequest, Message, Move, encode
 from pegtwin.contracts import topics as t
 from pegtwin.contracts.metrics import MetricsReport
 from pegtwin.metrics import Reporter, service_registry
@@ -70,7 +70,7 @@ def secured(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Secured]:
     broker.stop()
 
 
-def publish_acked(sec: Secured, user: str | None, topic: str, message: GameRequest | Move) -> str:
+def publish_acked(sec: Secured, user: str | None, topic: str, message: Message) -> str:
     """Publish at QoS 1 from a plain paho v5 client and return the broker's PUBACK reason.
 
     Once the broker has answered, it has dealt with the message: a message published after this, to the same
@@ -242,3 +242,45 @@ def test_a_service_reports_metrics_under_its_own_name_only(secured: Secured) -> 
     assert seen == [own, own]
     for b in (renderer, gateway):
         b.close()
+
+
+def test_play_mode_observations_go_out_under_the_gateways_user_and_anonymous_ones_are_refused(
+        secured: Secured) -> None:
+    import json
+    import urllib.request
+
+    from pegtwin.boards import load_board
+    from pegtwin.contracts import BoardAnalysis, BoardObservation, GameStatus
+    from pegtwin.gateway.service import GatewayService
+
+    gid = f"play-{uuid.uuid4().hex[:8]}"
+    start = sorted(load_board().start)
+    seen: list[BoardObservation] = []
+    solver = secured.bus("solver", "solver", announce=True)
+    solver.subscribe(t.game(gid, "observed"), lambda tp, m: seen.append(m), BoardObservation)
+    solver.start()
+    gateway_bus = secured.bus("gateway", "gateway")
+    gateway = GatewayService(gateway_bus, port=0)
+    gateway.start()
+    gateway_bus.start()
+    try:
+        solver.publish(t.game(gid, "status"), GameStatus(game_id=gid, phase="following"))
+        solver.publish(t.game(gid, "analysis"), BoardAnalysis(game_id=gid, seq=0, moves_played=0, pegs=32,
+                                                              cells=start, latency_ms=0.0))
+        hub = gateway.hub
+        wait_until(lambda: hub is not None and (g := hub.games.get(gid)) is not None and g.analysis is not None,
+                   10, "the gateway to see the followed game")
+        request = urllib.request.Request(f"{gateway.url}/api/games/{gid}/observe", method="POST",
+                                         data=json.dumps({"move": {"from_cell": 10, "to_cell": 24}}).encode(),
+                                         headers={"Content-Type": "application/json"})
+        with urllib.request.urlopen(request, timeout=10) as answer:
+            assert answer.status == 202
+        wait_until(lambda: seen, 10, "the gateway's observation to reach the solver")
+        assert sorted(seen[0].cells) == sorted(set(start) - {10, 17} | {24}) and seen[0].source == "viewer"
+        denied = publish_acked(secured, None, t.game(gid, "observed"),
+                               BoardObservation(game_id=gid, seq=seen[0].seq + 1, cells=[24]))
+        assert "not authorized" in denied.lower()
+    finally:
+        gateway.close()
+        for b in (gateway_bus, solver):
+            b.close()
