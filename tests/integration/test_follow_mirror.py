@@ -20,9 +20,9 @@ import pytest
 from pegtwin.animator.service import attach as attach_animator
 from pegtwin.boards import load_board
 from pegtwin.bus import Bus
-from pegtwin.contracts import BoardAnalysis, BoardObservation, GameEnd, GameRequest, Move, Pose, decode
+from pegtwin.contracts import BoardAnalysis, BoardObservation, BoardResync, GameEnd, GameRequest, Move, Pose, decode
 from pegtwin.contracts import topics as t
-from pegtwin.game.rules import after
+from pegtwin.game.rules import after, legal_jumps
 from pegtwin.gateway.service import GatewayService
 from pegtwin.planner.plan import random_game
 from pegtwin.planner.service import PlannerService
@@ -66,6 +66,31 @@ def twin(broker_url: str, english: Table) -> Iterator[Twin]:
     tw.close()
 
 
+class Recorder:
+    """Records the game's messages and the scene to MCAP, as ``pegtwin record`` would, until its last pose."""
+
+    def __init__(self, url: str, game_id: str, path: Path) -> None:
+        self.game_id, self.path = game_id, path
+        self.recording = RecordingWriter(path)
+        self.lock = threading.Lock()
+        self.last = threading.Event()
+        self.bus = Bus(url, "gateway", f"rec-{uuid.uuid4().hex[:6]}", announce=False, queue_size=1_000_000)
+        self.bus.subscribe_raw(f"{t.ROOT}/#", self._record)
+        self.bus.start()
+
+    def _record(self, topic: str, payload: bytes) -> None:
+        if t.game_id_of(topic) == self.game_id or topic == t.SCENE:
+            with self.lock:
+                self.recording.write(topic, payload, time.time())
+            if topic.endswith("/pose") and decode(payload, Pose).last:
+                self.last.set()
+
+    def close(self) -> None:
+        self.bus.close()
+        with self.lock:
+            self.recording.close()
+
+
 def _start(url: str, game_id: str, hand: Bus) -> Collector:
     seen = Collector(url, f"{t.ROOT}/games/{game_id}/+")
     hand.publish(t.REQUESTS_GAME, GameRequest(game_id=game_id, follow=True, realtime=False, fps=30))
@@ -88,21 +113,7 @@ def test_a_followed_games_recording_passes_the_fidelity_checker(twin: Twin, brok
     boards = [frozenset(board.start)]
     for j in jumps:
         boards.append(after(boards[-1], j))
-    rec_path = tmp_path / "followed.mcap"
-    recording = RecordingWriter(rec_path)
-    lock = threading.Lock()
-    recorded_last = threading.Event()
-
-    def record(topic: str, payload: bytes) -> None:
-        if t.game_id_of(topic) == game_id or topic == t.SCENE:
-            with lock:
-                recording.write(topic, payload, time.time())
-            if topic.endswith("/pose") and decode(payload, Pose).last:
-                recorded_last.set()
-
-    recorder = Bus(broker_url, "gateway", f"rec-{uuid.uuid4().hex[:6]}", announce=False, queue_size=1_000_000)
-    recorder.subscribe_raw(f"{t.ROOT}/#", record)
-    recorder.start()
+    recorder = Recorder(broker_url, game_id, tmp_path / "followed.mcap")
     hand = Bus(broker_url, "board", announce=False)
     hand.start()
     try:
@@ -115,14 +126,12 @@ def test_a_followed_games_recording_passes_the_fidelity_checker(twin: Twin, brok
         assert [(m.from_cell, m.over_cell, m.to_cell) for m in moves] == jumps  # every move, in order, none lost
         removes = [e for p in seen.of(Pose) for e in p.events if e.kind == "remove"]
         assert len(removes) == len(jumps)
-        assert recorded_last.wait(30)
+        assert recorder.last.wait(30)  # through the recorder's own subscription too (poses are QoS 0)
         seen.close()
     finally:
         hand.close()
         recorder.close()
-        with lock:
-            recording.close()
-    out = subprocess.run([sys.executable, "-m", "pegtwin", "check", str(rec_path)], capture_output=True, text=True,
+    out = subprocess.run([sys.executable, "-m", "pegtwin", "check", str(recorder.path)], capture_output=True, text=True,
                          timeout=300)
     assert out.returncode == 0, out.stdout + out.stderr
     assert f"ok game {game_id}" in out.stdout and f"{len(jumps)} moves" in out.stdout
@@ -181,3 +190,43 @@ def test_a_stopped_followed_game_ends_at_an_idle_and_leaves_nothing_retained(twi
         seen.close()
     finally:
         hand.close()
+
+
+def test_a_resync_from_the_real_solver_is_a_new_start_the_checker_accepts(twin: Twin, broker_url: str,
+                                                                          tmp_path: Path) -> None:
+    """Three moves, then a hand takes a peg away: the same unexplained board three times is a resync; two more
+    moves on the new board, then the game is stopped; the recording passes ``pegtwin check``."""
+    game_id = f"resync-{uuid.uuid4().hex[:6]}"
+    board = load_board()
+    jumps = random_game(4)
+    boards = [frozenset(board.start)]
+    for j in jumps[:3]:
+        boards.append(after(boards[-1], j))
+    taken = next(c for c in sorted(boards[-1]) if any(f == c for f, _, _ in legal_jumps(board, boards[-1])))
+    resynced = boards[-1] - {taken}
+    later = [resynced]
+    for _ in range(2):
+        later.append(after(later[-1], sorted(legal_jumps(board, later[-1]))[0]))
+    recorder = Recorder(broker_url, game_id, tmp_path / "resync.mcap")
+    hand = Bus(broker_url, "gateway", announce=False)
+    hand.start()
+    try:
+        seen = _start(broker_url, game_id, hand)
+        _observe(hand, game_id, [*boards[1:], resynced, resynced, resynced, *later[1:]], 0.05)
+        assert seen.wait_for(lambda items: any(isinstance(m, BoardResync) for _, m in items), 30)
+        assert seen.wait_for(lambda items: sum(1 for _, m in items if isinstance(m, Pose)
+                                               for e in m.events if e.kind == "remove") == 5, 90)
+        hand.publish(t.game(game_id, "end"), GameEnd(game_id=game_id))
+        assert seen.wait_for(lambda items: any(isinstance(m, Pose) and m.last for _, m in items), 60)
+        new_starts = [p.board for p in seen.of(Pose) if p.board is not None]
+        assert new_starts == [sorted(resynced)]
+        assert [m.seq for m in sorted(seen.of(Move), key=lambda m: m.seq)] == [1, 2, 3, 4, 5]
+        assert recorder.last.wait(30)
+        seen.close()
+    finally:
+        hand.close()
+        recorder.close()
+    out = subprocess.run([sys.executable, "-m", "pegtwin", "check", str(recorder.path)], capture_output=True, text=True,
+                         timeout=300)
+    assert out.returncode == 0, out.stdout + out.stderr
+    assert f"ok game {game_id}" in out.stdout and "5 moves" in out.stdout
