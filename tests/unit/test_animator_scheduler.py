@@ -156,3 +156,23 @@ def test_realtime_games_of_a_tick_go_out_in_one_burst_and_report_progress_betwee
         assert t - last_burst >= 0.005  # reported in the quiet time after a burst, not in it
     per_game = {g: [t for t, gid, _ in reports if gid == g] for g in games}
     assert all(b - a >= 0.45 for ts in per_game.values() for a, b in itertools.pairwise(ts))
+
+
+def test_a_stopped_realtime_game_that_holds_ends_on_the_next_tick_and_a_running_one_at_its_next_idle() -> None:
+    sink = Sink()
+    sch = scheduler(sink)
+    plan = tiny_plan("held", load_board())  # run, pick (with its grab), dance: no idle before its end
+    try:
+        sch.add(plan[0], realtime=True, fps=60, follow=True)
+        assert sink.wait(lambda: len(sink.got.get("held", [])) >= 30)  # past the 18 planned frames: holding
+        assert sch.stop("held")
+        assert sink.wait(lambda: sink.done == ["held"])
+        sch.add(plan[1], realtime=True, fps=60)  # after the end: refused, nothing more goes out
+        assert not sch.stop("never-started") and not sch.add(plan[0].model_copy(update={"game_id":
+                                                                                      "never-started"}), True, 60)
+    finally:
+        sch.close()
+    poses = [p for _, p in sink.got["held"]]
+    assert [p.frame for p in poses] == list(range(len(poses)))
+    assert poses[-1].last and poses[-1].state == "Idle" and not any(p.dance for p in poses)
+    assert not any(e.kind == "grab" for p in poses for e in p.events)  # the pick was never played

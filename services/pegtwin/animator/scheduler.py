@@ -41,6 +41,7 @@ EVAL_BUDGET_S = 0.004  # slack needed before a deadline to evaluate a batch ther
 QUIET_S = 0.006
 PROGRESS_PER_TURN = 8  # progress reports sent per unit of background work
 HOLD_LIMIT_S = 120.0  # a realtime game whose plan stops coming for this long is given up
+FOLLOW_HOLD_LIMIT_S = 7200.0  # a followed game waits for its person far longer (the solver ends it after 30 min idle)
 
 
 @dataclass(frozen=True)
@@ -68,7 +69,7 @@ class GameRun:
     catching: bool = False  # a resumed realtime game evaluating its way up to the clock, not yet scheduled
     carried: list[BoardEvent] = field(default_factory=list)  # events of dropped frames, for the next one sent
     skipped: int = 0  # frames evaluated again after a restart and not published
-    follow: bool = False  # a followed game: it holds as long as the player thinks, never given up for it
+    follow: bool = False  # a followed game: it holds while the person thinks (FOLLOW_HOLD_LIMIT_S, not HOLD_LIMIT_S)
     stopping: bool = False  # the game was stopped: it ends at its next idle
     reported: float = -math.inf  # monotonic time of the last progress report
 
@@ -256,8 +257,9 @@ class Scheduler:
         for run in runs:
             if not run.buffer:
                 run.refill(allow_hold=True)
-                if run.holding > HOLD_LIMIT_S * run.fps and not run.follow:
-                    log.warning("game %s: no plan for %.0f s, giving it up at frame %d", run.game_id, HOLD_LIMIT_S,
+                limit = FOLLOW_HOLD_LIMIT_S if run.follow else HOLD_LIMIT_S
+                if run.holding > limit * run.fps:
+                    log.warning("game %s: no plan for %.0f s, giving it up at frame %d", run.game_id, limit,
                                 run.published)
                     self._finish(run)
                     continue
