@@ -1095,6 +1095,7 @@ components:
           cell: null
           held: null
           last: false
+          board: null
           realtime: true
           fps: 60
     pose:
@@ -1137,6 +1138,7 @@ components:
             peg: 25
             cell: 25
           last: false
+          board: null
     render_stats:
       name: pegtwin.render_stats
       title: RenderStats

@@ -9,7 +9,7 @@ most recently written, which is what every caller here wants.
 from __future__ import annotations
 
 from collections import OrderedDict
-from collections.abc import Iterator
+from collections.abc import Callable, ItemsView, Iterator, ValuesView
 from typing import Generic, TypeVar, overload
 
 K = TypeVar("K")
@@ -20,17 +20,21 @@ D = TypeVar("D")
 class BoundedLRU(Generic[K, V]):
     """At most ``limit`` entries; :meth:`put` makes an entry the most recent and evicts the oldest."""
 
-    def __init__(self, limit: int) -> None:
+    def __init__(self, limit: int, on_evict: Callable[[K, V], None] | None = None) -> None:
+        """``on_evict(key, value)`` is called for each entry the limit pushes out (not for :meth:`pop`)."""
         if limit < 1:
             raise ValueError(f"a bounded LRU must hold at least 1 entry, not {limit}")
         self.limit = limit
+        self.on_evict = on_evict
         self._entries: OrderedDict[K, V] = OrderedDict()
 
     def put(self, key: K, value: V) -> None:
         self._entries[key] = value
         self._entries.move_to_end(key)
         while len(self._entries) > self.limit:
-            self._entries.popitem(last=False)
+            old_key, old = self._entries.popitem(last=False)
+            if self.on_evict is not None:
+                self.on_evict(old_key, old)
 
     __setitem__ = put
 
@@ -60,3 +64,12 @@ class BoundedLRU(Generic[K, V]):
     def __iter__(self) -> Iterator[K]:
         """Keys, least recently put first."""
         return iter(self._entries)
+
+    def values(self) -> ValuesView[V]:
+        return self._entries.values()
+
+    def items(self) -> ItemsView[K, V]:
+        return self._entries.items()
+
+    def clear(self) -> None:
+        self._entries.clear()

@@ -43,6 +43,8 @@ def live(fake_clock: FakeClock) -> Iterator[tuple[LiveRenderer, Sink]]:
     sink = Sink()
     core = LiveRenderer(ViewOptions(width=160, height=200, shadows=False), sink.frames.append, sink.stats.append,
                         sink.done.append, clock=fake_clock)
+    for game_id in ("g1", "g2"):  # these tests judge the drawing; test_renderer_watch judges the watch rules
+        core.watch(game_id, 1e9)
     yield core, sink
     core.close()
 

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import threading
 import time
-from collections import OrderedDict
 from collections.abc import Callable
 from typing import Any
 
@@ -24,6 +23,7 @@ from ..contracts.game import GameStatus, Move, Solution
 from ..contracts.plan import PlanSegment
 from ..contracts.pose import Pose
 from ..contracts.scene import Scene
+from ..lru import BoundedLRU
 from .twin import KINDS, GameTwin, Out, topic
 
 AnyChannel = FrameTransformsChannel | SceneUpdateChannel | LogChannel | foxglove.Channel
@@ -99,7 +99,7 @@ class FoxgloveFeed:
         self.full_scene_every = full_scene_every
         self.clock = clock
         self.scene: Scene | None = None
-        self._games: OrderedDict[str, tuple[GameTwin, GameChannels]] = OrderedDict()
+        self._games: BoundedLRU[str, tuple[GameTwin, GameChannels]] = BoundedLRU(max_games, self._evicted)
         self._last_full: dict[str, float] = {}
         self._lock = threading.Lock()
         self.logged = 0  # Foxglove messages logged
@@ -156,17 +156,15 @@ class FoxgloveFeed:
         if entry is None:
             twin = GameTwin(game_id)
             entry = (twin, GameChannels(game_id, self.context))
-            self._games[game_id] = entry
             if self.scene is not None:
                 self._log(entry[1], twin.set_scene(self.scene, when), when)
                 self._last_full[game_id] = when
-            while len(self._games) > self.max_games:
-                gid, (_, old) = self._games.popitem(last=False)
-                self._last_full.pop(gid, None)
-                old.close()
-        else:
-            self._games.move_to_end(game_id)
+        self._games.put(game_id, entry)  # the most recently active game stays longest
         return entry
+
+    def _evicted(self, game_id: str, entry: tuple[GameTwin, GameChannels]) -> None:
+        self._last_full.pop(game_id, None)
+        entry[1].close()
 
     def _log(self, chans: GameChannels, out: list[Out], when: float) -> None:
         ns = int(when * 1e9)

@@ -15,6 +15,7 @@ from collections.abc import Iterable
 from dataclasses import dataclass, field
 
 from ..boards import Board, load_board
+from ..contracts.follow import BoardResync
 from ..contracts.game import GameRequest, GameStatus, Move, Solution
 from ..contracts.plan import PlanSegment
 from ..game.rules import Jump, not_a_jump, why_illegal
@@ -25,6 +26,7 @@ from .plan import GamePlanner, IllegalMove
 HINTS_KEPT = 4096  # start boards and totals of games not (yet) seen, e.g. retained solutions at start-up
 FINISHED_KEPT = 4096  # ids of finished games, so late repeats of their moves are dropped
 IDLE_EXPIRY_S = 3600.0  # a game with no input for this long is forgotten
+HURRY_SLACK_S = 0.1  # a followed game whose avatar is busier than this when a move arrives catches up
 
 
 @dataclass
@@ -49,6 +51,7 @@ class _Hint:
     total: int | None = None
     realtime: bool = True
     fps: int = 60
+    follow: bool = False
 
 
 class _GameInPlanning:
@@ -59,8 +62,11 @@ class _GameInPlanning:
         self.start = hint.start  # None: assumed to be the board's standard start
         self.total = hint.total
         self.pacing = (hint.realtime, hint.fps)
+        self.follow = hint.follow  # a followed game: each move planned as it arrives, the avatar catching up
+        self.busy_until = now  # planner clock time at which the avatar is through what is planned (followed)
         self.planner: GamePlanner | None = None
         self.pending: dict[int, Move] = {}
+        self.resyncs: dict[int, frozenset[int]] = {}  # moves played before it -> the board a resync takes
         self.played: list[Jump] = []
         self.touched = now
 
@@ -80,14 +86,32 @@ class PlanBook:
     def is_finished(self, game_id: str) -> bool:
         return game_id in self.finished
 
-    def on_request(self, request: GameRequest) -> None:
-        """A request that names its game tells its pacing, and a board request where it starts, before any move."""
-        if request.game_id is None or request.game_id in self.games:
-            return
+    def on_request(self, request: GameRequest, now: float = 0.0) -> Outcome:
+        """A request that names its game tells its pacing, and a board request where it starts, before any move.
+
+        A followed game starts here: the avatar comes on at once and idles until the person's first move.
+        """
+        if request.game_id is None or request.game_id in self.games or request.game_id in self.finished:
+            return Outcome()
         hint = self._hint(request.game_id)
-        hint.realtime, hint.fps = request.realtime, request.fps
+        hint.realtime, hint.fps, hint.follow = request.realtime, request.fps, request.follow
         if request.board is not None:
             hint.start = frozenset(request.board)
+        elif request.follow:
+            hint.start = frozenset(self.board.start)  # a followed game names its start: no solution will come
+        if not request.follow:
+            return Outcome()
+        game = self._game(request.game_id, now)
+        try:
+            game.planner = GamePlanner(game.game_id, board=self.board, library=self.library, start=game.start,
+                                       pacing=game.pacing)
+        except IllegalMove:  # a start naming cells that are no holes: the solver fails the request with why
+            del self.games[game.game_id]
+            return Outcome()
+        # the avatar holds after it for as long as the person thinks: a short opening never delays the first move
+        opening = game.planner.opening(self.library["idle"].duration_range[0])
+        game.busy_until = now + sum(seg.duration for seg in opening)
+        return Outcome(segments=opening)
 
     def check(self, move: Move) -> str | None:
         """Why no game on this board can contain ``move``, whatever came before it; None when one can.
@@ -127,7 +151,7 @@ class PlanBook:
                 out.rejects.append((move, f"move {move.seq} conflicts with the move {move.seq} already received"))
             return out
         game.pending[move.seq] = move
-        out.extend(self._advance(game))
+        out.extend(self._advance(game, now=now))
         return out
 
     def on_solution(self, solution: Solution, now: float = 0.0) -> Outcome:
@@ -164,6 +188,23 @@ class PlanBook:
             return Outcome(dropped=[status.game_id])
         return Outcome()
 
+    def on_resync(self, resync: BoardResync, now: float = 0.0) -> Outcome:
+        """A followed game's new start, planned once every move before it has been (``moves_played``)."""
+        game = self.games.get(resync.game_id)
+        if game is None or resync.game_id in self.finished:
+            return Outcome()
+        game.touched = now
+        game.resyncs[resync.moves_played] = frozenset(resync.cells)
+        return self._advance(game, now=now)
+
+    def forget(self, game_id: str) -> Outcome:
+        """A game stopped (``pegtwin.game_end``): nothing more is planned for it, late moves are dropped."""
+        self.hints.pop(game_id, None)
+        self.finished.put(game_id, None)
+        if self.games.pop(game_id, None) is None:
+            return Outcome()
+        return Outcome(dropped=[game_id])
+
     def expire(self, now: float) -> Outcome:
         """Forget games that have been silent too long (their solver is gone)."""
         stale = [g for g, game in self.games.items() if now - game.touched > IDLE_EXPIRY_S]
@@ -186,9 +227,10 @@ class PlanBook:
         game.touched = now
         return game
 
-    def _advance(self, game: _GameInPlanning, final: bool = False) -> Outcome:
+    def _advance(self, game: _GameInPlanning, final: bool = False, now: float = 0.0) -> Outcome:
         """Plan every move that is next in line, then finish when the game is known to be over."""
         out = Outcome()
+        self._rebase(game, out)
         while len(game.played) + 1 in game.pending:
             seq = len(game.played) + 1
             move = game.pending[seq]
@@ -202,7 +244,11 @@ class PlanBook:
                 left = len(game.planner.pegs) - 1
                 if move.pegs_left != left and game.planner.legal(_jump(move)) is None:
                     raise IllegalMove(f"it leaves {move.pegs_left} pegs, the board would have {left}")
-                out.segments += game.planner.plan_move(move.from_cell, move.over_cell, move.to_cell, seq)
+                hurry = game.follow and (game.busy_until > now + HURRY_SLACK_S or seq + 1 in game.pending)
+                planned = game.planner.plan_move(move.from_cell, move.over_cell, move.to_cell, seq, hurry=hurry)
+                if game.follow:  # the avatar holds while it waits: its next move starts no earlier than now
+                    game.busy_until = max(game.busy_until, now) + sum(s.duration for s in planned)
+                out.segments += planned
             except IllegalMove as exc:
                 del game.pending[seq]
                 if not game.played:
@@ -213,6 +259,7 @@ class PlanBook:
                 break
             del game.pending[seq]
             game.played.append(_jump(move))
+            self._rebase(game, out)
         planner = game.planner
         ended = planner is not None and (planner.dead_end or len(game.played) == game.total)
         if ended and planner is not None:
@@ -221,6 +268,17 @@ class PlanBook:
             del self.games[game.game_id]
             self.finished.put(game.game_id, None)
         return out
+
+    @staticmethod
+    def _rebase(game: _GameInPlanning, out: Outcome) -> None:
+        """The resync due after the moves planned so far, if one came (the last one for that point counts)."""
+        cells = game.resyncs.pop(len(game.played), None)
+        if cells is None or game.planner is None:
+            return
+        try:
+            out.segments += game.planner.rebase(cells)
+        except IllegalMove:
+            return  # the solver checked the cells; a finished plan takes no new start
 
     def _fits_standard_start(self, move: Move) -> bool:
         """A first move that is legal from the standard start and leaves the right number of pegs."""

@@ -90,7 +90,7 @@ class GamePlanner:
     def _segment(self, primitive: Primitive, duration: float, samples: Sequence[Sample] | None = None, *,
                  events: Sequence[PlanEvent] = (), target: tuple[float, float, float] | None = None,
                  peg: int | None = None, cell: int | None = None, held: int | None = None,
-                 last: bool = False) -> PlanSegment:
+                 last: bool = False, board: list[int] | None = None) -> PlanSegment:
         """The next segment; without ``samples`` the avatar stays where it stands, facing as it does."""
         if samples is None:
             x, z = self.graph.point(self.node)
@@ -109,7 +109,7 @@ class GamePlanner:
             "state": spec.state, "t0": self.t, "duration": duration, "params": params,
             "path": [{"t": s.t, "x": s.x, "z": s.z, "heading": s.heading} for s in samples],
             "events": list(events), "target": target, "peg": peg, "cell": cell, "held": held, "last": last,
-            "realtime": self.realtime, "fps": self.fps,
+            "realtime": self.realtime, "fps": self.fps, "board": board,
         })
         end = samples[-1]
         self.index += 1
@@ -121,13 +121,15 @@ class GamePlanner:
         x, y, z = self.board.world(cell)
         return (x, y + self.board.geometry.peg_height, z)
 
-    def _go(self, primitive: Primitive, cell: int, standing: Iterable[int], held: int | None) -> list[PlanSegment]:
-        """Run (or carry) to the best place beside ``cell``, ending face to it."""
+    def _go(self, primitive: Primitive, cell: int, standing: Iterable[int], held: int | None,
+            hurry: bool = False) -> list[PlanSegment]:
+        """Run (or carry) to the best place beside ``cell`` (the nearest, in a hurry), ending face to it."""
         graph = self.graph
         standing = list(standing)
         occupied = self._mask(standing)
         others = occupied & ~(1 << cell)
-        goals = {n: self.library.free_side_cost * graph.pegs_near(n, others) for n in graph.stand[cell]}
+        cost = 0.0 if hurry else self.library.free_side_cost
+        goals = {n: cost * graph.pegs_near(n, others) for n in graph.stand[cell]}
         path = graph.search(self.node, goals, occupied)
         goal = path[-1]
         gx, gz = graph.point(goal)
@@ -146,14 +148,19 @@ class GamePlanner:
         return [self._segment(primitive, samples[-1].t, samples, cell=cell, held=held,
                               peg=held if held is not None else self.pegs.get(cell))]
 
-    def opening(self) -> list[PlanSegment]:
-        """The first segment of the game (idle at the start place), once."""
+    def opening(self, duration: float | None = None) -> list[PlanSegment]:
+        """The first segment of the game (idle at the start place, the library's opening idle by default), once."""
         if self.index:
             return []
-        return [self._segment("idle", self.library.opening_idle)]
+        return [self._segment("idle", self.library.opening_idle if duration is None else duration)]
 
-    def plan_move(self, from_cell: int, over_cell: int, to_cell: int, seq: int | None = None) -> list[PlanSegment]:
-        """The segments of the next move; raises IllegalMove and leaves the state untouched."""
+    def plan_move(self, from_cell: int, over_cell: int, to_cell: int, seq: int | None = None, *,
+                  hurry: bool = False) -> list[PlanSegment]:
+        """The segments of the next move; raises IllegalMove and leaves the state untouched.
+
+        ``hurry``: the avatar is behind the player of a followed game: it stands at the nearest place beside
+        each peg (not the freest), picks and places at the library's quickest and idles only a moment.
+        """
         if self.finished:
             raise IllegalMove("the game's plan is already finished")
         if seq is not None and seq != self.seq + 1:
@@ -163,31 +170,51 @@ class GamePlanner:
             raise IllegalMove(why)
         saved = (self.node, self.heading, self.t, self.index, self.seq)
         try:
-            return self._plan_move(from_cell, over_cell, to_cell)
+            return self._plan_move(from_cell, over_cell, to_cell, hurry)
         except NoPath as exc:
             self.node, self.heading, self.t, self.index, self.seq = saved
             raise IllegalMove(f"move {from_cell}->{to_cell}: {exc}") from None
 
-    def _plan_move(self, from_cell: int, over_cell: int, to_cell: int) -> list[PlanSegment]:
+    def _plan_move(self, from_cell: int, over_cell: int, to_cell: int, hurry: bool = False) -> list[PlanSegment]:
         out = self.opening()
         self.seq += 1
         lib = self.library
         peg, jumped = self.pegs[from_cell], self.pegs[over_cell]
-        out += self._go("run", from_cell, self.pegs, None)
+        out += self._go("run", from_cell, self.pegs, None, hurry)
         pick = lib["pick"]
         assert pick.contact is not None
-        out.append(self._segment("pick", pick.duration, target=self._peg_top(from_cell), peg=peg, cell=from_cell,
-                              events=[PlanEvent(t=pick.contact * pick.duration, kind="grab", peg=peg,
+        pick_s = _quick(pick.duration, pick.duration_range) if hurry else pick.duration
+        out.append(self._segment("pick", pick_s, target=self._peg_top(from_cell), peg=peg, cell=from_cell,
+                              events=[PlanEvent(t=pick.contact * pick_s, kind="grab", peg=peg,
                                                 cell=from_cell)]))
-        out += self._go("carry", to_cell, [c for c in self.pegs if c != from_cell], peg)
+        out += self._go("carry", to_cell, [c for c in self.pegs if c != from_cell], peg, hurry)
         place = lib["place"]
         assert place.contact is not None
-        t_release = place.contact * place.duration
-        out.append(self._segment("place", place.duration, target=self._peg_top(to_cell), peg=peg, cell=to_cell,
+        place_s = _quick(place.duration, place.duration_range) if hurry else place.duration
+        t_release = place.contact * place_s
+        out.append(self._segment("place", place_s, target=self._peg_top(to_cell), peg=peg, cell=to_cell,
                               held=peg, events=[PlanEvent(t=t_release, kind="release", peg=peg, cell=to_cell),
                                                 PlanEvent(t=t_release, kind="remove", peg=jumped, cell=over_cell)]))
         self.ledger.play((from_cell, over_cell, to_cell))
-        out.append(self._segment("idle", lib.idle_between_moves))
+        idle = lib["idle"].duration_range[0] if hurry else lib.idle_between_moves
+        out.append(self._segment("idle", idle))
+        return out
+
+    def rebase(self, cells: Iterable[int]) -> list[PlanSegment]:
+        """A followed game's resync: the board is ``cells`` from now on, each peg named again by its cell.
+
+        One short idle segment carries the new board, so it takes effect in the pose stream right where the
+        moves before it end.
+        """
+        board = frozenset(cells)
+        bad = sorted(board - self.board.cell_set)
+        if bad:
+            raise IllegalMove(f"resync board names cells that are not holes: {bad}")
+        if self.finished:
+            raise IllegalMove("the game's plan is already finished")
+        out = self.opening(self.library["idle"].duration_range[0])
+        self.ledger = PegLedger(board)
+        out.append(self._segment("idle", self.library["idle"].duration_range[0], board=sorted(board)))
         return out
 
     def finish(self) -> list[PlanSegment]:
@@ -199,6 +226,11 @@ class GamePlanner:
         out.append(self._segment("dance", self.library["dance"].duration, last=True))
         self.finished = True
         return out
+
+
+def _quick(default: float, bounds: tuple[float, float]) -> float:
+    """A pick or place in a hurry: half its usual time, never under the library's least."""
+    return max(bounds[0], default / 2)
 
 
 def plan_game(game_id: str, moves: Sequence[Jump], *, board: Board | None = None, library: Library | None = None,

@@ -88,8 +88,9 @@ class LiveRenderer:
         self._scene: Scene | None = None
         self._scene_serial = 0
         self._games: dict[str, _GameRenderState] = {}
-        self._starts: dict[str, frozenset[int]] = {}  # a game's own start board (from its solution)
+        self._starts: BoundedLRU[str, frozenset[int]] = BoundedLRU(MAX_STARTS)  # a game's start board (solution)
         self._watched: BoundedLRU[str, float] = BoundedLRU(MAX_WATCHES)  # game -> clock time its watch ends
+        self._ended: BoundedLRU[str, None] = BoundedLRU(MAX_STARTS)  # stopped games: their late poses are ignored
         self._painter: Painter | None = None
         self._painter_serial = -1
         self._thread: threading.Thread | None = None
@@ -121,6 +122,8 @@ class LiveRenderer:
             if scene is not None and len(pose.rotations) != 16 * len(scene.skeleton.joints):
                 raise ValueError(f"pose carries {len(pose.rotations) // 16} rotations, "
                                  f"skeleton has {len(scene.skeleton.joints)} joints")
+            if pose.game_id in self._ended:
+                return
             game = self._games.get(pose.game_id)
             if game is None:
                 start = self._starts.get(pose.game_id)
@@ -169,6 +172,20 @@ class LiveRenderer:
             return False
         return True
 
+    def end(self, game_id: str) -> bool:
+        """Stop rendering a game (``pegtwin.game_end``): its state goes and its later poses are ignored.
+
+        True when the game was being rendered.
+        """
+        with self._cv:
+            self._ended.put(game_id, None)
+            self._watched.pop(game_id, None)
+            self._starts.pop(game_id, None)
+            game = self._games.pop(game_id, None)
+        if game is not None and self.on_done is not None:
+            self.on_done(game_id)
+        return game is not None
+
     def set_start(self, game_id: str, start: Iterable[int]) -> None:
         """A game that does not begin at the standard start (a board request): its pegs before move 1.
 
@@ -180,9 +197,7 @@ class LiveRenderer:
                 return
             game = self._games.get(game_id)
             board = self._new_board(self._scene, cells) if self._scene is not None else None
-            self._starts[game_id] = cells
-            while len(self._starts) > MAX_STARTS:
-                self._starts.pop(next(iter(self._starts)))
+            self._starts.put(game_id, cells)
             if game is not None and board is not None and game.board is not None:
                 game.board = board  # solutions come before the first pose; if not, restart from the right board
 

@@ -16,6 +16,7 @@ from prometheus_client import Counter, Gauge, Histogram
 from ..bus import Bus
 from ..bus.ownership import Ownership
 from ..contracts import topics
+from ..contracts.follow import GameEnd
 from ..contracts.frame import Frame, RenderStats, Watch
 from ..contracts.game import Solution
 from ..contracts.pose import Pose
@@ -62,6 +63,7 @@ class RendererService:
         bus.subscribe_game("pose", self._on_pose)
         bus.subscribe_game("solution", self._on_solution)
         bus.subscribe_game("watch", self._on_watch)
+        bus.subscribe_game("end", self._on_end, GameEnd)
         if render_thread:
             self.core.start()
 
@@ -75,6 +77,11 @@ class RendererService:
     def _on_watch(self, topic: str, watch: Watch) -> None:
         if self.own.responsible(watch.game_id):  # claims nothing: a watched game may never start
             self.core.watch(watch.game_id, watch.ttl_s)
+
+    def _on_end(self, topic: str, end: GameEnd) -> None:
+        """A stopped game: no more frames; its claim goes with it (``_done``), or here when never rendered."""
+        if not self.core.end(end.game_id):
+            self.own.release(end.game_id)
 
     def _on_pose(self, topic: str, pose: Pose) -> None:
         if not self.own.acquire(pose.game_id):
