@@ -27,18 +27,23 @@ def new_game_id() -> str:
     return "g" + uuid.uuid4().hex[:12]
 
 
+def _json_body(body: bytes | str) -> Any:
+    """The parsed JSON of a request body within the cap; InvalidRequest saying why not."""
+    if len(body) > MAX_BODY:
+        raise InvalidRequest(f"body of {len(body)} bytes exceeds {MAX_BODY}")
+    try:
+        return json.loads(body) if body else None
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise InvalidRequest(f"body is not JSON: {exc}") from None
+
+
 def parse_game_request(body: bytes | str, holes: frozenset[int] | None = None) -> GameRequest:
     """Validate a JSON body such as ``{"score": 1, "realtime": true}`` or ``{"board": [...]}``.
 
     ``holes`` are the board's playable cells: a board naming any other cell is refused here
     rather than failing later in the solver.
     """
-    if len(body) > MAX_BODY:
-        raise InvalidRequest(f"body of {len(body)} bytes exceeds {MAX_BODY}")
-    try:
-        data: Any = json.loads(body) if body else None
-    except (ValueError, UnicodeDecodeError) as exc:
-        raise InvalidRequest(f"body is not JSON: {exc}") from None
+    data = _json_body(body)
     if not isinstance(data, dict):
         raise InvalidRequest("body must be a JSON object such as {\"score\": 1}")
     fields = {k: v for k, v in data.items() if k not in ENVELOPE}
@@ -75,12 +80,7 @@ def parse_observation(body: bytes | str, game_id: str, board: Board, believed: l
     (a jump on the believed board, checked here so an illegal click is refused with its reason), as the
     observation the gateway publishes with sensor counter ``seq``.
     """
-    if len(body) > MAX_BODY:
-        raise InvalidRequest(f"body of {len(body)} bytes exceeds {MAX_BODY}")
-    try:
-        data: Any = json.loads(body) if body else None
-    except (ValueError, UnicodeDecodeError) as exc:
-        raise InvalidRequest(f"body is not JSON: {exc}") from None
+    data = _json_body(body)
     if not isinstance(data, dict) or len(set(data) & {"cells", "move"}) != 1 or set(data) - {"cells", "move"}:
         raise InvalidRequest('body must be {"cells": [...]} or {"move": {"from_cell": F, "to_cell": T}}')
     if "cells" in data:

@@ -73,15 +73,19 @@ def _json_type(request: web.Request) -> bool:
     return ctype == "application/json" or ctype.endswith("+json")
 
 
-async def create_game(request: web.Request) -> web.Response:
+async def _guarded_body(request: web.Request, what: str) -> bytes | web.Response:
+    """The JSON body of a POST, or the refusal: the client's rate bucket, the body cap, the content type.
+
+    The bucket comes first, so a flood is turned away before its body is even read. Each refusal is counted.
+    """
     hub = request.app[HUB]
     limiter = request.app[LIMITER]
-    if limiter is not None:  # first: a flood is turned away before its body is even read
+    if limiter is not None:
         wait = limiter.take(request.remote or "unknown", time.monotonic())
         if wait is not None:
             hub.metrics.count_request("rate_limited")
-            return _error(429, f"too many game requests from this client (limit {limiter.limit}); "
-                               f"retry in {wait:.1f} s", headers={"Retry-After": retry_after_header(wait)})
+            return _error(429, f"too many {what} from this client (limit {limiter.limit}); retry in {wait:.1f} s",
+                          headers={"Retry-After": retry_after_header(wait)})
     if request.content_length is not None and request.content_length > MAX_BODY:
         hub.metrics.count_request("too_large")
         return _error(413, f"body of {request.content_length} bytes exceeds {MAX_BODY}")
@@ -89,10 +93,17 @@ async def create_game(request: web.Request) -> web.Response:
         hub.metrics.count_request("invalid")
         return _error(415, f"body must be JSON (Content-Type: application/json), not {request.content_type[:80]}")
     try:
-        body = await request.read()
+        return await request.read()
     except web.HTTPRequestEntityTooLarge:  # chunked, so no Content-Length to check first
         hub.metrics.count_request("too_large")
         return _error(413, f"body exceeds {MAX_BODY} bytes")
+
+
+async def create_game(request: web.Request) -> web.Response:
+    hub = request.app[HUB]
+    body = await _guarded_body(request, "game requests")
+    if isinstance(body, web.Response):
+        return body
     board = load_board()
     try:
         game = parse_game_request(body, holes=board.cell_set)
@@ -127,24 +138,9 @@ async def observe(request: web.Request) -> web.Response:
     """
     hub = request.app[HUB]
     game_id = _game_id(request)
-    limiter = request.app[LIMITER]
-    if limiter is not None:
-        wait = limiter.take(request.remote or "unknown", time.monotonic())
-        if wait is not None:
-            hub.metrics.count_request("rate_limited")
-            return _error(429, f"too many requests from this client (limit {limiter.limit}); retry in {wait:.1f} s",
-                          headers={"Retry-After": retry_after_header(wait)})
-    if request.content_length is not None and request.content_length > MAX_BODY:
-        hub.metrics.count_request("too_large")
-        return _error(413, f"body of {request.content_length} bytes exceeds {MAX_BODY}")
-    if not _json_type(request):
-        hub.metrics.count_request("invalid")
-        return _error(415, f"body must be JSON (Content-Type: application/json), not {request.content_type[:80]}")
-    try:
-        body = await request.read()
-    except web.HTTPRequestEntityTooLarge:
-        hub.metrics.count_request("too_large")
-        return _error(413, f"body exceeds {MAX_BODY} bytes")
+    body = await _guarded_body(request, "observations")
+    if isinstance(body, web.Response):
+        return body
     if not request.app[CONNECTED]():
         hub.metrics.count_request("unavailable")
         return _error(503, "the gateway is not connected to the broker; try again shortly")
