@@ -13,7 +13,16 @@ import binascii
 import time
 from typing import Annotated, ClassVar, Literal
 
-from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, PlainSerializer, StringConstraints, WithJsonSchema
+from pydantic import (
+    BaseModel,
+    BeforeValidator,
+    ConfigDict,
+    Field,
+    PlainSerializer,
+    StringConstraints,
+    ValidationInfo,
+    WithJsonSchema,
+)
 
 GAME_ID_PATTERN = r"^[A-Za-z0-9_-]{1,64}$"
 GameId = Annotated[str, StringConstraints(pattern=GAME_ID_PATTERN)]
@@ -30,9 +39,10 @@ Vec3 = Annotated[tuple[float, float, float], BeforeValidator(_listed_tuple)]
 Quat = Annotated[tuple[float, float, float, float], BeforeValidator(_listed_tuple)]
 
 
-def _from_base64(value: object) -> object:
-    # The JSON view carries bytes as standard base64 (RFC 4648 section 4); the wire carries msgpack bin.
-    if isinstance(value, str):
+def _from_base64(value: object, info: ValidationInfo) -> object:
+    # The JSON view carries bytes as standard base64 (RFC 4648 section 4); the wire carries msgpack bin, so a
+    # string there (validated in python mode) is refused as the wrong type, never read as base64.
+    if info.mode == "json" and isinstance(value, str):
         try:
             return base64.b64decode(value, validate=True)
         except binascii.Error as exc:
