@@ -131,10 +131,7 @@ def test_a_followed_games_recording_passes_the_fidelity_checker(twin: Twin, brok
     finally:
         hand.close()
         recorder.close()
-    out = subprocess.run([sys.executable, "-m", "pegtwin", "check", str(recorder.path)], capture_output=True, text=True,
-                         timeout=300)
-    assert out.returncode == 0, out.stdout + out.stderr
-    assert f"ok game {game_id}" in out.stdout and f"{len(jumps)} moves" in out.stdout
+    passes_check(recorder.path, game_id, len(jumps))
 
 
 def _retained_of(url: str, game_id: str) -> list[str]:
@@ -226,7 +223,12 @@ def test_a_resync_from_the_real_solver_is_a_new_start_the_checker_accepts(twin: 
     finally:
         hand.close()
         recorder.close()
-    out = subprocess.run([sys.executable, "-m", "pegtwin", "check", str(recorder.path)], capture_output=True, text=True,
+    passes_check(recorder.path, game_id, 5)
+
+
+def passes_check(recording: Path, game_id: str, moves: int) -> None:
+    """``pegtwin check`` on the recording, as a user runs it: exit 0, naming the game and its moves."""
+    out = subprocess.run([sys.executable, "-m", "pegtwin", "check", str(recording)], capture_output=True, text=True,
                          timeout=300)
     assert out.returncode == 0, out.stdout + out.stderr
-    assert f"ok game {game_id}" in out.stdout and "5 moves" in out.stdout
+    assert f"ok game {game_id}" in out.stdout and f"{moves} moves" in out.stdout
