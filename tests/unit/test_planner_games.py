@@ -221,8 +221,8 @@ def test_a_followed_games_avatar_catches_up_when_the_player_is_faster_and_drops_
         return [s.duration for s in segs if s.seq == seq and s.primitive == "idle"]
 
     assert picks(1) == [lib["pick"].duration] and idles(1)[-1] == lib.idle_between_moves
-    for seq in (2, 3):  # the avatar is still on move 1: quicker picks, a moment's idle
-        assert picks(seq)[0] < lib["pick"].duration
+    for seq in (2, 3):  # the avatar is still on move 1: a moment's idle; a pick keeps its time (a faster clip pops)
+        assert picks(seq) == [lib["pick"].duration]
         assert idles(seq)[-1] == lib["idle"].duration_range[0]
     for seq in (4, 5):  # it caught up long before: the usual pace again
         assert picks(seq) == [lib["pick"].duration] and idles(seq)[-1] == lib.idle_between_moves

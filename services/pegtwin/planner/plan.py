@@ -159,7 +159,8 @@ class GamePlanner:
         """The segments of the next move; raises IllegalMove and leaves the state untouched.
 
         ``hurry``: the avatar is behind the player of a followed game: it stands at the nearest place beside
-        each peg (not the freest), picks and places at the library's quickest and idles only a moment.
+        each peg (not the freest) and idles only a moment. Picks and places keep their time: played faster,
+        their clips would move the body faster than a person believes (checks/motion.py).
         """
         if self.finished:
             raise IllegalMove("the game's plan is already finished")
@@ -183,14 +184,14 @@ class GamePlanner:
         out += self._go("run", from_cell, self.pegs, None, hurry)
         pick = lib["pick"]
         assert pick.contact is not None
-        pick_s = _quick(pick.duration, pick.duration_range) if hurry else pick.duration
+        pick_s = pick.duration
         out.append(self._segment("pick", pick_s, target=self._peg_top(from_cell), peg=peg, cell=from_cell,
                               events=[PlanEvent(t=pick.contact * pick_s, kind="grab", peg=peg,
                                                 cell=from_cell)]))
         out += self._go("carry", to_cell, [c for c in self.pegs if c != from_cell], peg, hurry)
         place = lib["place"]
         assert place.contact is not None
-        place_s = _quick(place.duration, place.duration_range) if hurry else place.duration
+        place_s = place.duration
         t_release = place.contact * place_s
         out.append(self._segment("place", place_s, target=self._peg_top(to_cell), peg=peg, cell=to_cell,
                               held=peg, events=[PlanEvent(t=t_release, kind="release", peg=peg, cell=to_cell),
@@ -226,11 +227,6 @@ class GamePlanner:
         out.append(self._segment("dance", self.library["dance"].duration, last=True))
         self.finished = True
         return out
-
-
-def _quick(default: float, bounds: tuple[float, float]) -> float:
-    """A pick or place in a hurry: half its usual time, never under the library's least."""
-    return max(bounds[0], default / 2)
 
 
 def plan_game(game_id: str, moves: Sequence[Jump], *, board: Board | None = None, library: Library | None = None,
