@@ -16,6 +16,7 @@ from pegtwin.runtime.broker import MosquittoBroker
 from pegtwin.solver.bitboard import load_geometry
 from pegtwin.solver.table import open_table
 
+from ..helpers import wait_until
 from .gateway_feed import running_gateway
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
@@ -54,7 +55,5 @@ def test_the_gateway_serves_the_census_the_solver_published(fresh_mosquitto: Mos
     assert [d["score"] for d in served["dead_ends"]] == table.scores
     assert max(d["games"] for d in served["dead_ends"]) > 2**64  # exact beyond msgpack's integers
     with running_gateway(url, None) as late:  # a gateway started later gets the retained census at once
-        deadline = time.monotonic() + 10
-        while get(late.url + "/api/census")[0] != 200 and time.monotonic() < deadline:
-            time.sleep(0.05)
+        wait_until(lambda: get(late.url + "/api/census")[0] == 200, 10, "the later gateway to serve the census")
         assert get(late.url + "/api/census") == (200, served)

@@ -27,6 +27,7 @@ from pegtwin.gateway.service import GatewayService
 from pegtwin.runtime.broker import MosquittoBroker
 from pegtwin.runtime.stack import Stack
 
+from ..helpers import wait_until
 from .busutil import Collector, wait_online
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
@@ -83,15 +84,6 @@ def instances(text: str, service: str) -> set[str]:
             if fam.name == "pegtwin_service_up" and s.labels.get("service") == service}
 
 
-def wait_for(cond: object, timeout: float, what: str) -> None:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if cond():  # type: ignore[operator]
-            return
-        time.sleep(0.1)
-    pytest.fail(f"timed out after {timeout} s waiting for {what}")
-
-
 def post_game(url: str, score: int) -> str:
     body = json.dumps({"score": score, "realtime": True, "fps": 20}).encode()
     req = urllib.request.Request(url + "/api/games", data=body, method="POST",
@@ -116,7 +108,7 @@ def test_a_live_scrape_passes_promtool_and_shows_every_service(
         with Stack(mosquitto.url, tuple(INSTANCES), instances=INSTANCES, restart=False, quiet=True,
                    log_dir=logs) as stack:
             wait_online(mosquitto.url, INSTANCES, since, timeout=120)
-            wait_for(lambda: instances(scrape(gateway.url), "animator") == {"animator-0", "animator-1"}, 30,
+            wait_until(lambda: instances(scrape(gateway.url), "animator") == {"animator-0", "animator-1"}, 30,
                      "both animators' metrics")
             games = [post_game(gateway.url, 26), post_game(gateway.url, 26)]
             with urllib.request.urlopen(f"{gateway.url}/api/games/{games[0]}", timeout=5) as resp:
@@ -130,9 +122,9 @@ def test_a_live_scrape_passes_promtool_and_shows_every_service(
 
             assert statuses.wait_for(done, 120), f"games not solved; logs in {logs}"
             # the animators and the renderer finish after the solver: wait for their counts, not a fixed time
-            wait_for(lambda: totals(scrape(gateway.url))["pegtwin_animator_games_total"] >= 2, 180,
+            wait_until(lambda: totals(scrape(gateway.url))["pegtwin_animator_games_total"] >= 2, 180,
                      f"both games animated (logs in {logs})")
-            wait_for(lambda: totals(scrape(gateway.url))["pegtwin_renderer_frames_total"] > 0, 60,
+            wait_until(lambda: totals(scrape(gateway.url))["pegtwin_renderer_frames_total"] > 0, 60,
                      f"rendered frames (logs in {logs})")
             text = scrape(gateway.url)
             (tmp_path / "scrape.prom").write_text(text)
@@ -155,7 +147,7 @@ def test_a_live_scrape_passes_promtool_and_shows_every_service(
             pid = stack.pid("animator-1")
             assert pid is not None
             os.kill(pid, signal.SIGTERM)
-            wait_for(lambda: instances(scrape(gateway.url), "animator") == {"animator-0"}, 30,
+            wait_until(lambda: instances(scrape(gateway.url), "animator") == {"animator-0"}, 30,
                      "animator-1's series to go")
             assert 'instance="animator-1"' not in scrape(gateway.url)
     finally:
