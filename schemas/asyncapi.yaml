@@ -63,6 +63,16 @@ channels:
     parameters:
       game_id:
         description: the game id
+  board:
+    address: pegtwin/v1/games/{game_id}/board
+    description: 'Every board event played so far, sent again after each pose with events: a client that joins mid-game (a
+      renderer starting on a watch) rebuilds the board from it.'
+    messages:
+      board_log:
+        $ref: '#/components/messages/board_log'
+    parameters:
+      game_id:
+        description: the game id
   frame:
     address: pegtwin/v1/games/{game_id}/frame
     description: Rendered JPEG frames.
@@ -326,6 +336,18 @@ operations:
       mqtt:
         qos: 0
         retain: false
+        bindingVersion: 0.2.0
+  boardPublish:
+    action: send
+    channel:
+      $ref: '#/channels/board'
+    summary: published by animator
+    messages:
+    - $ref: '#/channels/board/messages/board_log'
+    bindings:
+      mqtt:
+        qos: 1
+        retain: true
         bindingVersion: 0.2.0
   framePublish:
     action: send
@@ -650,6 +672,35 @@ components:
           anomaly: null
           differs: []
           latency_ms: 0.4
+    board_log:
+      name: pegtwin.board_log
+      title: BoardLog
+      summary: Every board event the avatar has played so far, so a client that joins mid-game can rebuild the board.
+      contentType: application/vnd.pegtwin.board_log.v1+msgpack
+      payload:
+        schemaFormat: application/schema+json;version=draft-2020-12
+        schema:
+          $ref: ./pegtwin.board_log.schema.json
+      examples:
+      - name: board_log-example
+        payload:
+          version: 1
+          ts: 1760000000.0
+          type: pegtwin.board_log
+          game_id: g1
+          frame: 365
+          t: 6.08
+          board: null
+          events:
+          - kind: grab
+            peg: 10
+            cell: 10
+          - kind: release
+            peg: 10
+            cell: 24
+          - kind: remove
+            peg: 17
+            cell: 17
     board_observation:
       name: pegtwin.board_observation
       title: BoardObservation

@@ -16,7 +16,7 @@ from pegtwin.animator.skeleton import load_skeleton
 from pegtwin.boards import load_board
 from pegtwin.bus import Bus
 from pegtwin.bus.watch import WatchHeartbeat
-from pegtwin.contracts import DeadLetter, Frame, RenderStats
+from pegtwin.contracts import BoardLog, DeadLetter, Frame, GameEnd, RenderStats
 from pegtwin.contracts import topics as tp
 from tests.helpers import wait_until
 from tests.integration.busutil import Collector
@@ -41,9 +41,15 @@ def renderer(broker_url: str) -> Iterator[object]:
 
 
 def watched(bus: Bus, renderer: object, game_id: str) -> WatchHeartbeat:
-    """Heartbeats for the game, once the renderer has taken the first: every pose after this is drawn or dropped."""
+    """Heartbeats for a game about to start, once the renderer follows it: every pose after this is drawn or dropped.
+
+    The game's retained frame-0 board log is out first, as the animator sends it; the renderer subscribes to the
+    poses before the log, so the log's arrival says the pose subscription is in place.
+    """
+    bus.publish(tp.game(game_id, "board"), BoardLog(game_id=game_id, frame=0, t=0.0))
     heartbeat = WatchHeartbeat(bus, [game_id], watcher="test").start()
-    wait_until(lambda: renderer.core.watched(game_id), 30, "the renderer to take the watch")  # type: ignore
+    wait_until(lambda: (lambda c: c is not None and c.from_log)(renderer.core.counts(game_id)),  # type: ignore
+               30, "the renderer to follow the game")
     return heartbeat
 
 
@@ -123,28 +129,36 @@ def test_the_animators_stream_is_rendered_with_every_pose_accounted_for(broker_u
     assert first.triangles - final.triangles == 2 * peg_geometry(SCENE.board).triangle_count
 
 
-def test_an_unwatched_game_gets_no_frames_and_pegtwin_watch_frames_brings_them(
+def test_an_unwatched_game_costs_no_message_and_pegtwin_watch_frames_brings_its_frames(
         broker_url: str, renderer: object, game_id: str) -> None:
     col = Collector(broker_url, tp.game(game_id, "frame"))
     pub = Bus(broker_url, "animator", announce=False)
     pub.start()
     watcher: subprocess.Popen[str] | None = None
-    core = renderer.core  # type: ignore[attr-defined]
+    core, bus = renderer.core, renderer.bus  # type: ignore[attr-defined]
     try:
         pub.publish(tp.SCENE, SCENE)
-        first = next(iter(demo_poses(SCENE, game_id, fps=30, seconds=2.0)))
-        pub.publish(tp.game(game_id, "pose"), first)
-        wait_until(lambda: core.counts(game_id) is not None, 30, "the renderer to follow the game")
-        counts = core.counts(game_id)
-        assert counts.skipped == 1 and counts.rendered == 0 and not counts.watched
+        poses = list(demo_poses(SCENE, game_id, fps=30, seconds=20.0))
+        pub.publish(tp.game(game_id, "board"), BoardLog(game_id=game_id, frame=0, t=0.0))
+        for p in poses[:10]:
+            pub.publish(tp.game(game_id, "pose"), p)
+        marker = f"{game_id}-marker"  # the end of another game, sent last: once it is in, so would the poses be
+        pub.publish(tp.game(marker, "end"), GameEnd(game_id=marker))
+        wait_until(lambda: bus.stats.per_channel_in.get("end", 0) > 0, 30, "the renderer to get the marker")
+        assert bus.stats.per_channel_in.get("pose", 0) == 0 and core.counts(game_id) is None
         watcher = subprocess.Popen(
             [sys.executable, "-m", "pegtwin", "watch", "--broker", broker_url, "--frames", game_id, "--count", "1",
              tp.game(game_id, "frame")], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         proc = watcher
         wait_until(lambda: core.watched(game_id) or proc.poll() is not None, 60, "pegtwin watch's heartbeat")
         assert proc.poll() is None, proc.communicate()
-        assert col.wait_for(lambda items: len(items) >= 1, 30)  # the newest pose, drawn on the watch alone
-        assert col.of(Frame)[0].frame == first.frame
+        for p in poses[10:]:  # the game goes on; its next pose after the watch is drawn
+            pub.publish(tp.game(game_id, "pose"), p)
+            if col.of(Frame) or proc.poll() is not None:
+                break
+            time.sleep(1 / 30)  # paces the producer at the stream's frame rate; nothing waits on it
+        assert col.wait_for(lambda items: len(items) >= 1, 30)
+        assert col.of(Frame)[0].frame > poses[9].frame
         out, err = proc.communicate(timeout=60)
         assert proc.returncode == 0, err
         assert f'"topic": "{tp.game(game_id, "frame")}"' in out

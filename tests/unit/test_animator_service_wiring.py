@@ -12,11 +12,11 @@ from pegtwin.animator.service import RESUME_WINDOW_S, AnimatorService
 from pegtwin.animator.skeleton import load_skeleton
 from pegtwin.boards import load_board
 from pegtwin.bus.memory import MemoryBroker
-from pegtwin.contracts import GameClaim, PlanResend, PlanSegment, Pose, Scene, encode
+from pegtwin.contracts import BoardLog, GameClaim, PlanResend, PlanSegment, Pose, Scene, encode
 from pegtwin.contracts import topics as tp
 from pegtwin.statemachine import load_states
 
-from ..memorybus import Watch, dead_letters, publisher, sent, wait_until
+from ..memorybus import Watch, dead_letters, publisher, retained, sent, wait_until
 from .test_animator_core import game, played, solution_of
 
 WALL = 2_000_000_000.0
@@ -108,3 +108,41 @@ def test_a_restarted_animator_lets_a_game_go_when_its_claim_is_too_old(broker: M
         assert tp.claim("g4", "animator") not in broker.retained and not svc.own.mine()
     finally:
         svc.close()
+
+
+def test_the_board_log_follows_the_poses_sent_and_holds_every_event_of_the_game(
+        broker: MemoryBroker, service: AnimatorService) -> None:
+    poses, logs = Watch(broker, tp.game("g2", "pose")), Watch(broker, tp.game("g2", "board"))
+    publish_game(broker, "g2")
+    assert poses.wait_for(last_pose)
+    played_events = [e for p in poses.of(Pose) for e in p.events]
+    assert wait_until(lambda: (lambda b: b is not None and b.events == played_events)(
+        retained(broker, tp.game("g2", "board"), BoardLog)))
+    sent_frames = {p.frame: p for p in poses.of(Pose)}
+    for board_log in logs.of(BoardLog):  # each log is what the poses up to its frame said, never more
+        assert board_log.events == [e for f, p in sorted(sent_frames.items()) if f <= board_log.frame
+                                    for e in p.events]
+    assert logs.of(BoardLog)[0].frame == 0 and logs.of(BoardLog)[0].events == []
+    assert len(logs.of(BoardLog)) == 1 + sum(1 for p in poses.of(Pose) if p.events)
+
+
+def test_a_board_log_keeps_the_events_of_frames_evaluated_but_not_yet_sent_until_they_are() -> None:
+    from pegtwin.animator.boardlog import BoardLogKeeper
+    from pegtwin.animator.evaluator import evaluate_plan
+
+    from .test_animator_core import evaluator
+
+    _, plan = game()
+    batches = evaluate_plan(evaluator(), list(plan))
+    keeper = BoardLogKeeper("g1")
+    for batch in batches:
+        keeper.evaluated(batch)
+    frames = [f for b in batches for f in b.frame]
+    events = {f: ev for b in batches for f, ev in zip(b.frame, b.events, strict=True)}
+    first_event = min(f for f, ev in events.items() if ev)
+    assert keeper.sent(0) and keeper.message().events == []
+    assert not keeper.sent(first_event - 1)
+    assert keeper.sent(first_event + 3)  # a resumed game sends from here: the skipped frames' events count
+    assert keeper.message().events == events[first_event] and keeper.message().frame == first_event
+    assert keeper.sent(frames[-1])
+    assert keeper.message().events == [e for f in frames for e in events[f]]

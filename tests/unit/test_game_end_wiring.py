@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 
+from pegtwin import contracts
 from pegtwin.animator.scene import build_scene
 from pegtwin.animator.skeleton import load_skeleton
 from pegtwin.boards import load_board
@@ -109,15 +110,19 @@ def test_the_renderer_stops_a_stopped_game_and_ignores_its_later_poses() -> None
     hand = publisher(broker, "animator")
     hand.publish(t.SCENE, build_scene(load_board(), load_skeleton().skeleton), retain=True)
     poses = [p.model_copy(update={"game_id": "e4"}) for p in played()]
+    beat = contracts.Watch(game_id="e4", ttl_s=60.0, watcher="test")
+    publisher(broker, "client").publish(t.game("e4", "watch"), beat)
     for p in poses[:5]:
         hand.publish(t.game("e4", "pose"), p)
     assert service.core.counts("e4") is not None and broker.retained.get(t.claim("e4", "renderer")) is not None
     hand.publish(t.game("e4", "end"), GameEnd(game_id="e4"))
     assert service.core.counts("e4") is None
     assert t.claim("e4", "renderer") not in broker.retained
+    received = bus.stats.per_channel_in.get("pose", 0)
     for p in poses[5:10]:
         hand.publish(t.game("e4", "pose"), p)
-    assert service.core.counts("e4") is None
+    assert service.core.counts("e4") is None and bus.stats.per_channel_in.get("pose", 0) == received  # unsubscribed
+    assert not service.core.watch("e4", 60.0)  # a later watch does not bring it back
     assert dead_letters(broker, "renderer") == []
 
 

@@ -94,16 +94,18 @@ def test_poses_before_the_scene_wait_for_it(live: tuple[LiveRenderer, Sink]) -> 
 
 
 def test_a_pose_that_does_not_fit_the_skeleton_is_refused(live: tuple[LiveRenderer, Sink]) -> None:
-    core, _ = live
+    core, sink = live
     core.set_scene(SCENE)
     bad = POSES[0].model_copy(update={"rotations": POSES[0].rotations[:-16]})
     with pytest.raises(ValueError, match="rotations"):
         core.submit(bad)
+    core.submit(POSES[0])
     bad_event = Pose.model_validate({**POSES[1].model_dump(), "events": [{"kind": "grab", "peg": 24, "cell": 24}]})
     with pytest.raises(ValueError, match="peg 24"):
         core.submit(bad_event)
     counts = core.counts("g1")
-    assert counts is None or not counts.pending
+    assert counts is not None and counts.dropped == 0  # the bad pose replaced nothing
+    assert core.step() and sink.frames[-1].frame == POSES[0].frame
 
 
 def test_the_render_thread_keeps_up_with_a_stream_and_serves_two_games(live: tuple[LiveRenderer, Sink]) -> None:

@@ -103,7 +103,9 @@ def test_two_renderers_split_the_games_by_claim() -> None:
         assert {rendezvous(g, set(names)) for g in games} == set(names)
         animator = publisher(broker, "animator")
         animator.publish(tp.SCENE, SCENE)
+        client = publisher(broker, "client")
         for g in games:
+            client.publish(tp.game(g, "watch"), Watch(game_id=g, watcher="test"))
             animator.publish(tp.game(g, "pose"), poses(g)[0])
         for g in games:
             owner = rendezvous(g, set(names))

@@ -1,9 +1,10 @@
 """Render only what someone watches: the renderer's service.py on the in-memory bus with a fake clock.
 
-Unwatched games are followed cheaply (board events applied, the newest pose kept) and never drawn; a watch
-makes the instance that answers for the game draw its newest pose at once, and the game stops being drawn
-when the watch's TTL has run out. A watched game that cannot keep up drops frames, never poses' board events,
-and counts the drops.
+An unwatched game costs the renderer no message: it subscribes to a game's poses and board log only while a
+watch is alive, and only the instance that answers for the game does. A game joined mid-way is drawn from its
+retained board log plus the poses since, exactly as a renderer that saw every pose would draw it. The game
+stops being drawn, and is unsubscribed, when the watch's TTL has run out. A watched game that cannot keep up
+drops frames, never poses' board events, and counts the drops.
 """
 
 from __future__ import annotations
@@ -15,20 +16,24 @@ from pegtwin.animator.skeleton import load_skeleton
 from pegtwin.boards import load_board
 from pegtwin.bus import rendezvous
 from pegtwin.bus.memory import MemoryBroker
-from pegtwin.contracts import Frame, GameClaim, Pose, RenderStats, Watch
+from pegtwin.contracts import BoardLog, Frame, GameClaim, Pose, RenderStats, Watch
 from pegtwin.contracts import topics as tp
 from pegtwin.renderer.board_state import BoardState
+from pegtwin.renderer.live import LOG_WAIT_S
 from pegtwin.renderer.scene import ViewOptions
 from pegtwin.renderer.service import RendererService, ServiceOptions
 
 from ..helpers import FakeClock
-from ..memorybus import publisher, retained, sent
+from ..memorybus import dead_letters, publisher, retained, sent
 from .test_animator_core import played
 
 pytestmark = pytest.mark.render
 
 SCENE = build_scene(load_board(), load_skeleton().skeleton)
 OPTIONS = ServiceOptions(view=ViewOptions(width=96, height=120, shadows=False))
+STREAM = played()
+MID_MOVE = 600  # after the first jump and the second grab, before that peg is released
+assert [e.kind for p in STREAM[:MID_MOVE] for e in p.events] == ["grab", "release", "remove", "grab"]
 
 
 def renderer(broker: MemoryBroker, clock: FakeClock, instance: str = "r1") -> RendererService:
@@ -39,7 +44,7 @@ def renderer(broker: MemoryBroker, clock: FakeClock, instance: str = "r1") -> Re
 
 
 def poses(game_id: str) -> list[Pose]:
-    return [p.model_copy(update={"game_id": game_id}) for p in played()]
+    return [p.model_copy(update={"game_id": game_id}) for p in STREAM]
 
 
 def watch(broker: MemoryBroker, game_id: str, ttl_s: float = 5.0) -> None:
@@ -47,57 +52,149 @@ def watch(broker: MemoryBroker, game_id: str, ttl_s: float = 5.0) -> None:
                                                                           watcher="test"))
 
 
-def test_an_unwatched_game_is_followed_but_not_drawn_until_watched_and_stops_when_the_watch_runs_out() -> None:
+class Animator:
+    """Plays streams as the animator does: each pose, and the retained board log after a pose with events."""
+
+    def __init__(self, broker: MemoryBroker) -> None:
+        self.bus = publisher(broker, "animator")
+        self.bus.publish(tp.SCENE, SCENE)
+        self.sent: dict[str, list[Pose]] = {}
+
+    def play(self, stream: list[Pose]) -> None:
+        for p in stream:
+            sent = self.sent.setdefault(p.game_id, [])
+            sent.append(p)
+            self.bus.publish(tp.game(p.game_id, "pose"), p)
+            if p.events or p.frame == 0:
+                self.bus.publish(tp.game(p.game_id, "board"), log_of(sent))
+
+
+def log_of(stream: list[Pose]) -> BoardLog:
+    last = stream[-1]
+    return BoardLog(game_id=last.game_id, frame=last.frame, t=last.t, events=[e for p in stream for e in p.events])
+
+
+def followed(stream: list[Pose]) -> set[int]:
+    """The pegs a renderer that saw every pose draws."""
+    board = BoardState.from_scene(SCENE)
+    for p in stream:
+        board.apply(p)
+    return set(board.positions())
+
+
+def poses_received(svc: RendererService) -> int:
+    return svc.bus.stats.per_channel_in.get("pose", 0)
+
+
+def test_an_unwatched_game_costs_no_message_and_a_watch_follows_it_until_the_watch_runs_out() -> None:
     broker, clock = MemoryBroker(), FakeClock(100.0)
     svc = renderer(broker, clock)
     try:
-        animator = publisher(broker, "animator")
-        animator.publish(tp.SCENE, SCENE)
-        stream = poses("g1")
-        for p in stream[:10]:
-            animator.publish(tp.game("g1", "pose"), p)
-        assert not svc.core.step()
-        assert sent(broker, Frame) == []
-        counts = svc.core.counts("g1")
-        assert counts is not None and (counts.skipped, counts.dropped, counts.watched) == (10, 0, False)
-        assert retained(broker, tp.claim("g1", "renderer"), GameClaim) is not None  # the game is held, not drawn
+        animator, stream = Animator(broker), poses("g1")
+        animator.play(stream[:MID_MOVE])
+        assert poses_received(svc) == 0 and svc.core.counts("g1") is None and not svc.core.step()
+        assert tp.claim("g1", "renderer") not in broker.retained
 
         watch(broker, "g1")
-        assert svc.core.step()  # the newest pose, at once: no new pose needed
+        animator.play(stream[MID_MOVE:MID_MOVE + 1])
+        assert svc.core.step()
         (frame,) = sent(broker, Frame, tp.game("g1", "frame"))
-        assert frame.frame == stream[9].frame
-        animator.publish(tp.game("g1", "pose"), stream[10])
-        clock.advance(4.9)
-        assert svc.core.step()
-        assert sent(broker, Frame, tp.game("g1", "frame"))[-1].frame == stream[10].frame
-
-        clock.advance(0.2)  # 5.1 s after the only watch
-        animator.publish(tp.game("g1", "pose"), stream[11])
-        assert not svc.core.step()
-        assert len(sent(broker, Frame, tp.game("g1", "frame"))) == 2
+        assert frame.frame == stream[MID_MOVE].frame
         counts = svc.core.counts("g1")
-        assert counts is not None and not counts.watched and counts.skipped == 11
+        assert counts is not None and counts.watched and counts.from_log
+        drawn = svc.core.board_pegs("g1")
+        assert drawn is not None and set(drawn) == followed(stream[:MID_MOVE + 1])
+        assert retained(broker, tp.claim("g1", "renderer"), GameClaim) is not None
 
-        watch(broker, "g1", ttl_s=2.0)  # repeated heartbeats keep it going
+        clock.advance(5.1)  # past the only watch's TTL
+        assert not svc.core.step()
+        assert tp.claim("g1", "renderer") not in broker.retained and svc.core.counts("g1") is None
+        before = poses_received(svc)
+        animator.play(stream[MID_MOVE + 1:MID_MOVE + 50])
+        assert poses_received(svc) == before  # unsubscribed
+
+        watch(broker, "g1", ttl_s=2.0)  # a later watch picks the game up where it is now
+        animator.play(stream[MID_MOVE + 50:MID_MOVE + 51])
         assert svc.core.step()
-        assert sent(broker, Frame, tp.game("g1", "frame"))[-1].frame == stream[11].frame
+        assert sent(broker, Frame, tp.game("g1", "frame"))[-1].frame == stream[MID_MOVE + 50].frame
+        drawn = svc.core.board_pegs("g1")
+        assert drawn is not None and set(drawn) == followed(stream[:MID_MOVE + 51])
     finally:
         svc.close()
 
 
-def test_a_game_that_ends_unwatched_is_released_without_a_frame() -> None:
+def test_a_log_that_lags_the_poses_is_caught_up_by_the_next_one() -> None:
     broker, clock = MemoryBroker(), FakeClock()
     svc = renderer(broker, clock)
     try:
-        animator = publisher(broker, "animator")
-        animator.publish(tp.SCENE, SCENE)
-        stream = poses("g2")
-        assert stream[-1].last
-        for p in stream:
-            animator.publish(tp.game("g2", "pose"), p)
-        assert tp.claim("g2", "renderer") not in broker.retained
-        assert svc.core.counts("g2") is None and not svc.core.step()
-        assert sent(broker, Frame) == []
+        animator, stream = Animator(broker), poses("g2")
+        removal = next(i for i, p in enumerate(stream) if i > 400 and any(e.kind == "remove" for e in p.events))
+        animator.play(stream[:removal])
+        animator.bus.publish(tp.game("g2", "pose"), stream[removal])  # its log is not out yet when the watch comes
+        animator.sent["g2"].append(stream[removal])
+        watch(broker, "g2")
+        animator.play(stream[removal + 1:removal + 2])
+        svc.core.step()
+        drawn = svc.core.board_pegs("g2")
+        assert drawn is not None and set(drawn) != followed(stream[:removal + 2])  # drawn from the older log
+        animator.bus.publish(tp.game("g2", "board"), log_of(stream[:removal + 1]))
+        animator.play(stream[removal + 2:removal + 3])
+        assert svc.core.step()
+        drawn = svc.core.board_pegs("g2")
+        assert drawn is not None and set(drawn) == followed(stream[:removal + 3])
+    finally:
+        svc.close()
+
+
+def test_a_game_joined_mid_way_without_a_log_is_drawn_from_its_start_after_a_wait() -> None:
+    broker, clock = MemoryBroker(), FakeClock()
+    svc = renderer(broker, clock)
+    try:
+        animator, stream = Animator(broker), poses("g3")
+        for p in stream[:MID_MOVE]:  # an animator that sends no board log
+            animator.bus.publish(tp.game("g3", "pose"), p)
+        watch(broker, "g3", ttl_s=60.0)
+        animator.bus.publish(tp.game("g3", "pose"), stream[MID_MOVE])
+        assert not svc.core.step()  # waiting for a log that may still come
+        clock.advance(LOG_WAIT_S + 0.1)
+        animator.bus.publish(tp.game("g3", "pose"), stream[MID_MOVE + 1])
+        assert svc.core.step()
+        drawn = svc.core.board_pegs("g3")
+        assert drawn is not None and len(drawn) == len(SCENE.board.start)  # every peg, the one in hand too
+    finally:
+        svc.close()
+
+
+def test_a_bad_board_log_is_dead_lettered_and_the_game_still_drawn() -> None:
+    broker, clock = MemoryBroker(), FakeClock()
+    svc = renderer(broker, clock)
+    try:
+        animator, stream = Animator(broker), poses("g4")
+        bad = BoardLog(game_id="g4", frame=5, t=0.1, events=[{"kind": "remove", "peg": 0, "cell": 0}])  # no hole
+        animator.bus.publish(tp.game("g4", "board"), bad)
+        watch(broker, "g4", ttl_s=60.0)
+        assert [d.topic for d in dead_letters(broker, "renderer")] == [tp.game("g4", "board")]
+        animator.play(stream[:3])
+        assert svc.core.step()
+        drawn = svc.core.board_pegs("g4")
+        assert drawn is not None and set(drawn) == followed(stream[:3])
+    finally:
+        svc.close()
+
+
+def test_a_game_watched_to_its_end_is_released_and_unsubscribed() -> None:
+    broker, clock = MemoryBroker(), FakeClock()
+    svc = renderer(broker, clock)
+    try:
+        animator, stream = Animator(broker), poses("g5")
+        watch(broker, "g5", ttl_s=600.0)
+        animator.play(stream)
+        assert svc.core.step() and not svc.core.step()  # the newest pose, which is the last
+        assert [f.frame for f in sent(broker, Frame, tp.game("g5", "frame"))] == [stream[-1].frame]
+        assert tp.claim("g5", "renderer") not in broker.retained and svc.core.counts("g5") is None
+        before = poses_received(svc)
+        animator.play(stream[-2:])
+        assert poses_received(svc) == before
     finally:
         svc.close()
 
@@ -106,28 +203,22 @@ def test_a_watched_game_that_cannot_keep_up_drops_frames_not_board_events_and_co
     broker, clock = MemoryBroker(), FakeClock()
     svc = renderer(broker, clock)
     try:
-        animator = publisher(broker, "animator")
-        animator.publish(tp.SCENE, SCENE)
-        watch(broker, "g3", ttl_s=60.0)
-        stream = poses("g3")
-        for p in stream[:-1]:  # all of them arrive before the render thread gets to draw one
-            animator.publish(tp.game("g3", "pose"), p)
-        counts = svc.core.counts("g3")
-        assert counts is not None and counts.dropped == len(stream) - 2 and counts.skipped == 0
+        animator, stream = Animator(broker), poses("g6")
+        watch(broker, "g6", ttl_s=60.0)
+        animator.play(stream[:-1])  # all of them arrive before the render thread gets to draw one
+        counts = svc.core.counts("g6")
+        assert counts is not None and counts.dropped == len(stream) - 2
         assert svc.core.step()
-        (stats,) = sent(broker, RenderStats, tp.game("g3", "stats"))
+        (stats,) = sent(broker, RenderStats, tp.game("g6", "stats"))
         assert stats.dropped == len(stream) - 2 and stats.frame == stream[-2].frame
-        followed = BoardState.from_scene(SCENE)
-        for p in stream[:-1]:
-            followed.apply(p)
-        drawn = svc.core.board_pegs("g3")
-        assert drawn is not None and set(drawn) == set(followed.positions())  # every grab and removal applied
-        assert len(drawn) < len(BoardState.from_scene(SCENE).positions())
+        drawn = svc.core.board_pegs("g6")
+        assert drawn is not None and set(drawn) == followed(stream[:-1])  # every removal and removal applied
+        assert len(drawn) < len(SCENE.board.start)
     finally:
         svc.close()
 
 
-def test_only_the_instance_that_answers_for_the_game_takes_its_watch() -> None:
+def test_only_the_instance_that_answers_for_the_game_takes_its_watch_and_its_poses() -> None:
     broker, clock = MemoryBroker(), FakeClock()
     names = ("r1", "r2")
     services = {n: renderer(broker, clock, n) for n in names}
@@ -141,6 +232,11 @@ def test_only_the_instance_that_answers_for_the_game_takes_its_watch() -> None:
             assert [n for n, s in services.items() if s.core.watched(g)] == [owner]
         assert all(s.core.counts(g) is None for s in services.values() for g in games)  # a watch claims nothing
         assert not any(k.startswith(f"{tp.ROOT}/claims/") for k in broker.retained)
+        animator = Animator(broker)
+        for g in games:
+            animator.play(poses(g)[:2])
+        assert {n: poses_received(s) for n, s in services.items()} == {
+            n: 2 * sum(rendezvous(g, set(names)) == n for g in games) for n in names}
     finally:
         for s in services.values():
             s.close()

@@ -23,7 +23,8 @@ from typing import Any
 import numpy as np
 
 from ..contracts.plan import PlanSegment
-from ..contracts.pose import BoardEvent
+from ..contracts.pose import BoardEvent, BoardLog
+from .boardlog import BoardLogKeeper
 from .evaluator import Evaluator, Frames
 from .wire import Outgoing, pack_frames
 
@@ -31,6 +32,7 @@ log = logging.getLogger("pegtwin.animator")
 
 Publish = Callable[[list[tuple[str, bytes]]], None]  # (game id, pose payload) pairs, sent back to back
 Progress = Callable[[str, int, bool, int], None]  # (game id, last frame published, realtime, fps)
+LogSink = Callable[[BoardLog], None]
 PROGRESS_EVERY_S = 0.5  # how often a game's progress is reported (for a restart to resume from)
 LEAD_S = 0.05  # first frame of a realtime game this long after its first segment
 REFILL_BELOW = 40  # frames left in a realtime game's buffer that trigger evaluating the next batch
@@ -72,6 +74,10 @@ class GameRun:
     follow: bool = False  # a followed game: it holds while the person thinks (FOLLOW_HOLD_LIMIT_S, not HOLD_LIMIT_S)
     stopping: bool = False  # the game was stopped: it ends at its next idle
     reported: float = -math.inf  # monotonic time of the last progress report
+    board_log: BoardLogKeeper = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.board_log = BoardLogKeeper(self.game_id)
 
     def drain(self) -> None:
         while self.inbox:
@@ -84,7 +90,9 @@ class GameRun:
         """
         self.drain()
         if self.stopping and self.ev.at_idle():
-            self.buffer.extend(pack_frames(self.ev.stop(), self.game_id))
+            stop = self.ev.stop()
+            self.board_log.evaluated(stop)
+            self.buffer.extend(pack_frames(stop, self.game_id))
             return True
         batch: Frames | None = self.ev.next_batch()
         if batch is None:
@@ -95,6 +103,7 @@ class GameRun:
             self.holding += 1
         else:
             self.holding = 0
+        self.board_log.evaluated(batch)
         if self.resume is not None:
             batch = self._trim(batch, max(skip_before, self.resume.after + 1))
         self.buffer.extend(pack_frames(batch, self.game_id))
@@ -127,7 +136,9 @@ class Scheduler:
 
     def __init__(self, make: Callable[[str, int], Evaluator], publish: Publish,
                  on_done: Callable[[str], None] | None = None, clock: Callable[[], float] = time.monotonic,
-                 on_progress: Progress | None = None, wall: Callable[[], float] = time.time) -> None:
+                 on_progress: Progress | None = None, wall: Callable[[], float] = time.time,
+                 on_board_log: LogSink | None = None) -> None:
+        """``on_board_log`` gets a game's board log after poses with events went out (as background work)."""
         self._make = make
         self._publish = publish
         self._on_done = on_done
@@ -144,6 +155,8 @@ class Scheduler:
         self._burst_at = -math.inf  # monotonic time of the last realtime burst
         # game -> (frame, realtime, fps) to report, sent as background work rather than in the burst's wake
         self._progress_due: dict[str, tuple[int, bool, int]] = {}
+        self._on_board_log = on_board_log
+        self._logs_due: dict[str, GameRun] = {}  # games whose board log changed since it was last handed on
         self._thread = threading.Thread(target=self._run, name="animator-scheduler", daemon=True)
         self.errors = 0
 
@@ -284,6 +297,9 @@ class Scheduler:
         if self._progress_due:
             self._report_progress()
             return True
+        if self._logs_due:
+            self._report_board_logs()
+            return True
         with self._cond:
             low = [r for r in self._games.values() if r.realtime and len(r.buffer) < REFILL_BELOW
                    and (r.inbox or r.ev.ready())]
@@ -339,6 +355,8 @@ class Scheduler:
         now = self._clock()
         for run, pose in poses:
             run.published += 1
+            if run.board_log.sent(pose.frame) and self._on_board_log is not None:
+                self._logs_due[run.game_id] = run
             if pose.last:
                 self._finish(run)
             elif self._on_progress is not None and now - run.reported >= PROGRESS_EVERY_S:
@@ -351,8 +369,15 @@ class Scheduler:
             frame, realtime, fps = self._progress_due.pop(gid)
             self._on_progress(gid, frame, realtime, fps)
 
+    def _report_board_logs(self) -> None:
+        assert self._on_board_log is not None
+        for gid in list(itertools.islice(self._logs_due, PROGRESS_PER_TURN)):
+            self._on_board_log(self._logs_due.pop(gid).board_log.message())
+
     def _finish(self, run: GameRun) -> None:
         self._progress_due.pop(run.game_id, None)  # a report after the release would claim the game again
+        if run.stopping:
+            self._logs_due.pop(run.game_id, None)  # a stopped game leaves nothing retained (the service clears it)
         with self._cond:
             run.finished = True
             self._games.pop(run.game_id, None)

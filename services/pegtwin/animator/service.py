@@ -18,7 +18,7 @@ from prometheus_client import Counter, Gauge
 from ..boards import Board, load_board
 from ..bus import Bus
 from ..bus.ownership import Ownership
-from ..contracts import GameClaim, GameRequest, PlanResend, PlanSegment
+from ..contracts import BoardLog, GameClaim, GameRequest, PlanResend, PlanSegment
 from ..contracts import topics as tp
 from ..contracts.follow import GameEnd
 from ..lru import BoundedLRU
@@ -46,6 +46,7 @@ class AnimatorService:
         self.scene = build_scene(board, skel.skeleton)
         self._requests: BoundedLRU[str, GameRequest] = BoundedLRU(REQUESTS_KEPT)
         self._resuming: dict[str, tuple[Resume, bool, int]] = {}  # games held before a restart
+        self._stopped: BoundedLRU[str, None] = BoundedLRU(REQUESTS_KEPT)  # games ended by a game_end, until done
         self._clock = clock
         self._last_sent: dict[str, float] = {}  # game -> clock time its last pose went out (for the spacing)
         self.registry = service_registry(bus)
@@ -63,7 +64,7 @@ class AnimatorService:
 
         warm_up(make("warm-up", 60))
         self.scheduler = Scheduler(make, self._publish, on_done=self._done, on_progress=self._progress, clock=clock,
-                                   wall=wall)
+                                   wall=wall, on_board_log=self._publish_board_log)
         Gauge("pegtwin_animator_active_games", "Games being animated now.",
               registry=self.registry).set_function(lambda: self.scheduler.active)
         bus.subscribe_game("plan", self._on_plan)
@@ -89,6 +90,9 @@ class AnimatorService:
         last_sent.update((gid, now) for gid, _ in poses)
         self._spacing.observe_many(np.array(spacing))
 
+    def _publish_board_log(self, board_log: BoardLog) -> None:
+        self.bus.publish(tp.game(board_log.game_id, "board"), board_log)
+
     def _on_request(self, topic: str, req: GameRequest) -> None:
         if req.game_id is not None:
             self._requests.put(req.game_id, req)
@@ -96,7 +100,9 @@ class AnimatorService:
     def _on_end(self, topic: str, end: GameEnd) -> None:
         """Stop the avatar at its next idle; a game not animated here is refused from now on."""
         self._resuming.pop(end.game_id, None)
-        if not self.scheduler.stop(end.game_id):
+        if self.scheduler.stop(end.game_id):
+            self._stopped.put(end.game_id, None)
+        else:
             self.own.release(end.game_id)
 
     def _on_plan(self, topic: str, seg: PlanSegment) -> None:
@@ -145,6 +151,8 @@ class AnimatorService:
         self.own.progress(game_id, frame, realtime=realtime, fps=fps)
 
     def _done(self, game_id: str) -> None:
+        if self._stopped.pop(game_id, False) is None:  # a stopped game leaves no retained state
+            self.bus.clear_retained(tp.game(game_id, "board"))
         self._games_done.inc()
         self._last_sent.pop(game_id, None)
         self._resuming.pop(game_id, None)

@@ -192,19 +192,38 @@ class Bus:
 
     def subscribe_game(
         self, channel: str, handler: Handler, *accept: type[Message], shared: bool = False, qos: int = 1,
-        on_reject: Rejected | None = None,
-    ) -> None:
-        """Deliver every game's messages on ``channel`` (a name in the contract's channel table).
+        on_reject: Rejected | None = None, game_id: str | None = None,
+    ) -> str:
+        """Deliver every game's messages on ``channel`` (a name in the contract's channel table), or only
+        ``game_id``'s; returns the topic filter, which :meth:`unsubscribe` takes.
 
         The topic names the game, and so does the message: one naming another game than its topic is
         dead-lettered (and handed to ``on_reject``) before ``handler`` sees it. ``accept`` defaults to
         the channel's message type.
         """
         topic_filter, level = game_scoped(channel)
+        if game_id is not None:
+            topic_filter = t.game(game_id, channel)
         if not accept:
             model = model_for(_channel_named(channel).message)
             accept = (model,) if model is not None else ()
         self._add(_Subscription(topic_filter, handler, tuple(accept), shared, False, qos, on_reject, level))
+        return topic_filter
+
+    def unsubscribe(self, topic_filter: str) -> None:
+        """Stop delivering what ``topic_filter`` matched (every subscription made with exactly that filter).
+
+        Messages already queued for dispatch may still arrive: a handler must not rely on silence at once.
+        """
+        with self._lock:
+            gone = [s for s in self._subs if s.topic_filter == topic_filter]
+            if not gone:
+                return
+            self._subs = [s for s in self._subs if s.topic_filter != topic_filter]
+            self._routes = BoundedLRU(ROUTES_KEPT)
+            wires = {s.wire_filter(self.share_group, self.shared_ok) for s in gone}
+        for wire in wires:
+            self._wire_unsubscribe(wire)
 
     def subscribe_raw(self, topic_filter: str, handler: RawHandler, qos: int = 1) -> None:
         """Deliver payloads undecoded (recorders, watchers, bridges)."""
@@ -214,9 +233,20 @@ class Bus:
         with self._lock:
             self._subs.append(sub)
             self._routes = BoundedLRU(ROUTES_KEPT)
+        if self.connected:
+            self._wire_subscribe(sub.wire_filter(self.share_group, self.shared_ok), sub.qos)
+
+    def _wire_subscribe(self, wire_filter: str, qos: int) -> None:
+        """Send SUBSCRIBE (overridden by the in-memory bus); while disconnected, the next connect subscribes."""
         client = self._client
-        if client is not None and self._connected.is_set():
-            client.subscribe(sub.wire_filter(self.share_group, self.shared_ok), qos=sub.qos)
+        if client is not None:
+            client.subscribe(wire_filter, qos=qos)
+
+    def _wire_unsubscribe(self, wire_filter: str) -> None:
+        """Send UNSUBSCRIBE (overridden by the in-memory bus); while disconnected, nothing to do."""
+        client = self._client
+        if client is not None and self.connected:
+            client.unsubscribe(wire_filter)
 
     @property
     def shared_ok(self) -> bool:

@@ -32,7 +32,7 @@ import paho.mqtt.client as mqtt
 from paho.mqtt.properties import Properties
 
 from ..contracts import encode
-from .client import Bus, BusError, _Subscription, log
+from .client import Bus, BusError, log
 
 SHARE_PREFIX = "$share/"
 
@@ -128,6 +128,12 @@ class MemoryBroker:
                 for msg in self.retained.values():
                     if matches(f.topic_filter, msg.topic):
                         self._pending.append((bus, msg))
+
+    def unsubscribe(self, bus: MemoryBus, wire_filter: str) -> None:
+        with self._lock:
+            session = next((s for s in self._sessions if s.bus is bus), None)
+            if session is not None:
+                session.filters = [f for f in session.filters if f.wire != wire_filter]
 
     # ---------------------------------------------------------------- routing
     def publish(self, msg: WireMessage) -> None:
@@ -248,12 +254,13 @@ class MemoryBus(Bus):
             self.broker.publish(_wire(self._status_topic, encode(will), 1, True, "broker", props))
         self.broker.pump()
 
-    def _add(self, sub: _Subscription) -> None:
-        with self._lock:
-            self._subs.append(sub)
+    def _wire_subscribe(self, wire_filter: str, qos: int) -> None:
+        self.broker.subscribe(self, wire_filter)
+        self.broker.pump()
+
+    def _wire_unsubscribe(self, wire_filter: str) -> None:
         if self.connected:
-            self.broker.subscribe(self, sub.wire_filter(self.share_group, self.shared_ok))
-            self.broker.pump()
+            self.broker.unsubscribe(self, wire_filter)
 
     def _transmit(self, topic: str, payload: bytes, qos: int, retain: bool, props: Properties | None) -> None:
         if not self.connected:

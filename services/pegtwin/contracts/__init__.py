@@ -7,7 +7,7 @@ from .follow import BoardAnalysis, BoardObservation, BoardResync, GameEnd
 from .frame import Frame, RenderStats, Watch
 from .game import GameRequest, GameStatus, Move, MoveStep, Phase, Solution
 from .plan import AnimState, ParamKey, PathPoint, PlanEvent, PlanSegment, Primitive
-from .pose import BoardEvent, Pose
+from .pose import BoardEvent, BoardLog, Pose
 from .recovery import PlanResend
 from .registry import MODELS, model_for
 from .scene import BoardCell, BoardGeometry, Joint, Scene, Skeleton
@@ -15,9 +15,9 @@ from .service import DeadLetter, GameClaim, ServiceStatus
 
 __all__ = [
     "GAME_ID_PATTERN", "MODELS", "AnimState", "BoardAnalysis", "BoardCell", "BoardCensus", "BoardEvent",
-    "BoardGeometry", "BoardObservation", "BoardResync", "CensusDeadEnds", "CensusLayer", "CensusPhase", "DeadLetter",
-    "DecodeError", "Frame", "GameClaim", "GameEnd", "GameRequest", "GameStatus", "Joint", "Message", "Move",
-    "MoveStep", "ParamKey", "Part", "PathPoint", "Phase", "PlanEvent", "PlanResend", "PlanSegment", "Pose",
+    "BoardGeometry", "BoardLog", "BoardObservation", "BoardResync", "CensusDeadEnds", "CensusLayer", "CensusPhase",
+    "DeadLetter", "DecodeError", "Frame", "GameClaim", "GameEnd", "GameRequest", "GameStatus", "Joint", "Message",
+    "Move", "MoveStep", "ParamKey", "Part", "PathPoint", "Phase", "PlanEvent", "PlanResend", "PlanSegment", "Pose",
     "Primitive", "RenderStats", "Scene", "ServiceStatus", "Skeleton", "Solution", "Watch", "decode", "encode",
     "model_for", "unpack",
 ]

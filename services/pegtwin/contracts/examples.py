@@ -11,7 +11,7 @@ from .frame import Frame, RenderStats, Watch
 from .game import GameRequest, GameStatus, Move, MoveStep, Solution
 from .metrics import MetricFamily, MetricSample, MetricsReport
 from .plan import ParamKey, PathPoint, PlanEvent, PlanSegment
-from .pose import BoardEvent, Pose
+from .pose import BoardEvent, BoardLog, Pose
 from .recovery import PlanResend
 from .scene import BoardCell, BoardGeometry, Joint, Scene, Skeleton
 from .service import DeadLetter, GameClaim, ServiceStatus
@@ -46,6 +46,9 @@ def examples() -> dict[str, Message]:
         Pose(ts=_TS, game_id="g1", frame=0, t=0.0, seq=0, state="Idle", speed=0.0, throw=False, dance=0,
              root_pos=(0.0, 0.95, 0.0), root_rot=(0.0, 0.0, 0.0, 1.0), rotations=_IDENTITY * 5,
              events=[BoardEvent(kind="remove", peg=25, cell=25)]),
+        BoardLog(ts=_TS, game_id="g1", frame=365, t=6.08,
+                 events=[BoardEvent(kind="grab", peg=10, cell=10), BoardEvent(kind="release", peg=10, cell=24),
+                         BoardEvent(kind="remove", peg=17, cell=17)]),
         Frame(ts=_TS, game_id="g1", frame=0, t=0.0, width=2, height=2, jpeg=b"\xff\xd8\xff\xd9"),
         RenderStats(ts=_TS, game_id="g1", frame=0, cpu_ms=20.0, encode_ms=1.0, draw_calls=40, triangles=23000,
                     rss_mb=200.0, fps=30.0, dropped=0, backend="osmesa"),

@@ -10,9 +10,12 @@ from .base import TYPE_DOC, Binary, Cell, GameId, Message, Quat, Vec3, base64_sc
 from .game import MAX_MOVE_SEQ
 from .plan import AnimState, BoardEvent
 
-__all__ = ["BoardEvent", "Pose"]  # BoardEvent lives with PlanEvent; poses carry it too
+__all__ = ["BoardEvent", "BoardLog", "Pose"]  # BoardEvent lives with PlanEvent; poses carry it too
 
 MAX_FRAME = 10**8  # over 19 days of poses at 60 fps: no game is that long
+# Events since a start: three a move and a move a peg less, so a game has at most 3 * 48; a followed game starts
+# again at each resync.  The bound leaves room for the odd extra release (a stop puts the held peg down).
+MAX_LOGGED_EVENTS = 1024
 
 
 class Pose(Message):
@@ -48,3 +51,24 @@ class Pose(Message):
                                      description="a new start at this frame (a followed game's resync), before its "
                                      "events: the occupied cells (0..48, row-major), each peg named again by its "
                                      "cell, nothing in hand; null in every other pose")
+
+
+class BoardLog(Message):
+    """Every board event the avatar has played so far, so a client that joins mid-game can rebuild the board.
+
+    Retained; the animator sends it again after each pose that carries events or a new start, and at frame 0.
+    To rebuild: start from ``board`` when it is set (a resync: pegs named by their cells), else from the game's
+    start (``Solution.start``, the board's standard start when there is no solution), apply ``events`` in order,
+    then follow the pose stream from frame ``frame + 1``; the peg in hand is the newest pose's ``held_peg``.
+    """
+
+    type: Literal["pegtwin.board_log"] = Field(default="pegtwin.board_log", description=TYPE_DOC)
+    game_id: GameId = Field(description="the game; equals the id in the topic")
+    frame: int = Field(ge=0, le=MAX_FRAME, description="the last pose frame whose events are in this log")
+    t: float = Field(ge=0, description="that frame's time, seconds since the game's first frame")
+    board: list[Cell] | None = Field(default=None, max_length=49,
+                                     description="the last new start (a followed game's resync, Pose.board) that "
+                                     "the events follow: the occupied cells, each peg named by its cell; null when "
+                                     "the events follow the game's own start")
+    events: list[BoardEvent] = Field(default_factory=list, max_length=MAX_LOGGED_EVENTS,
+                                     description="every board event since that start, in the order played")

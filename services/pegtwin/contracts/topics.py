@@ -10,8 +10,6 @@ ROOT = "pegtwin/v1"
 REQUESTS_GAME = f"{ROOT}/requests/game"
 SCENE = f"{ROOT}/scene"
 CENSUS = f"{ROOT}/census"
-GAME_CHANNELS = ("moves", "solution", "plan", "pose", "frame", "status", "stats", "resend", "end", "observed",
-                 "resync", "analysis", "watch")
 _GAME_ID = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
 
 
@@ -118,6 +116,9 @@ CHANNELS: tuple[Channel, ...] = (
             "Motion primitives with parameters, path and events."),
     Channel("pose", f"{ROOT}/games/{{game_id}}/pose", "pegtwin.pose", "animator", 0, False,
             "Skeleton poses at the game's frame rate."),
+    Channel("board", f"{ROOT}/games/{{game_id}}/board", "pegtwin.board_log", "animator", 1, True,
+            "Every board event played so far, sent again after each pose with events: a client that joins "
+            "mid-game (a renderer starting on a watch) rebuilds the board from it.", expires=True),
     Channel("frame", f"{ROOT}/games/{{game_id}}/frame", "pegtwin.frame", "renderer", 0, False,
             "Rendered JPEG frames."),
     Channel("stats", f"{ROOT}/games/{{game_id}}/stats", "pegtwin.render_stats", "renderer", 0, False,
@@ -179,3 +180,7 @@ def channel_for(topic: str) -> Channel | None:
         if pattern.match(topic):
             return ch
     return None
+
+
+# The channels under a game's topic, read off the table so that a new one needs no second list.
+GAME_CHANNELS = tuple(c.name for c in CHANNELS if c.address.startswith(f"{ROOT}/games/{{game_id}}/"))

@@ -9,7 +9,8 @@ a held peg that vanishes without a ``release`` is put in the free hole nearest
 to where it was last held.  Who stands where is the game's peg ledger
 (``pegtwin.game.ledger``), driven by its forcing operations: a viewer heals,
 the checkers judge.  A pose with a ``board`` (a followed game's resync) is a new start: the ledger begins
-again from that board, its pegs named by their cells.
+again from that board, its pegs named by their cells.  A renderer that starts on a game mid-way jumps to
+the game's board log (:meth:`BoardState.replay`) and follows the poses from there.
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ from collections.abc import Iterable, Mapping
 import numpy as np
 import numpy.typing as npt
 
-from ..contracts.pose import Pose
+from ..contracts.pose import BoardEvent, BoardLog, Pose
 from ..contracts.scene import Scene
 from ..game.ledger import PegLedger
 
@@ -87,25 +88,9 @@ class BoardState:
             self.reset()  # a new run of the game starts from its start board
         self.last_frame = pose.frame
         if pose.board is not None:  # a resync: a new start, pegs named again by their cells
-            self.start = frozenset(pose.board)
-            self.ledger = PegLedger(self.start)
-            self.held_pos = None
-            self.removed = set()
+            self._new_start(pose.board)
         for ev in pose.events:
-            if ev.kind == "grab":
-                self.ledger.take(ev.peg)
-                self._drop_held_unless(ev.peg)
-                self.held = ev.peg
-                self.held_pos = self.cells[ev.cell].copy()
-            elif ev.kind == "release":
-                if self.held == ev.peg:
-                    self.held, self.held_pos = None, None
-                self._stand(ev.peg, ev.cell)
-            else:  # remove
-                self.ledger.take(ev.peg)
-                if self.held == ev.peg:
-                    self.held, self.held_pos = None, None
-                self.removed.add(ev.peg)
+            self._event(ev)
         if pose.held_peg is not None:
             self.ledger.take(pose.held_peg)
             self._drop_held_unless(pose.held_peg)
@@ -114,6 +99,44 @@ class BoardState:
                 self.held_pos = np.asarray(pose.held_pos, dtype=np.float64)
         elif self.held is not None:
             self._drop_held_unless(None)
+
+    def replay(self, board_log: BoardLog) -> None:
+        """Jump to where ``board_log`` says the game is (a renderer starting mid-game); ValueError when it names
+        cells that are not holes or pegs no start holds, the state left as it was."""
+        names = frozenset(board_log.board) if board_log.board is not None else self.origin
+        unknown = (names - self.cells.keys()) | {e.cell for e in board_log.events} - self.cells.keys()
+        strangers = {e.peg for e in board_log.events} - names
+        if unknown or strangers:
+            raise ValueError(f"board log names cells {sorted(unknown)} that are not holes"
+                             if unknown else f"board log names pegs {sorted(strangers)}, which no start holds")
+        self.reset()
+        if board_log.board is not None:
+            self._new_start(board_log.board)
+        for ev in board_log.events:
+            self._event(ev)
+        self.last_frame = board_log.frame
+
+    def _new_start(self, cells: Iterable[int]) -> None:
+        self.start = frozenset(cells)
+        self.ledger = PegLedger(self.start)
+        self.held_pos = None
+        self.removed = set()
+
+    def _event(self, ev: BoardEvent) -> None:
+        if ev.kind == "grab":
+            self.ledger.take(ev.peg)
+            self._drop_held_unless(ev.peg)
+            self.held = ev.peg
+            self.held_pos = self.cells[ev.cell].copy()
+        elif ev.kind == "release":
+            if self.held == ev.peg:
+                self.held, self.held_pos = None, None
+            self._stand(ev.peg, ev.cell)
+        else:  # remove
+            self.ledger.take(ev.peg)
+            if self.held == ev.peg:
+                self.held, self.held_pos = None, None
+            self.removed.add(ev.peg)
 
     def _stand(self, peg: int, cell: int) -> None:
         self.ledger.put(peg, cell)  # a release into an occupied hole replaces what the state thought

@@ -1,16 +1,19 @@
 """The live core: keep only the newest pose per game, render it as fast as the machine allows.
 
-Poses arrive on the bus thread (:meth:`LiveRenderer.submit`); their board events
-are applied at once, so skipping a stale pose never loses a grab or removal.
-A game is drawn only while it is watched (:meth:`LiveRenderer.watch`, fed by
-``pegtwin.watch`` heartbeats, each alive for its ``ttl_s``); an unwatched game
-costs its board events and keeps only its newest pose, so a watch that arrives
-mid-game is answered with a frame at once.  One render thread (:meth:`start`,
-or :meth:`step` called by hand) takes the newest pending pose of the watched
-game served least recently, draws it, encodes a JPEG and hands a ``Frame`` and
-a ``RenderStats`` to the callbacks.  A pose replaced before it was drawn while
-its game was watched counts as dropped.  No bus import here: the service wires
-the callbacks to topics.
+A game is followed only while it is watched (:meth:`LiveRenderer.watch`, fed by
+``pegtwin.watch`` heartbeats, each alive for its ``ttl_s``); the service
+subscribes to a game's poses and board log for that time only, so an unwatched
+game costs nothing here.  A game joined mid-way starts from its board log
+(:meth:`LiveRenderer.set_board_log`, ``pegtwin.board_log``) and the poses with
+board events since; a game joined at frame 0 needs no log.  Poses arrive on the
+bus thread (:meth:`LiveRenderer.submit`); their board events are applied at
+once, so skipping a stale pose never loses a grab or removal.  One render
+thread (:meth:`start`, or :meth:`step` called by hand) takes the newest pending
+pose of the watched game served least recently, draws it, encodes a JPEG and
+hands a ``Frame`` and a ``RenderStats`` to the callbacks.  A pose replaced
+before it was drawn counts as dropped.  When a watch runs out, the game is
+forgotten and ``on_done`` says so.  No bus import here: the service wires the
+callbacks to topics.
 """
 
 from __future__ import annotations
@@ -18,12 +21,13 @@ from __future__ import annotations
 import logging
 import threading
 import time
+from collections import deque
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 from ..contracts.frame import Frame, RenderStats
-from ..contracts.pose import Pose
+from ..contracts.pose import BoardLog, Pose
 from ..contracts.scene import Scene
 from ..lru import BoundedLRU
 from . import encode
@@ -36,21 +40,26 @@ if TYPE_CHECKING:
 
 log = logging.getLogger("pegtwin.renderer")
 MAX_STARTS = 10_000  # start boards of recent games kept (most games start at the standard start)
-EARLY_LIMIT = 20_000  # poses kept per game while no scene has arrived yet
 IDLE_FORGET_S = 600.0  # a game whose poses stopped (no ``last`` ever came) is forgotten after this
-MAX_WATCHES = 65_536  # games with a live watch kept; a flood of watches for made-up games stays bounded
+MAX_WATCHES = 4096  # games with a live watch kept; a flood of watches for made-up games stays bounded
+LOG_WAIT_S = 1.0  # a game joined mid-way waits this long for its board log, then starts from its start board
+EVENT_POSES_KEPT = 256  # poses with board events kept per game, to replay on top of a newer board log
+SWEEP_EVERY_S = 0.25  # how often the render thread looks for watches that ran out
 
 
 @dataclass
 class _GameRenderState:
-    """One game as the render thread sees it: its board, the pose to draw next, and what it counted."""
+    """One watched game as the render thread sees it: its board, the pose to draw next, and what it counted."""
 
     last_seen: float  # clock time of its latest pose, for forgetting a game whose poses stopped
-    board: BoardState | None = None
+    joined: float  # clock time its first pose or board log arrived, for giving up waiting on the log
+    board: BoardState | None = None  # None until there is a scene and a known place to start from
+    board_log: BoardLog | None = None  # the newest board log, the board's base once it came
     pending: Pose | None = None
-    early: list[Pose] = field(default_factory=list)
+    newest_frame: int = -1
+    saw_start: bool = False  # its frame 0 arrived here: it needs no board log
+    event_poses: deque[Pose] = field(default_factory=lambda: deque(maxlen=EVENT_POSES_KEPT))
     dropped: int = 0
-    skipped: int = 0
     rendered: int = 0
     last_served: float = 0.0
     meter: RateMeter = field(default_factory=RateMeter)
@@ -59,10 +68,10 @@ class _GameRenderState:
 @dataclass(frozen=True)
 class GameCounts:
     rendered: int
-    dropped: int  # poses replaced before they were drawn, while the game was watched
+    dropped: int  # poses replaced before they were drawn
     pending: bool
     watched: bool
-    skipped: int  # poses that arrived while nobody watched: board events applied, nothing drawn
+    from_log: bool  # the board was rebuilt from a board log (the game was joined mid-way)
 
 
 class LiveRenderer:
@@ -89,7 +98,10 @@ class LiveRenderer:
         self._scene_serial = 0
         self._games: dict[str, _GameRenderState] = {}
         self._starts: BoundedLRU[str, frozenset[int]] = BoundedLRU(MAX_STARTS)  # a game's start board (solution)
-        self._watched: BoundedLRU[str, float] = BoundedLRU(MAX_WATCHES)  # game -> clock time its watch ends
+        # game -> clock time its watch ends; one pushed out by a flood is done like one that ran out
+        self._watched: BoundedLRU[str, float] = BoundedLRU(MAX_WATCHES, on_evict=self._evicted)
+        self._evicted_games: list[str] = []
+        self._next_sweep = -float("inf")
         self._ended: BoundedLRU[str, None] = BoundedLRU(MAX_STARTS)  # stopped games: their late poses are ignored
         self._painter: Painter | None = None
         self._painter_serial = -1
@@ -109,55 +121,107 @@ class LiveRenderer:
             self._scene = scene
             self._scene_serial += 1
             for gid, game in self._games.items():
-                early = game.early
-                game.board, game.early = self._new_board(scene, self._starts.get(gid)), []
-                for pose in early:
-                    self._apply(game, pose)
+                game.board = None
+                self._build(gid, game, self._clock())
             self._cv.notify_all()
 
     def submit(self, pose: Pose) -> None:
-        """Take a pose; ValueError (nothing changed) when it does not fit the scene."""
+        """Take a pose of a watched game (others are ignored); ValueError (nothing changed) when it does not fit."""
         with self._cv:
             scene = self._scene
             if scene is not None and len(pose.rotations) != 16 * len(scene.skeleton.joints):
                 raise ValueError(f"pose carries {len(pose.rotations) // 16} rotations, "
                                  f"skeleton has {len(scene.skeleton.joints)} joints")
-            if pose.game_id in self._ended:
-                return
-            game = self._games.get(pose.game_id)
-            if game is None:
-                start = self._starts.get(pose.game_id)
-                game = self._games[pose.game_id] = _GameRenderState(
-                    last_seen=self._clock(), board=self._new_board(scene, start) if scene else None)
-            if game.board is None:
-                if len(game.early) >= EARLY_LIMIT:
-                    raise ValueError(f"no scene yet and {EARLY_LIMIT} poses of {pose.game_id} waiting")
-                game.early.append(pose)
-            else:
-                self._apply(game, pose)
+            gid = pose.game_id
             now = self._clock()
-            watched = self._watched_at(pose.game_id, now)
-            if not watched:
-                game.skipped += 1
-            elif game.pending is not None:
+            if gid in self._ended or not self._watched_at(gid, now):
+                return  # a pose still in the queue when the watch ended: nobody wants it drawn
+            game = self._game(gid, now)
+            if game.board is not None:
+                game.board.apply(pose)
+            if pose.frame < game.newest_frame:  # a new run of the game: an older run's log says nothing of it
+                game.event_poses.clear()
+                game.board_log = None
+            if pose.frame == 0:
+                game.saw_start = True
+            if pose.events or pose.board is not None:
+                game.event_poses.append(pose)
+            if game.pending is not None:
                 game.dropped += 1
-            game.pending = pose
-            game.last_seen = now
-            finished = pose.last and not watched
-            if finished:
-                del self._games[pose.game_id]  # over while nobody watched: nothing left to draw
-            elif watched:  # an unwatched pose wakes nobody: the render thread sleeps while nothing is watched
-                self._cv.notify_all()
-        if finished and self.on_done is not None:
-            self.on_done(pose.game_id)
+            game.pending, game.newest_frame, game.last_seen = pose, pose.frame, now
+            if game.board is None:
+                self._build(gid, game, now)
+            self._cv.notify_all()
 
-    def watch(self, game_id: str, ttl_s: float) -> None:
-        """Someone wants ``game_id``'s frames for the next ``ttl_s`` seconds: its newest pose is drawn at once."""
+    def set_board_log(self, board_log: BoardLog) -> None:
+        """The game's board so far: the base its board is rebuilt on (a watched game; others are ignored).
+
+        ValueError (nothing changed) when the log does not fit the game's board.
+        """
         with self._cv:
+            gid = board_log.game_id
+            now = self._clock()
+            if gid in self._ended or not self._watched_at(gid, now):
+                return
+            game = self._game(gid, now)
+            if game.board_log is not None and board_log.frame <= game.board_log.frame:
+                return  # the retained log and a live one can cross: the newer wins
+            if self._scene is not None:
+                BoardState.from_scene(self._scene, self._starts.get(gid)).replay(board_log)  # refuse a bad log here
+            game.board_log = board_log
+            game.board = None
+            self._build(gid, game, now)
+            self._cv.notify_all()
+
+    def _game(self, gid: str, now: float) -> _GameRenderState:
+        game = self._games.get(gid)
+        if game is None:
+            game = self._games[gid] = _GameRenderState(last_seen=now, joined=now)
+        return game
+
+    def _build(self, gid: str, game: _GameRenderState, now: float) -> None:
+        """Give the game a board once there is a scene and a place to start: its board log, its frame 0 or a
+        new start in the poses kept, or, after LOG_WAIT_S without a log, its start board."""
+        if self._scene is None or (game.pending is None and game.board_log is None):
+            return
+        base = game.board_log
+        kept = [p for p in game.event_poses if base is None or p.frame > base.frame]
+        starts_here = game.saw_start or (bool(kept) and kept[0].board is not None)
+        if base is None and not starts_here and now - game.joined < LOG_WAIT_S:
+            return
+        if base is None and not starts_here:
+            log.warning("game %s: no board log within %.1f s; drawing it from its start board", gid, LOG_WAIT_S)
+        board = BoardState.from_scene(self._scene, self._starts.get(gid))
+        if base is not None:
+            try:
+                board.replay(base)
+            except ValueError as exc:  # checked on arrival, but against the start known then
+                log.warning("game %s: its board log does not fit its start board: %s", gid, exc)
+                game.board_log = None
+                return
+        newest = game.pending
+        if newest is not None and ((kept and kept[-1] is newest) or (base is not None and newest.frame <= base.frame)):
+            newest = None  # its events are among those kept, or in the log
+        for pose in [*kept, newest] if newest is not None else kept:
+            try:
+                board.apply(pose)
+            except ValueError as exc:  # kept while there was no board to check it on: left out, not fatal
+                log.warning("game %s: pose %d left out of its board: %s", gid, pose.frame, exc)
+        game.board = board
+
+    def watch(self, game_id: str, ttl_s: float) -> bool:
+        """Someone wants ``game_id``'s frames for the next ``ttl_s`` seconds: its newest pose is drawn at once.
+
+        False when the game has ended here (nothing will be drawn); the caller then need not follow it.
+        """
+        with self._cv:
+            if game_id in self._ended:
+                return False
             until = self._clock() + ttl_s
             if until > self._watched.get(game_id, until - 1.0):
                 self._watched.put(game_id, until)
             self._cv.notify_all()
+            return True
 
     def watched(self, game_id: str) -> bool:
         with self._cv:
@@ -165,12 +229,11 @@ class LiveRenderer:
 
     def _watched_at(self, game_id: str, now: float) -> bool:
         until = self._watched.get(game_id)
-        if until is None:
-            return False
-        if until <= now:
-            self._watched.pop(game_id)
-            return False
-        return True
+        return until is not None and until > now  # one that ran out is done by the sweep (``_sweep``)
+
+    def _evicted(self, game_id: str, until: float) -> None:
+        self._games.pop(game_id, None)
+        self._evicted_games.append(game_id)
 
     def end(self, game_id: str) -> bool:
         """Stop rendering a game (``pegtwin.game_end``): its state goes and its later poses are ignored.
@@ -195,20 +258,13 @@ class LiveRenderer:
         with self._cv:
             if self._starts.get(game_id) == cells:
                 return
-            game = self._games.get(game_id)
-            board = self._new_board(self._scene, cells) if self._scene is not None else None
+            if self._scene is not None:
+                BoardState.from_scene(self._scene, cells)  # refuse a start that names no hole, before keeping it
             self._starts.put(game_id, cells)
-            if game is not None and board is not None and game.board is not None:
-                game.board = board  # solutions come before the first pose; if not, restart from the right board
-
-    @staticmethod
-    def _new_board(scene: Scene, start: frozenset[int] | None = None) -> BoardState:
-        return BoardState.from_scene(scene, start)
-
-    @staticmethod
-    def _apply(game: _GameRenderState, pose: Pose) -> None:
-        assert game.board is not None
-        game.board.apply(pose)
+            game = self._games.get(game_id)
+            if game is not None and game.board is not None:
+                game.board = None  # solutions come before the first pose; if not, start again from the right board
+                self._build(game_id, game, self._clock())
 
     def counts(self, game_id: str) -> GameCounts | None:
         with self._cv:
@@ -216,7 +272,7 @@ class LiveRenderer:
             if g is None:
                 return None
             return GameCounts(g.rendered, g.dropped, g.pending is not None,
-                              self._watched_at(game_id, self._clock()), g.skipped)
+                              self._watched_at(game_id, self._clock()), g.board_log is not None)
 
     def board_pegs(self, game_id: str) -> frozenset[int] | None:
         """The pegs on the game's board as the renderer follows it (None before its first pose or scene)."""
@@ -228,6 +284,7 @@ class LiveRenderer:
     def step(self, timeout: float = 0.0) -> bool:
         """Render one pending pose on the calling thread; False when none came within ``timeout``."""
         deadline = time.monotonic() + timeout
+        self._sweep()
         with self._cv:
             self._forget_idle()
             while True:
@@ -274,6 +331,23 @@ class LiveRenderer:
             if self.on_done is not None:
                 self.on_done(gid)
         return True
+
+    def _sweep(self) -> None:
+        """Forget the games whose watch ran out (or was pushed out), and say so through ``on_done``."""
+        with self._cv:
+            now = self._clock()
+            if now < self._next_sweep and not self._evicted_games:
+                return
+            self._next_sweep = now + SWEEP_EVERY_S
+            done, self._evicted_games = self._evicted_games, []
+            for gid, until in list(self._watched.items()):
+                if until <= now:
+                    self._watched.pop(gid)
+                    self._games.pop(gid, None)
+                    done.append(gid)
+        if self.on_done is not None:
+            for gid in done:
+                self.on_done(gid)
 
     def _forget_idle(self) -> None:
         now = self._clock()

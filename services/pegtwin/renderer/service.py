@@ -1,12 +1,14 @@
-"""Bus wiring of the renderer: scene, watches and the poses of owned games in, JPEG frames and stats out.
+"""Bus wiring of the renderer: scene, watches, and the poses and board logs of watched games in; frames out.
 
 A game is drawn only while a ``pegtwin.watch`` heartbeat for it is alive; the instance that answers for the
-game (its claim holder, else the rendezvous winner) takes the watch, the others ignore it.
+game (its claim holder, else the rendezvous winner) takes the watch, the others ignore it.  Only for that time
+does it subscribe to the game's poses and board log, so games nobody watches cost this service no messages.
 """
 
 from __future__ import annotations
 
 import logging
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -19,7 +21,7 @@ from ..contracts import topics
 from ..contracts.follow import GameEnd
 from ..contracts.frame import Frame, RenderStats, Watch
 from ..contracts.game import Solution
-from ..contracts.pose import Pose
+from ..contracts.pose import BoardLog, Pose
 from ..contracts.scene import Scene
 from ..metrics import LATENCY_BUCKETS, service_registry
 from .live import LiveRenderer
@@ -59,8 +61,9 @@ class RendererService:
               registry=self.registry).set_function(lambda: sum(list(self._game_fps.values())))
         self.core = LiveRenderer(options.view, self._publish_frame, self._publish_stats, self._done,
                                  jpeg_quality=options.jpeg_quality, clock=clock)
+        self._followed: dict[str, tuple[str, ...]] = {}  # watched game -> the topic filters subscribed for it
+        self._follow_lock = threading.RLock()  # re-entered when the in-memory bus delivers inside subscribe
         bus.subscribe(topics.SCENE, self._on_scene, Scene)
-        bus.subscribe_game("pose", self._on_pose)
         bus.subscribe_game("solution", self._on_solution)
         bus.subscribe_game("watch", self._on_watch)
         bus.subscribe_game("end", self._on_end, GameEnd)
@@ -75,17 +78,37 @@ class RendererService:
         self.core.set_start(solution.game_id, solution.start)  # kept for any game: claiming happens on poses
 
     def _on_watch(self, topic: str, watch: Watch) -> None:
-        if self.own.responsible(watch.game_id):  # claims nothing: a watched game may never start
-            self.core.watch(watch.game_id, watch.ttl_s)
+        if self.own.responsible(watch.game_id) and self.core.watch(watch.game_id, watch.ttl_s):
+            self._follow(watch.game_id)  # claims nothing yet: a watched game may never start
+
+    def _follow(self, game_id: str) -> None:
+        with self._follow_lock:
+            if game_id in self._followed:
+                return
+            # poses first: once the retained log arrives, the broker has taken the pose subscription too
+            self._followed[game_id] = (
+                self.bus.subscribe_game("pose", self._on_pose, game_id=game_id),
+                self.bus.subscribe_game("board", self._on_board_log, game_id=game_id),
+            )
+
+    def _unfollow(self, game_id: str) -> None:
+        with self._follow_lock:
+            filters = self._followed.pop(game_id, ())
+        for topic_filter in filters:
+            self.bus.unsubscribe(topic_filter)
 
     def _on_end(self, topic: str, end: GameEnd) -> None:
         """A stopped game: no more frames; its claim goes with it (``_done``), or here when never rendered."""
         if not self.core.end(end.game_id):
+            self._unfollow(end.game_id)
             self.own.release(end.game_id)
 
+    def _on_board_log(self, topic: str, board_log: BoardLog) -> None:
+        self.core.set_board_log(board_log)  # ValueError is dead-lettered by the bus
+
     def _on_pose(self, topic: str, pose: Pose) -> None:
-        if not self.own.acquire(pose.game_id):
-            return
+        if pose.game_id not in self._followed or not self.own.acquire(pose.game_id):
+            return  # not followed: one still queued when its watch ended
         self.core.submit(pose)  # ValueError is dead-lettered by the bus
 
     def _publish_frame(self, frame: Frame) -> None:
@@ -101,8 +124,10 @@ class RendererService:
         self._game_dropped[stats.game_id] = stats.dropped
 
     def _done(self, game_id: str) -> None:
+        """The game is no longer drawn here (its watch ran out, it ended, or its last pose was drawn)."""
         self._game_fps.pop(game_id, None)
         self._game_dropped.pop(game_id, None)
+        self._unfollow(game_id)
         self.own.release(game_id)
 
     def close(self) -> None:
