@@ -3,7 +3,7 @@ achievable score's game, as the animator plays it, passes all three."""
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import numpy as np
@@ -26,7 +26,7 @@ from pegtwin.checks.motion import (
     slides,
 )
 from pegtwin.cli import main
-from pegtwin.contracts import Scene, encode
+from pegtwin.contracts import Pose, Scene, encode
 from pegtwin.contracts import topics as tp
 from pegtwin.kinematics import pack_rotations, quat_from_axis_angle
 from pegtwin.planner.plan import plan_game
@@ -107,30 +107,56 @@ def test_penetrations_catch_a_foot_below_its_standing_height() -> None:
     assert penetrations(motion(s)) == []
 
 
-def test_pegtwin_check_applies_the_motion_rules_to_a_recording(tmp_path: Path,
-                                                               capsys: pytest.CaptureFixture[str]) -> None:
+def _record(path: Path, sc: Scene, poses: list[Pose]) -> Path:
+    """A recording of game g1 as ``pegtwin check`` reads it: the scene, the solution of ``game()``, the poses."""
     moves, _ = game()
-    poses = list(played())
-    sc = scene()
-    board = load_board()
-    assert check_motion(sc, poses) == []
-    assert motion_summary("g1", []).startswith("ok game g1: motion")
-    j = load_skeleton().rig.index["lower_arm_l"]
+    with RecordingWriter(path) as rec:
+        rec.write(tp.SCENE, encode(sc), 0.0)
+        rec.write(tp.game("g1", "solution"), encode(solution_of("g1", load_board(), list(moves))), 0.0)
+        for p in poses:
+            rec.write(tp.game("g1", "pose"), encode(p), p.t)
+    return path
+
+
+def _arm_swung(poses: list[Pose]) -> tuple[int, Pose]:
+    """Mid-game, the left forearm swings 90 degrees within one frame."""
     i = len(poses) // 2
     local = np.frombuffer(poses[i].rotations, dtype="<f4").reshape(-1, 4).astype(np.float64).copy()
-    local[j] = quat_from_axis_angle([1.0, 0.0, 0.0], -np.pi / 2)
-    bad_pose = poses[i].model_copy(update={"rotations": pack_rotations(local)})
-    for name, stream in (("good", poses), ("bad", [*poses[:i], bad_pose, *poses[i + 1:]])):
-        with RecordingWriter(tmp_path / f"{name}.mcap") as rec:
-            rec.write(tp.SCENE, encode(sc), 0.0)
-            rec.write(tp.game("g1", "solution"), encode(solution_of("g1", board, list(moves))), 0.0)
-            for p in stream:
-                rec.write(tp.game("g1", "pose"), encode(p), p.t)
-    assert main(["check", str(tmp_path / "good.mcap")]) == 0
+    local[load_skeleton().rig.index["lower_arm_l"]] = quat_from_axis_angle([1.0, 0.0, 0.0], -np.pi / 2)
+    return i, poses[i].model_copy(update={"rotations": pack_rotations(local)})
+
+
+def _sunk(poses: list[Pose]) -> tuple[int, Pose]:
+    """One running frame drops the body 5 cm: the planted foot goes into the board."""
+    i = next(i for i, p in enumerate(poses) if p.state == "RunForward" and poses[i - 1].state == "RunForward")
+    q = poses[i]
+    return i, q.model_copy(update={"root_pos": (q.root_pos[0], q.root_pos[1] - 0.05, q.root_pos[2])})
+
+
+@pytest.mark.parametrize(("tamper", "rule", "joint"), [(_arm_swung, "pop", "hand_l"), (_sunk, "ground", "foot_l")])
+def test_pegtwin_check_applies_the_motion_rules_to_a_recording(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str], tamper: Callable[[list[Pose]], tuple[int, Pose]],
+        rule: str, joint: str) -> None:
+    poses = list(played())
+    sc = scene()
+    assert check_motion(sc, poses) == []
+    assert motion_summary("g1", []).startswith("ok game g1: motion")
+    i, bad_pose = tamper(poses)
+    bad = [*poses[:i], bad_pose, *poses[i + 1:]]
+    assert (rule, joint, poses[i].frame) in {(f.rule, f.joint, f.frame) for f in check_motion(sc, bad)}
+    assert main(["check", str(_record(tmp_path / "good.mcap", sc, poses))]) == 0
     assert "ok game g1: motion" in capsys.readouterr().out
-    assert main(["check", str(tmp_path / "bad.mcap")]) == 1
+    assert main(["check", str(_record(tmp_path / "bad.mcap", sc, bad))]) == 1
     out = capsys.readouterr().out
-    assert "FAIL game g1: motion" in out and "hand_l" in out and f"frame {poses[i].frame}" in out
+    assert "FAIL game g1: motion: " in out and f"frame {poses[i].frame}: {rule}: {joint}" in out
+
+
+def test_pegtwin_check_names_feet_the_skeleton_lacks(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    sc = scene()
+    pawed = sc.model_copy(update={"skeleton": sc.skeleton.model_copy(update={"feet": ["paw"]})})
+    assert main(["check", str(_record(tmp_path / "paw.mcap", pawed, list(played())))]) == 1
+    out = capsys.readouterr().out
+    assert "FAIL game g1: motion: the scene's skeleton cannot be posed" in out and "paw" in out
 
 
 # --- every achievable score's game ------------------------------------------------------------------

@@ -38,9 +38,6 @@ def _tampered(change: str) -> list[Pose]:
     elif change == "speed":
         q = poses[run]
         poses[run] = q.model_copy(update={"root_pos": (q.root_pos[0] + 0.2, q.root_pos[1], q.root_pos[2])})
-    elif change == "foot":
-        q = poses[run]
-        poses[run] = q.model_copy(update={"root_pos": (q.root_pos[0], q.root_pos[1] - 0.05, q.root_pos[2])})
     elif change == "frames":
         del poses[run]
     elif change == "end":
@@ -48,7 +45,7 @@ def _tampered(change: str) -> list[Pose]:
     return poses
 
 
-@pytest.mark.parametrize("change", ["grab", "release", "held", "state", "board", "speed", "foot", "frames", "end"])
+@pytest.mark.parametrize("change", ["grab", "release", "held", "state", "board", "speed", "frames", "end"])
 def test_checker_names_the_first_violation(change: str) -> None:
     moves, _ = game()
     assert verdict(_tampered(change), moves) == change

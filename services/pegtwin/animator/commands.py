@@ -102,7 +102,12 @@ def _check(args: argparse.Namespace) -> int:
 
         for r in reports:
             if r.game_id in col.games and col.games[r.game_id].poses:
-                faults = check_motion(col.scene, col.games[r.game_id].poses)
+                try:
+                    faults = check_motion(col.scene, col.games[r.game_id].poses)
+                except (KeyError, ValueError) as exc:  # feet the skeleton lacks, rotations that do not fit it
+                    print(f"FAIL game {r.game_id}: motion: the scene's skeleton cannot be posed: {exc}")
+                    motion_ok = False
+                    continue
                 print(motion_summary(r.game_id, faults))
                 motion_ok = motion_ok and not faults
     return 0 if all(r.ok for r in reports) and motion_ok else 1

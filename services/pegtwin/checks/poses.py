@@ -3,13 +3,14 @@
 Input is what any subscriber sees: the retained scene (skeleton and board), the
 solver's solution or moves, and the poses.  Forward kinematics of the scene's
 skeleton (``kinematics.Rig`` at every grab and release; the same math compiled
-over all frames for the per-frame rules) gives the hands and feet.  The rules:
+over all frames for the per-frame rules) gives the hands.  The rules:
 the hand is within 3 cm of the peg top at every grab and the peg within 1 cm of
 its hole at every release; a held peg stays at the hand; every state change is
 a Table I edge whose condition holds on the pose's parameters; the board that
 the pose events imply equals the solver's board after every move; the root is
-never faster than the fastest primitive; no foot goes below the board.  The
-first violation, in frame order, is the verdict.
+never faster than the fastest primitive.  The first violation, in frame order,
+is the verdict.  How the body moves (joint speeds, planted feet, feet in the
+board) is :mod:`.motion`'s to judge; ``pegtwin check`` runs both.
 """
 
 from __future__ import annotations
@@ -39,7 +40,6 @@ class Limits:
     grab_m: float = 0.03  # hand to peg top at a grab
     release_m: float = 0.01  # peg to its hole at a release
     attach_m: float = 0.005  # held peg to the hand that holds it
-    foot_m: float = 0.001  # how far a foot may dip below the board top (rounding)
     speed_slack: float = 0.02  # fraction over the fastest primitive's speed
 
 
@@ -149,10 +149,7 @@ class Checker:
         b = scene.board
         self.cells = {c.cell: np.array((c.x, c.y, c.z)) for c in b.cells}
         self.peg_h = b.peg_height
-        self.top = b.top_y
         self.hands = [self.rig.index[h] for h in scene.skeleton.hands]
-        self.feet = [self.rig.index[f] for f in scene.skeleton.feet]
-        self.clearance = scene.skeleton.foot_clearance
         self.up = np.array((0.0, self.peg_h, 0.0))
 
     def check(self, game_id: str, game: GameMessages) -> GameReport:
@@ -204,7 +201,6 @@ class Checker:
                 self._rule_state(run, i)
                 self._rule_speed(run, i)
                 self._rule_move_boards(run, i)
-            self._rule_feet(run, i)
             self._rule_new_start(run, i)
             report.events += self._rule_events(run, i)
             self._rule_held(run, i)
@@ -263,13 +259,6 @@ class Checker:
         if run.ledger.held is not None:
             run.fail(i, "held", f"a new start while peg {run.ledger.held} is in hand")
         run.ledger = PegLedger(board)
-
-    def _rule_feet(self, run: _Run, i: int) -> None:
-        """No foot goes below the board."""
-        for f in self.feet:
-            low = run.pos[i, f, 1] - self.clearance - self.top
-            if low < -self.limits.foot_m:
-                run.fail(i, "foot", f"{self.rig.names[f]} is {-low * 100:.1f} cm below the board")
 
     def _rule_events(self, run: _Run, i: int) -> int:
         """Each board event is one the board allows, made by a hand at the peg (grab) or the peg at its hole
