@@ -39,7 +39,7 @@ TABLE_VI_CSV = ROOT / "tests" / "fixtures" / "paper_table_vi.csv"
 
 
 def table_vi() -> list[Jump]:
-    """The paper's game: from the solver's fixture when it is there, else the copy in the planner's tests."""
+    """The paper's game: from the solver's fixture when it is there, else the copy the tests share (tests/games.py)."""
     if TABLE_VI_CSV.exists():
         from pegtwin.game.csvfile import read_games
 
@@ -47,7 +47,7 @@ def table_vi() -> list[Jump]:
     import sys
 
     sys.path.insert(0, str(ROOT))
-    from tests.unit.test_planner_plan import TABLE_VI
+    from tests.games import TABLE_VI
 
     return list(TABLE_VI)
 

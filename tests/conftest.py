@@ -1,8 +1,11 @@
 """Shared fixtures: a real mosquitto (own config, free port) and the embedded amqtt broker.
 
 Unit tests never touch the brokers; integration tests use ``broker_url`` and unique game ids.
-Shared helpers live in ``tests/helpers.py`` (waiting on a condition, a fake clock) and, for the bus,
-``tests/integration/busutil.py``; test modules import them from there.
+Shared helpers live in ``tests/helpers.py`` (waiting on a condition, a fake clock), ``tests/games.py`` (the
+paper's Table VI game, short real games and their messages), ``tests/foxglove_game.py`` (a game as the Foxglove
+twin is fed it, Foxglove channels read back), ``tests/memorybus.py`` and ``tests/wiring.py`` (the in-memory bus,
+services started on it) and, for the real bus, ``tests/integration/busutil.py``; test modules import them from
+there, never from another test module.
 """
 
 from __future__ import annotations

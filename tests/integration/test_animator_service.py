@@ -16,8 +16,8 @@ from pegtwin.cli import main
 from pegtwin.contracts import Pose, Scene, encode
 from pegtwin.contracts import topics as tp
 from pegtwin.recording import RecordingWriter
+from tests.games import game, played, solution_of
 from tests.integration.busutil import Collector
-from tests.unit.test_animator_core import game, played, solution_of
 
 pytestmark = pytest.mark.integration
 
@@ -169,7 +169,7 @@ def test_a_segment_that_cannot_be_played_is_dead_lettered(broker_url: str, anima
 def test_the_papers_full_game_streams_true_to_the_game(broker_url: str, animator: object, game_id: str) -> None:
     from pegtwin.boards import load_board
     from pegtwin.planner.plan import plan_game
-    from tests.unit.test_planner_plan import TABLE_VI
+    from tests.games import TABLE_VI
 
     plan = plan_game(game_id, TABLE_VI)
     col = Collector(broker_url, tp.SCENE, tp.game(game_id, "pose"), tp.game(game_id, "solution"))

@@ -23,7 +23,7 @@ from pegtwin.boards import load_board
 from pegtwin.bus import Bus
 from pegtwin.contracts import GameStatus, Pose, Scene
 from pegtwin.contracts import topics as t
-from tests.unit.test_animator_core import game, played, solution_of
+from tests.games import game, played, solution_of
 
 from .gateway_feed import running_gateway
 

@@ -146,7 +146,7 @@ def recorded_game_checks(path: Path, game_id: str) -> dict[str, float]:
     from pegtwin.contracts import Pose, Scene, decode
     from pegtwin.kinematics import Rig, unpack_rotations
 
-    from ..unit.test_foxglove_recording import compose, decoded
+    from ..foxglove_game import compose, decoded
 
     with open(path, "rb") as fh:
         raw = [(m.log_time, decode(m.data)) for _, ch, m in make_reader(fh).iter_messages(log_time_order=True)
@@ -326,7 +326,7 @@ def _stalled_subscriber(url: str, topic: str) -> Any:
 def test_a_client_that_stops_reading_is_throttled_counted_and_others_keep_their_stream() -> None:
     from pegtwin.foxglove.twin import GameTwin
 
-    from ..unit.test_foxglove_recording import GAME, game_messages
+    from ..foxglove_game import GAME, game_messages
 
     ep = FoxgloveEndpoint("127.0.0.1", 0, backlog=8)
     ep.start()

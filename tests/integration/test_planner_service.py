@@ -16,9 +16,8 @@ from pegtwin.contracts import topics as t
 from pegtwin.game.rules import Jump
 from pegtwin.planner.service import PlannerService
 
+from ..games import TABLE_VI, moves_of
 from ..helpers import wait_until
-from ..unit.test_planner_games import moves_of
-from ..unit.test_planner_plan import TABLE_VI
 from .busutil import Collector
 
 pytestmark = pytest.mark.integration

@@ -88,7 +88,7 @@ def test_the_animators_stream_is_rendered_with_every_pose_accounted_for(broker_u
     """Planner segments in, through the real animator service, out as frames of the pegs it moves."""
     from pegtwin.animator.service import attach
     from pegtwin.contracts import Pose
-    from tests.unit.test_animator_core import game, solution_of
+    from tests.games import game, solution_of
 
     anim_bus = Bus(broker_url, "animator")
     animator = attach(anim_bus)

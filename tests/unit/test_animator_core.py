@@ -3,83 +3,22 @@
 from __future__ import annotations
 
 import json
-from functools import cache
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from pegtwin.animator.clips import load_clips
-from pegtwin.animator.evaluator import Evaluator, Frames, evaluate_plan
+from pegtwin.animator.evaluator import Frames, evaluate_plan
 from pegtwin.animator.ik import two_bone
 from pegtwin.animator.kernels import forward_batch
 from pegtwin.animator.playback import Playback
 from pegtwin.animator.quats import euler_quat
-from pegtwin.animator.scene import build_scene
-from pegtwin.animator.skeleton import SkeletonData, load_skeleton, parse_skeleton
-from pegtwin.boards import Board, load_board
-from pegtwin.checks.poses import check_messages
-from pegtwin.contracts import MoveStep, Pose, Solution, encode
-from pegtwin.contracts import topics as tp
-from pegtwin.contracts.plan import PlanSegment
-from pegtwin.game.rules import Jump
+from pegtwin.animator.skeleton import load_skeleton, parse_skeleton
+from pegtwin.boards import load_board
+from pegtwin.contracts import Pose, encode
 from pegtwin.kinematics import Rig, quat_from_axis_angle, quat_mul, unpack_rotations
-from pegtwin.planner.plan import plan_game, random_game
 from pegtwin.statemachine import load_states
-
-
-def greedy_game(board: Board, moves: int, seed: int = 1) -> list[Jump]:
-    """The first moves of a random legal game: the solver is not needed to test the animator."""
-    return random_game(seed, board=board)[:moves]
-
-
-def solution_of(game_id: str, board: Board, moves: list[Jump]) -> Solution:
-    return Solution(
-        game_id=game_id, start=sorted(board.start), score=len(board.start) - len(moves), source="search",
-        moves=[MoveStep(from_cell=f, over_cell=o, to_cell=t) for f, o, t in moves],
-    )
-
-
-@cache
-def skel() -> SkeletonData:
-    return load_skeleton()
-
-
-def evaluator(game_id: str = "g1", fps: int = 60) -> Evaluator:
-    s = skel()
-    return Evaluator(game_id, fps, s, load_clips(s), load_states(), load_board())
-
-
-@cache
-def game(moves: int = 3, seed: int = 1) -> tuple[tuple[Jump, ...], tuple[PlanSegment, ...]]:
-    board = load_board()
-    jumps = greedy_game(board, moves, seed)
-    return tuple(jumps), tuple(plan_game("g1", jumps, board=board))
-
-
-def poses_of(batches: list[Frames], game_id: str = "g1") -> list[Pose]:
-    return [p for b in batches for p in b.poses(game_id, ts=0.0)]
-
-
-@cache
-def played(moves: int = 3, seed: int = 1) -> tuple[Pose, ...]:
-    _, plan = game(moves, seed)
-    return tuple(poses_of(evaluate_plan(evaluator(), list(plan))))
-
-
-def messages(poses: list[Pose] | tuple[Pose, ...], moves: tuple[Jump, ...], game_id: str = "g1") -> list:
-    board = load_board()
-    return [
-        (tp.SCENE, build_scene(board, skel().skeleton)),
-        (tp.game(game_id, "solution"), solution_of(game_id, board, list(moves))),
-        *((tp.game(game_id, "pose"), p) for p in poses),
-    ]
-
-
-def verdict(poses: list[Pose] | tuple[Pose, ...], moves: tuple[Jump, ...]) -> str | None:
-    (report,) = check_messages(messages(poses, moves))
-    return None if report.ok else report.violation.rule  # type: ignore[union-attr]
-
+from tests.games import evaluator, game, played, poses_of, skel, verdict
 
 # --- skeleton and math ---------------------------------------------------------------------------
 

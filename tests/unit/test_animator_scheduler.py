@@ -13,8 +13,8 @@ from pegtwin.animator.scheduler import Scheduler
 from pegtwin.boards import load_board
 from pegtwin.contracts import Pose, decode, encode
 from pegtwin.contracts.plan import PlanEvent
+from tests.games import evaluator, game, played
 from tests.helpers import FakeClock
-from tests.unit.test_animator_core import evaluator, game, played
 
 
 class Sink:

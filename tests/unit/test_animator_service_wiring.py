@@ -7,27 +7,15 @@ from collections.abc import Iterator
 
 import pytest
 
-from pegtwin.animator.clips import load_clips
 from pegtwin.animator.service import RESUME_WINDOW_S, AnimatorService
-from pegtwin.animator.skeleton import load_skeleton
 from pegtwin.boards import load_board
 from pegtwin.bus.memory import MemoryBroker
 from pegtwin.contracts import GameClaim, PlanResend, PlanSegment, Pose, Scene, encode
 from pegtwin.contracts import topics as tp
-from pegtwin.statemachine import load_states
 
+from ..games import game, played, solution_of
 from ..memorybus import Watch, dead_letters, publisher, sent, wait_until
-from .test_animator_core import game, played, solution_of
-
-WALL = 2_000_000_000.0
-
-
-def animator(broker: MemoryBroker, instance: str = "a1", wall: float = WALL) -> AnimatorService:
-    skel = load_skeleton()
-    bus = broker.bus("animator", instance)
-    service = AnimatorService(bus, skel, load_clips(skel), load_states(), load_board(), wall=lambda: wall)
-    bus.start()
-    return service
+from ..wiring import WALL, animator, last_pose
 
 
 @pytest.fixture
@@ -43,10 +31,6 @@ def publish_game(broker: MemoryBroker, game_id: str, segments: tuple[PlanSegment
     planner.publish(tp.game(game_id, "solution"), solution_of(game_id, load_board(), list(moves)))
     for seg in plan if segments is None else segments:
         planner.publish(tp.game(game_id, "plan"), seg.model_copy(update={"game_id": game_id, "realtime": False}))
-
-
-def last_pose(items: list[tuple[str, object]]) -> bool:
-    return any(isinstance(m, Pose) and m.last for _, m in items)
 
 
 def test_the_scene_is_retained_at_connect_and_a_fast_game_plays_the_cores_poses(

@@ -35,7 +35,7 @@ from pegtwin.solver import table as tbl
 from pegtwin.solver.bitboard import load_geometry
 from pegtwin.solver.games import from_start
 from pegtwin.statemachine import load_states
-from tests.unit.test_animator_core import game, played, solution_of
+from tests.games import game, played, solution_of
 
 Jump = tuple[int, int, int]
 

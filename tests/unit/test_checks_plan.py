@@ -11,7 +11,7 @@ from pegtwin.checks.plan import check_plan
 from pegtwin.contracts import ParamKey, PathPoint, PlanEvent, PlanSegment
 from pegtwin.planner.plan import plan_game
 
-from .test_planner_plan import TABLE_VI
+from ..games import TABLE_VI
 
 MOVES = TABLE_VI[:6]
 Plan = list[PlanSegment]

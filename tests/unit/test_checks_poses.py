@@ -9,7 +9,7 @@ from pegtwin.checks.poses import check_messages
 from pegtwin.contracts import Pose, Solution
 from pegtwin.contracts import topics as tp
 
-from .test_animator_core import game, greedy_game, messages, played, verdict
+from ..games import game, greedy_game, messages, played, verdict
 
 
 def _tampered(change: str) -> list[Pose]:

@@ -17,10 +17,9 @@ from pegtwin.planner.plan import random_game
 from pegtwin.renderer.scene import ViewOptions
 from pegtwin.renderer.service import RendererService, ServiceOptions
 
+from ..games import moves_of
 from ..memorybus import Watch, dead_letters, publisher, sent, wait_until
-from .test_animator_service_wiring import animator, last_pose
-from .test_planner_games import moves_of
-from .test_planner_service_wiring import plan, planner
+from ..wiring import animator, last_pose, plan, planner
 
 JUMPS = random_game(5)
 
@@ -99,7 +98,7 @@ def test_a_game_stopped_before_its_first_segment_is_never_animated() -> None:
 
 
 def test_the_renderer_stops_a_stopped_game_and_ignores_its_later_poses() -> None:
-    from .test_animator_core import played
+    from ..games import played
 
     broker = MemoryBroker()
     bus = broker.bus("renderer", "r1")

@@ -11,7 +11,7 @@ from pegtwin.cli import main
 from pegtwin.contracts import PlanSegment
 from pegtwin.planner.commands import read_csv
 
-from .test_planner_plan import TABLE_VI, TABLE_VI_ROWS
+from ..games import TABLE_VI, TABLE_VI_ROWS
 
 HEADER = "game_id,game_score,move_index_1,move_index_2,move_index_3\n"
 

@@ -11,19 +11,7 @@ from pegtwin.game.rules import Jump
 from pegtwin.planner.games import IDLE_EXPIRY_S, PlanBook
 from pegtwin.planner.library import load_library
 from pegtwin.planner.plan import random_game
-
-from .test_planner_plan import TABLE_VI
-
-
-def moves_of(game_id: str, jumps: list[Jump], *, total: bool = False,
-             start: frozenset[int] | None = None) -> list[Move]:
-    pegs = len(load_board().start if start is None else start)
-    out = []
-    for seq, (f, o, t) in enumerate(jumps, start=1):
-        pegs -= 1
-        out.append(Move(game_id=game_id, seq=seq, from_cell=f, over_cell=o, to_cell=t, pegs_left=pegs,
-                        total=len(jumps) if total else None))
-    return out
+from tests.games import TABLE_VI, moves_of
 
 
 def solution_of(game_id: str, jumps: list[Jump], start: frozenset[int] | None = None) -> Solution:

@@ -13,7 +13,7 @@ from pegtwin.checks.plan import check_plan
 from pegtwin.planner.library import LibraryError, load_library, parse_library
 from pegtwin.planner.plan import GamePlanner, plan_game
 
-from .test_planner_plan import TABLE_VI
+from ..games import TABLE_VI
 
 SHIPPED = Path(__file__).resolve().parents[2] / "services" / "pegtwin" / "data" / "primitives.json"
 

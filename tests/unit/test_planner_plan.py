@@ -13,16 +13,7 @@ from pegtwin.contracts import PlanSegment, decode, encode
 from pegtwin.game.rules import Jump
 from pegtwin.planner.library import load_library
 from pegtwin.planner.plan import GamePlanner, IllegalMove, plan_game, random_game
-
-# The paper's Table VI (game 101, score 1): move_index_1 (from), move_index_2 (to), move_index_3 (over).
-TABLE_VI_ROWS = (
-    (26, 24, 25), (11, 25, 18), (20, 18, 19), (34, 20, 27), (17, 19, 18), (20, 18, 19), (25, 11, 18),
-    (15, 17, 16), (2, 16, 9), (11, 9, 10), (4, 2, 3), (17, 15, 16), (14, 16, 15), (29, 15, 22),
-    (28, 14, 21), (15, 17, 16), (2, 16, 9), (17, 15, 16), (14, 16, 15), (23, 9, 16), (37, 23, 30),
-    (32, 30, 31), (30, 16, 23), (9, 23, 16), (23, 25, 24), (46, 32, 39), (25, 39, 32), (44, 46, 45),
-    (46, 32, 39), (33, 31, 32), (38, 24, 31),
-)
-TABLE_VI: list[Jump] = [(f, o, t) for f, t, o in TABLE_VI_ROWS]  # as (from, over, to)
+from tests.games import TABLE_VI
 
 
 @pytest.fixture(scope="module")

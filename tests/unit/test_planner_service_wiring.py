@@ -8,34 +8,14 @@ import random
 from pegtwin.bus import rendezvous
 from pegtwin.bus.memory import MemoryBroker
 from pegtwin.checks.plan import check_plan
-from pegtwin.contracts import GameClaim, Move, PlanResend, PlanSegment
+from pegtwin.contracts import GameClaim, Move, PlanResend
 from pegtwin.contracts import topics as t
-from pegtwin.planner.service import PlannerService
 
-from ..memorybus import dead_letters, publisher, retained, sent
-from .test_planner_games import moves_of
-from .test_planner_plan import TABLE_VI
+from ..games import TABLE_VI, moves_of
+from ..memorybus import dead_letters, publisher, retained
+from ..wiring import plan, planner
 
 SHORT = TABLE_VI[:6]
-
-
-class FakeClock:
-    def __init__(self) -> None:
-        self.now = 1000.0
-
-    def __call__(self) -> float:
-        return self.now
-
-
-def planner(broker: MemoryBroker, instance: str = "p1") -> PlannerService:
-    bus = broker.bus("planner", instance)
-    service = PlannerService(bus, clock=FakeClock())
-    bus.start()
-    return service
-
-
-def plan(broker: MemoryBroker, game_id: str, topic: str | None = None) -> list[PlanSegment]:
-    return [s for s in sent(broker, PlanSegment, topic or t.game(game_id, "plan")) if s.game_id == game_id]
 
 
 def publish(bus: object, moves: list[Move]) -> None:

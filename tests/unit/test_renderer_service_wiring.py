@@ -22,8 +22,8 @@ from pegtwin.contracts import topics as tp
 from pegtwin.renderer.scene import ViewOptions
 from pegtwin.renderer.service import RendererService, ServiceOptions
 
+from ..games import played
 from ..memorybus import dead_letters, publisher, retained, sent
-from .test_animator_core import played
 
 pytestmark = pytest.mark.render
 

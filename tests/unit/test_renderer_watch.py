@@ -21,9 +21,9 @@ from pegtwin.renderer.board_state import BoardState
 from pegtwin.renderer.scene import ViewOptions
 from pegtwin.renderer.service import RendererService, ServiceOptions
 
+from ..games import played
 from ..helpers import FakeClock
 from ..memorybus import publisher, retained, sent
-from .test_animator_core import played
 
 pytestmark = pytest.mark.render
 

@@ -16,8 +16,7 @@ from pegtwin.planner.plan import random_game
 from pegtwin.renderer.board_state import BoardState
 
 from ..memorybus import Watch, publisher, sent, wait_until
-from .test_animator_service_wiring import animator, last_pose
-from .test_planner_service_wiring import planner
+from ..wiring import animator, last_pose, planner
 
 BOARD = load_board()
 
