@@ -23,9 +23,9 @@ from pegtwin.renderer.live import LOG_WAIT_S
 from pegtwin.renderer.scene import ViewOptions
 from pegtwin.renderer.service import RendererService, ServiceOptions
 
+from ..games import played
 from ..helpers import FakeClock
 from ..memorybus import dead_letters, publisher, retained, sent
-from .test_animator_core import played
 
 pytestmark = pytest.mark.render
 
