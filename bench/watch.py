@@ -5,8 +5,9 @@ animator sends them) for ``--games`` games through a mosquitto started here; the
 ``pegtwin renderer`` as ``pegtwin up`` starts it. Measured:
 
 - ``unwatched``: the renderer's CPU (its process, every thread, from /proc) while all games stream and none is
-  watched, beside ``baseline_renders_all``: the same stream into the renderer of ``--baseline`` (a checkout
-  whose renderer draws every game; default /work/main/services), with the frames per second it published.
+  watched, beside ``baseline``: the same stream into the renderer of ``--baseline`` (another checkout's
+  services/, e.g. one whose renderer takes every game's poses, or one that draws every game), with the frames per
+  second each published.
 - ``watch_to_first_frame_ms``: from publishing the first ``pegtwin.watch`` of a game to its first frame at a
   subscriber, while the other games stream unwatched; the first one also builds the GL context (``cold``).
 - ``watched``: for 1..``--ramp`` watched games, shadows on and off, each game's frames per second at a subscriber,
@@ -67,7 +68,7 @@ class Feed:
         from pegtwin.animator.skeleton import load_skeleton
         from pegtwin.boards import load_board
         from pegtwin.bus import Bus
-        from pegtwin.contracts import encode
+        from pegtwin.contracts import BoardLog, encode
         from pegtwin.contracts import topics as t
 
         self.scene = build_scene(load_board(), load_skeleton().skeleton)
@@ -80,6 +81,8 @@ class Feed:
         self.bus = Bus(url, "animator", f"bench-feed-{os.getpid()}", announce=False)
         self.bus.start()
         self.bus.publish(t.SCENE, self.scene)
+        for g in games:  # as the animator does at frame 0: a renderer that starts on a watch begins from it
+            self.bus.publish(t.game(g, "board"), BoardLog(game_id=g, frame=0, t=0.0))
         self.sent = 0
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
@@ -207,7 +210,7 @@ def watch(bus: Any, game_id: str, ttl_s: float = 5.0) -> None:
 
 def unwatched(url: str, args: argparse.Namespace, frames: Frames) -> dict[str, Any]:
     out: dict[str, Any] = {"games": args.games, "seconds": args.seconds}
-    for label, services in (("this", ROOT / "services"), ("baseline_renders_all", Path(args.baseline))):
+    for label, services in (("this", ROOT / "services"), ("baseline", Path(args.baseline))):
         if label != "this" and not (services / "pegtwin").is_dir():
             out[label] = f"no checkout at {services}"
             continue
@@ -295,8 +298,8 @@ def main() -> int:
     ap.add_argument("--size", default="554x703", help="frame size (default 554x703, the paper's)")
     ap.add_argument("--latency-samples", type=int, default=5, help="watches timed to their first frame")
     ap.add_argument("--parts", default="unwatched,latency,ramp", help="which parts to run (default all three)")
-    ap.add_argument("--baseline", default="/work/main/services",
-                    help="a checkout's services/ whose renderer draws every game (default /work/main/services)")
+    ap.add_argument("--baseline", default="/work/wt-base/services",
+                    help="another checkout's services/ to set beside this one (default /work/wt-base/services)")
     args = ap.parse_args()
     from pegtwin.bus import Bus
     from pegtwin.runtime.broker import MosquittoBroker, free_port
