@@ -9,6 +9,9 @@ drops frames, never poses' board events, and counts the drops.
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from dataclasses import dataclass
+
 import pytest
 
 from pegtwin.animator.scene import build_scene
@@ -86,136 +89,124 @@ def poses_received(svc: RendererService) -> int:
     return svc.bus.stats.per_channel_in.get("pose", 0)
 
 
-def test_an_unwatched_game_costs_no_message_and_a_watch_follows_it_until_the_watch_runs_out() -> None:
+@dataclass
+class Rig:
+    """One renderer service on an in-memory broker with a fake clock, and an animator's hand."""
+
+    broker: MemoryBroker
+    clock: FakeClock
+    svc: RendererService
+    animator: Animator
+
+
+@pytest.fixture
+def rig() -> Iterator[Rig]:
     broker, clock = MemoryBroker(), FakeClock(100.0)
     svc = renderer(broker, clock)
-    try:
-        animator, stream = Animator(broker), poses("g1")
-        animator.play(stream[:MID_MOVE])
-        assert poses_received(svc) == 0 and svc.core.counts("g1") is None and not svc.core.step()
-        assert tp.claim("g1", "renderer") not in broker.retained
-
-        watch(broker, "g1")
-        animator.play(stream[MID_MOVE:MID_MOVE + 1])
-        assert svc.core.step()
-        (frame,) = sent(broker, Frame, tp.game("g1", "frame"))
-        assert frame.frame == stream[MID_MOVE].frame
-        counts = svc.core.counts("g1")
-        assert counts is not None and counts.watched and counts.from_log
-        drawn = svc.core.board_pegs("g1")
-        assert drawn is not None and set(drawn) == followed(stream[:MID_MOVE + 1])
-        assert retained(broker, tp.claim("g1", "renderer"), GameClaim) is not None
-
-        clock.advance(5.1)  # past the only watch's TTL
-        assert not svc.core.step()
-        assert tp.claim("g1", "renderer") not in broker.retained and svc.core.counts("g1") is None
-        before = poses_received(svc)
-        animator.play(stream[MID_MOVE + 1:MID_MOVE + 50])
-        assert poses_received(svc) == before  # unsubscribed
-
-        watch(broker, "g1", ttl_s=2.0)  # a later watch picks the game up where it is now
-        animator.play(stream[MID_MOVE + 50:MID_MOVE + 51])
-        assert svc.core.step()
-        assert sent(broker, Frame, tp.game("g1", "frame"))[-1].frame == stream[MID_MOVE + 50].frame
-        drawn = svc.core.board_pegs("g1")
-        assert drawn is not None and set(drawn) == followed(stream[:MID_MOVE + 51])
-    finally:
-        svc.close()
+    yield Rig(broker, clock, svc, Animator(broker))
+    svc.close()
 
 
-def test_a_log_that_lags_the_poses_is_caught_up_by_the_next_one() -> None:
-    broker, clock = MemoryBroker(), FakeClock()
-    svc = renderer(broker, clock)
-    try:
-        animator, stream = Animator(broker), poses("g2")
-        removal = next(i for i, p in enumerate(stream) if i > 400 and any(e.kind == "remove" for e in p.events))
-        animator.play(stream[:removal])
-        animator.bus.publish(tp.game("g2", "pose"), stream[removal])  # its log is not out yet when the watch comes
-        animator.sent["g2"].append(stream[removal])
-        watch(broker, "g2")
-        animator.play(stream[removal + 1:removal + 2])
-        svc.core.step()
-        drawn = svc.core.board_pegs("g2")
-        assert drawn is not None and set(drawn) != followed(stream[:removal + 2])  # drawn from the older log
-        animator.bus.publish(tp.game("g2", "board"), log_of(stream[:removal + 1]))
-        animator.play(stream[removal + 2:removal + 3])
-        assert svc.core.step()
-        drawn = svc.core.board_pegs("g2")
-        assert drawn is not None and set(drawn) == followed(stream[:removal + 3])
-    finally:
-        svc.close()
+def test_an_unwatched_game_costs_no_message_and_a_watch_follows_it_until_the_watch_runs_out(rig: Rig) -> None:
+    broker, clock, svc, animator, stream = rig.broker, rig.clock, rig.svc, rig.animator, poses("g1")
+    animator.play(stream[:MID_MOVE])
+    assert poses_received(svc) == 0 and svc.core.counts("g1") is None and not svc.core.step()
+    assert tp.claim("g1", "renderer") not in broker.retained
+
+    watch(broker, "g1")
+    animator.play(stream[MID_MOVE:MID_MOVE + 1])
+    assert svc.core.step()
+    (frame,) = sent(broker, Frame, tp.game("g1", "frame"))
+    assert frame.frame == stream[MID_MOVE].frame
+    counts = svc.core.counts("g1")
+    assert counts is not None and counts.watched and counts.from_log
+    drawn = svc.core.board_pegs("g1")
+    assert drawn is not None and set(drawn) == followed(stream[:MID_MOVE + 1])
+    assert retained(broker, tp.claim("g1", "renderer"), GameClaim) is not None
+
+    clock.advance(5.1)  # past the only watch's TTL
+    assert not svc.core.step()
+    assert tp.claim("g1", "renderer") not in broker.retained and svc.core.counts("g1") is None
+    before = poses_received(svc)
+    animator.play(stream[MID_MOVE + 1:MID_MOVE + 50])
+    assert poses_received(svc) == before  # unsubscribed
+
+    watch(broker, "g1", ttl_s=2.0)  # a later watch picks the game up where it is now
+    animator.play(stream[MID_MOVE + 50:MID_MOVE + 51])
+    assert svc.core.step()
+    assert sent(broker, Frame, tp.game("g1", "frame"))[-1].frame == stream[MID_MOVE + 50].frame
+    drawn = svc.core.board_pegs("g1")
+    assert drawn is not None and set(drawn) == followed(stream[:MID_MOVE + 51])
 
 
-def test_a_game_joined_mid_way_without_a_log_is_drawn_from_its_start_after_a_wait() -> None:
-    broker, clock = MemoryBroker(), FakeClock()
-    svc = renderer(broker, clock)
-    try:
-        animator, stream = Animator(broker), poses("g3")
-        for p in stream[:MID_MOVE]:  # an animator that sends no board log
-            animator.bus.publish(tp.game("g3", "pose"), p)
-        watch(broker, "g3", ttl_s=60.0)
-        animator.bus.publish(tp.game("g3", "pose"), stream[MID_MOVE])
-        assert not svc.core.step()  # waiting for a log that may still come
-        clock.advance(LOG_WAIT_S + 0.1)
-        animator.bus.publish(tp.game("g3", "pose"), stream[MID_MOVE + 1])
-        assert svc.core.step()
-        drawn = svc.core.board_pegs("g3")
-        assert drawn is not None and len(drawn) == len(SCENE.board.start)  # every peg, the one in hand too
-    finally:
-        svc.close()
+def test_a_log_that_lags_the_poses_is_caught_up_by_the_next_one(rig: Rig) -> None:
+    broker, svc, animator, stream = rig.broker, rig.svc, rig.animator, poses("g2")
+    removal = next(i for i, p in enumerate(stream) if i > 400 and any(e.kind == "remove" for e in p.events))
+    animator.play(stream[:removal])
+    animator.bus.publish(tp.game("g2", "pose"), stream[removal])  # its log is not out yet when the watch comes
+    animator.sent["g2"].append(stream[removal])
+    watch(broker, "g2")
+    animator.play(stream[removal + 1:removal + 2])
+    svc.core.step()
+    drawn = svc.core.board_pegs("g2")
+    assert drawn is not None and set(drawn) != followed(stream[:removal + 2])  # drawn from the older log
+    animator.bus.publish(tp.game("g2", "board"), log_of(stream[:removal + 1]))
+    animator.play(stream[removal + 2:removal + 3])
+    assert svc.core.step()
+    drawn = svc.core.board_pegs("g2")
+    assert drawn is not None and set(drawn) == followed(stream[:removal + 3])
 
 
-def test_a_bad_board_log_is_dead_lettered_and_the_game_still_drawn() -> None:
-    broker, clock = MemoryBroker(), FakeClock()
-    svc = renderer(broker, clock)
-    try:
-        animator, stream = Animator(broker), poses("g4")
-        bad = BoardLog(game_id="g4", frame=5, t=0.1, events=[{"kind": "remove", "peg": 0, "cell": 0}])  # no hole
-        animator.bus.publish(tp.game("g4", "board"), bad)
-        watch(broker, "g4", ttl_s=60.0)
-        assert [d.topic for d in dead_letters(broker, "renderer")] == [tp.game("g4", "board")]
-        animator.play(stream[:3])
-        assert svc.core.step()
-        drawn = svc.core.board_pegs("g4")
-        assert drawn is not None and set(drawn) == followed(stream[:3])
-    finally:
-        svc.close()
+def test_a_game_joined_mid_way_without_a_log_is_drawn_from_its_start_after_a_wait(rig: Rig) -> None:
+    broker, clock, svc, animator, stream = rig.broker, rig.clock, rig.svc, rig.animator, poses("g3")
+    for p in stream[:MID_MOVE]:  # an animator that sends no board log
+        animator.bus.publish(tp.game("g3", "pose"), p)
+    watch(broker, "g3", ttl_s=60.0)
+    animator.bus.publish(tp.game("g3", "pose"), stream[MID_MOVE])
+    assert not svc.core.step()  # waiting for a log that may still come
+    clock.advance(LOG_WAIT_S + 0.1)
+    animator.bus.publish(tp.game("g3", "pose"), stream[MID_MOVE + 1])
+    assert svc.core.step()
+    drawn = svc.core.board_pegs("g3")
+    assert drawn is not None and len(drawn) == len(SCENE.board.start)  # every peg, the one in hand too
 
 
-def test_a_game_watched_to_its_end_is_released_and_unsubscribed() -> None:
-    broker, clock = MemoryBroker(), FakeClock()
-    svc = renderer(broker, clock)
-    try:
-        animator, stream = Animator(broker), poses("g5")
-        watch(broker, "g5", ttl_s=600.0)
-        animator.play(stream)
-        assert svc.core.step() and not svc.core.step()  # the newest pose, which is the last
-        assert [f.frame for f in sent(broker, Frame, tp.game("g5", "frame"))] == [stream[-1].frame]
-        assert tp.claim("g5", "renderer") not in broker.retained and svc.core.counts("g5") is None
-        before = poses_received(svc)
-        animator.play(stream[-2:])
-        assert poses_received(svc) == before
-    finally:
-        svc.close()
+def test_a_bad_board_log_is_dead_lettered_and_the_game_still_drawn(rig: Rig) -> None:
+    broker, svc, animator, stream = rig.broker, rig.svc, rig.animator, poses("g4")
+    bad = BoardLog(game_id="g4", frame=5, t=0.1, events=[{"kind": "remove", "peg": 0, "cell": 0}])  # no hole
+    animator.bus.publish(tp.game("g4", "board"), bad)
+    watch(broker, "g4", ttl_s=60.0)
+    assert [d.topic for d in dead_letters(broker, "renderer")] == [tp.game("g4", "board")]
+    animator.play(stream[:3])
+    assert svc.core.step()
+    drawn = svc.core.board_pegs("g4")
+    assert drawn is not None and set(drawn) == followed(stream[:3])
 
 
-def test_a_watched_game_that_cannot_keep_up_drops_frames_not_board_events_and_counts_them() -> None:
-    broker, clock = MemoryBroker(), FakeClock()
-    svc = renderer(broker, clock)
-    try:
-        animator, stream = Animator(broker), poses("g6")
-        watch(broker, "g6", ttl_s=60.0)
-        animator.play(stream[:-1])  # all of them arrive before the render thread gets to draw one
-        counts = svc.core.counts("g6")
-        assert counts is not None and counts.dropped == len(stream) - 2
-        assert svc.core.step()
-        (stats,) = sent(broker, RenderStats, tp.game("g6", "stats"))
-        assert stats.dropped == len(stream) - 2 and stats.frame == stream[-2].frame
-        drawn = svc.core.board_pegs("g6")
-        assert drawn is not None and set(drawn) == followed(stream[:-1])  # every removal and removal applied
-        assert len(drawn) < len(SCENE.board.start)
-    finally:
-        svc.close()
+def test_a_game_watched_to_its_end_is_released_and_unsubscribed(rig: Rig) -> None:
+    broker, svc, animator, stream = rig.broker, rig.svc, rig.animator, poses("g5")
+    watch(broker, "g5", ttl_s=600.0)
+    animator.play(stream)
+    assert svc.core.step() and not svc.core.step()  # the newest pose, which is the last
+    assert [f.frame for f in sent(broker, Frame, tp.game("g5", "frame"))] == [stream[-1].frame]
+    assert tp.claim("g5", "renderer") not in broker.retained and svc.core.counts("g5") is None
+    before = poses_received(svc)
+    animator.play(stream[-2:])
+    assert poses_received(svc) == before
+
+
+def test_a_watched_game_that_cannot_keep_up_drops_frames_not_board_events_and_counts_them(rig: Rig) -> None:
+    broker, svc, animator, stream = rig.broker, rig.svc, rig.animator, poses("g6")
+    watch(broker, "g6", ttl_s=60.0)
+    animator.play(stream[:-1])  # all of them arrive before the render thread gets to draw one
+    counts = svc.core.counts("g6")
+    assert counts is not None and counts.dropped == len(stream) - 2
+    assert svc.core.step()
+    (stats,) = sent(broker, RenderStats, tp.game("g6", "stats"))
+    assert stats.dropped == len(stream) - 2 and stats.frame == stream[-2].frame
+    drawn = svc.core.board_pegs("g6")
+    assert drawn is not None and set(drawn) == followed(stream[:-1])  # every grab and removal applied
+    assert len(drawn) < len(SCENE.board.start)
 
 
 def test_only_the_instance_that_answers_for_the_game_takes_its_watch_and_its_poses() -> None:
