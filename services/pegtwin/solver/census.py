@@ -8,12 +8,22 @@ on the English board) go through a :class:`LevelStore` so the caller decides whe
 live in memory (tests, small boards) or on disk (the English board's 23.5 M positions).
 Between levels the forward pass keeps a level (keys and counts) in scratch files mapped
 read-only, so at the widest level only the children's table is resident.
+
+The forward pass also writes each level's edges to scratch files: for every parent, the
+slots its children took in the children's table.  The fold then needs no second
+expansion and no index of the level below: it streams a level's edges and reads each
+child's mask from the masks of the level below, laid out like that table.  A level's
+positions are expanded in the order of their parents' table (its slot order, the
+*expansion order*); the store gets them sorted by code, so the forward pass also keeps
+where each sorted code came from (the level's *permutation*) for the fold to put the
+masks in the same order.
 """
 
 from __future__ import annotations
 
 import contextlib
 import ctypes
+import itertools
 import mmap
 import os
 import tempfile
@@ -36,7 +46,7 @@ TAIL = 2500  # levels of at most this many classes keep their per-class counts
 LOAD = 0.75  # target fill of the forward tables; a level is redone bigger past GROW_AT
 GROWTH_MARGIN = 1.04  # slack on the guessed children per parent
 SPOOL_BLOCK = 1 << 16  # table slots compacted into the spool at a time
-INDEX_LOAD = 0.8  # fill of the fold's index of the level below
+FOLD_BLOCK = 1 << 20  # edges a fold thread reads at a time
 GROW_AT = 0.88
 HALVES = 2  # an expand's table is two halves, picked by a hash bit, each filled by its own thread
 M_MMAP_THRESHOLD = -3  # mallopt's parameter number in glibc
@@ -165,15 +175,13 @@ def _pool_map(pool: ThreadPoolExecutor | None) -> Pool:
     return lambda job, parts: list(pool.map(job, range(parts)))
 
 
-def _fold_level(geom: BitboardLayout, codec: U64s, codes: Codes, pegs: int, index: U64s, w: int, out: Codes,
-                run_parts: Pool, threads: int) -> int:
-    """Fold one level, split over the threads (numba's own thread pool would cost memory the census needs)."""
-    n = len(codes)
-    parts = threads if n >= PARALLEL_FROM else 1
-    bounds = [n * i // parts for i in range(parts + 1)]
-    return sum(run_parts(lambda i: int(k.fold(codes, bounds[i], bounds[i + 1], pegs, codec, np.uint64(geom.holes),
-                                              geom.shifts_array, geom.moved, geom.group, geom.width, geom.height,
-                                              index, w, out)), parts))
+@dataclass
+class _Links:
+    """What the fold needs of one level's expansion: where its edges are and the children's table they point into."""
+
+    parts: list[tuple[int, int]]  # parents (in expansion order) whose edges each edge file holds
+    slots: int  # slots of the children's table (both halves)
+    occupied: npt.NDArray[np.uint8]  # which of them hold a child: eight slots a byte, lowest bit first
 
 
 @dataclass
@@ -183,6 +191,7 @@ class _Forward:
     layers: list[Layer]
     dead_ends: list[DeadEnds]
     counts: dict[int, dict[int, int]]
+    links: list[_Links]
 
 
 @dataclass
@@ -197,6 +206,9 @@ class _Spawned:
     seq: U64s
     dead: I64s
     dead_f: U64s
+    edges: npt.NDArray[np.uint32]  # the edges of the buffered parents (:func:`kernels.link`)
+    lo: int = 0  # the buffered parents: lo..hi
+    hi: int = 0
 
     @classmethod
     def empty(cls, room: int, n_cells: int) -> _Spawned:
@@ -204,7 +216,8 @@ class _Spawned:
         per_peg = 2 * (n_cells + 1)
         return cls(np.empty(rows, np.uint64), np.empty(rows, np.int32), np.empty(rows, np.int32),
                    np.zeros(HALVES, np.int64), np.zeros(1, np.int64), np.zeros(2, np.uint64),
-                   np.zeros(per_peg, np.int64), np.zeros(per_peg, np.uint64))
+                   np.zeros(per_peg, np.int64), np.zeros(per_peg, np.uint64),
+                   np.empty((HALVES + 1) * room, np.uint32))  # a parent's children, or its one dead-end edge
 
 
 @dataclass
@@ -212,6 +225,8 @@ class _Level:
     """A level's children, in two half tables, and the parents' figures."""
 
     halves: list[tuple[U64s, U64s]]  # (rows of key and count lo, count hi words) per half
+    cap: int  # slots per half
+    parts: list[tuple[int, int]]  # parents whose edges each edge file got
     count: int
     stats: int  # distinct positions
     seq: int  # sequences reaching the level
@@ -223,22 +238,35 @@ Release = Callable[[int, int], None]  # (lo, hi): parents read and settled, whos
 
 
 def _expand_level(geom: BitboardLayout, keys: U64s, flo: U64s, fhi: U64s, growth: float, overflow: U64s,
-                  run_parts: Pool, threads: int, release: Release) -> _Level:
-    """One level's children in two half tables sized by ``growth`` (redone bigger when the guess was short)."""
+                  run_parts: Pool, threads: int, release: Release, edges: Callable[[int], Path]) -> _Level:
+    """One level's children in two half tables sized by ``growth`` (redone bigger when the guess was short).
+
+    The edges of parent slice ``i`` go to the file ``edges(i)``.
+    """
     cap = max(64, int(len(keys) * growth / LOAD / HALVES))  # slots per half
-    while (level := _try_level(geom, keys, flo, fhi, cap, growth, overflow, run_parts, threads, release)) is None:
+    while (level := _try_level(geom, keys, flo, fhi, -(-cap // 64) * 64, growth, overflow, run_parts, threads,
+                               release, edges)) is None:
         cap = int(cap * 1.6) + 64
     return level
 
 
+def _write_all(fd: int, a: npt.NDArray[Any]) -> None:
+    view = memoryview(a).cast("B")
+    while view:
+        view = view[os.write(fd, view):]
+
+
 def _try_level(geom: BitboardLayout, keys: U64s, flo: U64s, fhi: U64s, cap: int, growth: float, overflow: U64s,
-               run_parts: Pool, threads: int, release: Release) -> _Level | None:
-    """Expand into halves of ``cap`` slots; None once one fills past :data:`GROW_AT`.
+               run_parts: Pool, threads: int, release: Release, edges: Callable[[int], Path]) -> _Level | None:
+    """Expand into halves of ``cap`` slots (a multiple of 8); None once one fills past :data:`GROW_AT`.
 
     ``threads`` producers each take a slice of the parents and buffer their children by half
     (:func:`kernels.spawn`), then one thread per half sums the buffers into it
-    (:func:`kernels.settle`): the halves share no row, so the threads need no lock.
+    (:func:`kernels.settle`): the halves share no row, so the threads need no lock.  Each
+    producer then writes its parents' edges (:func:`kernels.link`) to its slice's file, before
+    it buffers the next parents.
     """
+    assert 2 * cap + 1 < int(k.LAST), "the children's table is too big for 31-bit edges"
     n_cells = len(geom.board.cells)
     n = len(keys)
     producers = threads if n >= PARALLEL_FROM else 1
@@ -250,27 +278,44 @@ def _try_level(geom: BitboardLayout, keys: U64s, flo: U64s, fhi: U64s, cap: int,
               for _ in range(HALVES)]
     fill = [0] * HALVES
     at = bounds[:-1]
+    fds = [os.open(edges(i), os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600) for i in range(producers)]
+
+    def link(i: int) -> None:
+        sp = spawned[i]
+        if sp.hi > sp.lo:
+            _write_all(fds[i], sp.edges[:k.link(sp.cs, sp.cp, sp.filled, sp.lo, sp.hi, cap, sp.edges)])
+        sp.lo = sp.hi
 
     def produce(i: int) -> int:
+        link(i)
         sp = spawned[i]
         sp.filled[:] = 0
-        return int(k.spawn(keys, at[i], bounds[i + 1], flo, fhi, *shared, cap, sp.ck, sp.cs, sp.cp, sp.filled,
-                           sp.stats, sp.seq, sp.dead, sp.dead_f, overflow))
+        sp.lo = at[i]
+        # at most ``room`` parents at a time, so that their edges (dead ends included) fit ``sp.edges``
+        sp.hi = int(k.spawn(keys, at[i], min(bounds[i + 1], at[i] + room), flo, fhi, *shared, cap, sp.ck, sp.cs,
+                            sp.cp, sp.filled, sp.stats, sp.seq, sp.dead, sp.dead_f, overflow))
+        return sp.hi
 
     def settle(h: int) -> int:
         table, thi = halves[h]
         return sum(int(k.settle(table, thi, sp.ck[h], sp.cs[h], sp.cp[h], int(sp.filled[h]), flo, fhi, overflow))
                    for sp in spawned)
 
-    while any(a < b for a, b in zip(at, bounds[1:], strict=True)):
-        done = at
-        at = run_parts(produce, producers)
-        fill = [f + g for f, g in zip(fill, run_parts(settle, HALVES), strict=True)]
-        if max(fill) > cap * GROW_AT:
-            return None
-        for a, b in zip(done, at, strict=True):
-            release(a, b)
-    return _Level(halves, sum(fill), sum(int(sp.stats[0]) for sp in spawned),
+    try:
+        while any(a < b for a, b in zip(at, bounds[1:], strict=True)):
+            done = at
+            at = run_parts(produce, producers)
+            fill = [f + g for f, g in zip(fill, run_parts(settle, HALVES), strict=True)]
+            if max(fill) > cap * GROW_AT:
+                return None
+            for a, b in zip(done, at, strict=True):
+                release(a, b)
+        run_parts(link, producers)
+    finally:
+        for fd in fds:
+            os.close(fd)
+    return _Level(halves, cap, list(itertools.pairwise(bounds)), sum(fill),
+                  sum(int(sp.stats[0]) for sp in spawned),
                   sum(_u128(sp.seq[0], sp.seq[1]) for sp in spawned), np.sum([sp.dead for sp in spawned], axis=0),
                   [sum(_u128(sp.dead_f[2 * p], sp.dead_f[2 * p + 1]) for sp in spawned) for p in range(n_cells + 1)])
 
@@ -330,25 +375,38 @@ class _Spool:
                     mm.madvise(mmap.MADV_DONTNEED, a, b - a)
 
 
-def _children(level: _Level, spool: _Spool) -> None:
-    """The occupied rows of both halves into the spool, a block of slots at a time; the halves go as they are copied."""
+def _children(level: _Level, spool: _Spool) -> npt.NDArray[np.uint8]:
+    """The occupied rows of both halves into the spool, a block of slots at a time; the halves go as they are copied.
+
+    Returns which slots were occupied (the fold's map from the slots the edges name to the spool's order).
+    """
     keys, lo, hi = (np.empty(SPOOL_BLOCK, np.uint64) for _ in range(3))
+    occupied = []
     spool.start()
     while level.halves:
         table, thi = level.halves.pop(0)
+        occupied.append(np.packbits(table[0::2] != 0, bitorder="little"))
         for s0 in range(0, len(thi), SPOOL_BLOCK):
             n = int(k.compact(table, thi, s0, min(len(thi), s0 + SPOOL_BLOCK), keys, lo, hi))
             spool.write(keys[:n], lo[:n], hi[:n])
         del table, thi
     assert spool.count == level.count
+    return np.concatenate(occupied)
 
 
-def _sorted_codes(keys: U64s, codec: U64s) -> Codes:
-    """A level's codes, ascending (the code keeps the order of the words within a level)."""
-    codes = np.empty(len(keys), np.uint32 if codec_is_narrow(codec) else np.uint64)
+def _sorted_codes(keys: U64s, codec: U64s) -> tuple[Codes, npt.NDArray[np.uint32]]:
+    """A level's codes, ascending (the code keeps the order of the words within a level), and where each came from."""
+    if codec_is_narrow(codec):
+        pairs = np.empty(len(keys), np.uint64)
+        k.code_pairs(keys, codec, pairs)
+        pairs.sort()
+        codes, perm = np.empty(len(keys), np.uint32), np.empty(len(keys), np.uint32)
+        k.unpair(pairs, codes, perm)
+        return codes, perm
+    codes = np.empty(len(keys), np.uint64)
     bb.encode_many(keys, codec, codes)
-    codes.sort()
-    return codes
+    perm = np.argsort(codes).astype(np.uint32)
+    return codes[perm], perm
 
 
 def codec_is_narrow(codec: U64s) -> bool:
@@ -363,80 +421,99 @@ def _growth(ratios: list[float]) -> float:
     return min(16.0, max(0.25, r * min(1.5, trend) * GROWTH_MARGIN))
 
 
-def _forward(geom: BitboardLayout, store: LevelStore, codec: U64s, spool: _Spool, progress: Progress | None,
+def _edge_file(scratch: Path, level: int, part: int) -> Path:
+    return scratch / f"edges{level}.{part}"
+
+
+def _forward(geom: BitboardLayout, store: LevelStore, codec: U64s, scratch: Path, progress: Progress | None,
              run_parts: Pool, threads: int) -> _Forward:
     pegs0 = bin(geom.start).count("1")
     n_cells = len(geom.board.cells)
     dead_total = np.zeros(2 * (n_cells + 1), np.int64)
     games = [0] * (n_cells + 1)
     overflow = np.zeros(1, np.uint64)
+    spool = _Spool(scratch)
     spool.start()  # the level being expanded: keys, counts lo, hi
     spool.write(np.array([geom.canonical(geom.start)], np.uint64), np.ones(1, np.uint64), np.zeros(1, np.uint64))
     layers: list[Layer] = []
     counts: dict[int, dict[int, int]] = {}
+    links: list[_Links] = []
     growth = FIRST_GROWTH
     ratios: list[float] = []
-    for level in range(pegs0):
-        keys, flo, fhi = spool.read()
-        store.put_keys(level, _sorted_codes(keys, codec))
-        spool.release(0, len(keys))
-        if len(keys) <= TAIL:
-            counts[level] = {int(x): _u128(int(a), int(b)) for x, a, b in zip(keys, flo, fhi, strict=True)}
-        lv = _expand_level(geom, keys, flo, fhi, growth, overflow, run_parts, threads, spool.release)
-        dead_total += lv.dead
-        games = [a + b for a, b in zip(games, lv.dead_f, strict=True)]
-        layers.append(Layer(level, pegs0 - level, lv.stats, len(keys), lv.seq))
-        if progress:
-            progress("census", level + 1, pegs0)
-        del keys, flo, fhi
-        if lv.count == 0:
-            break
-        _children(lv, spool)
-        ratios.append(lv.count / max(1, layers[-1].canonical))
-        del lv
-        growth = _growth(ratios)
+    with open(scratch / "perm", "wb") as perms:
+        for level in range(pegs0):
+            keys, flo, fhi = spool.read()
+            codes, perm = _sorted_codes(keys, codec)
+            store.put_keys(level, codes)
+            perm.tofile(perms)
+            del codes, perm
+            spool.release(0, len(keys))
+            if len(keys) <= TAIL:
+                counts[level] = {int(x): _u128(int(a), int(b)) for x, a, b in zip(keys, flo, fhi, strict=True)}
+            lv = _expand_level(geom, keys, flo, fhi, growth, overflow, run_parts, threads, spool.release,
+                               lambda part, level=level: _edge_file(scratch, level, part))
+            dead_total += lv.dead
+            games = [a + b for a, b in zip(games, lv.dead_f, strict=True)]
+            layers.append(Layer(level, pegs0 - level, lv.stats, len(keys), lv.seq))
+            if progress:
+                progress("census", level + 1, pegs0)
+            del keys, flo, fhi
+            if lv.count == 0:
+                links.append(_Links(lv.parts, HALVES * lv.cap, np.zeros(HALVES * lv.cap // 8, np.uint8)))
+                break
+            links.append(_Links(lv.parts, HALVES * lv.cap, _children(lv, spool)))
+            ratios.append(lv.count / max(1, layers[-1].canonical))
+            del lv
+            growth = _growth(ratios)
     if overflow[0]:
         raise CountOverflow("a sequence count passed 2**128")
     dead_ends = [DeadEnds(p, int(dead_total[2 * p + 1]), int(dead_total[2 * p]), games[p])
                  for p in range(n_cells + 1) if dead_total[2 * p]]
-    return _Forward(layers, dead_ends, counts)
+    return _Forward(layers, dead_ends, counts, links)
 
 
-def _index(codes: Codes, masks: Codes, w: int, run_parts: Pool) -> U64s:
-    """The level's (code, mask) rows hashed into two halves, each built by its own thread."""
-    cap = max(16, int(len(codes) / INDEX_LOAD / HALVES))  # slots per half
-    table = np.zeros(w * HALVES * cap, np.uint64)
-    run_parts(lambda h: k.index_half(codes, masks, h, table, w), HALVES)
-    return table
+def _fold_all(geom: BitboardLayout, store: LevelStore, fwd: _Forward, scratch: Path, progress: Progress | None,
+              run_parts: Pool) -> None:
+    """Masks level by level from the last up, each from its edges and the masks of the level below.
 
-
-def _fold_all(geom: BitboardLayout, store: LevelStore, codec: U64s, last: int, progress: Progress | None,
-              run_parts: Pool, threads: int) -> None:
-    """Masks level by level from the last up, each from the level below it (hashed for the lookups).
-
-    With 32-bit codes an index row is one word (code and mask side by side), else two.
+    A level's masks come out in expansion order; the level below's are first spread out over
+    the slots of the table its edges name (the one extra slot past it holds the dead ends'
+    own score), and the store gets them in code order.
     """
-    bad = 0
     pegs0 = bin(geom.start).count("1")
-    narrow = codec_is_narrow(codec) and pegs0 <= 32
-    w = 1 if narrow else 2
-    mask_type = np.uint32 if narrow else np.uint64
-    below: tuple[Codes, Codes] = (np.zeros(0, np.uint64), np.zeros(0, mask_type))  # the level under this one
-    codes_here = masks_here = below[1]
+    mask_type = np.uint32 if pegs0 <= 32 else np.uint64
+    last = len(fwd.layers) - 1
+    offsets = np.cumsum([0] + [x.canonical for x in fwd.layers])
+    buffers = [np.empty(FOLD_BLOCK, np.uint32) for _ in range(max(len(x.parts) for x in fwd.links))]
+    below = np.zeros(0, mask_type)  # masks of the level under this one, in its expansion order
+    bad = 0
     for lev in range(last, -1, -1):
-        index = _index(below[0], below[1], w, run_parts)
-        none = np.zeros(0, mask_type)
-        below, codes_here, masks_here = (none, none), none, none  # the index holds them now
-        codes_here = store.keys(lev)
-        masks_here = np.empty(len(codes_here), mask_type)
-        bad += _fold_level(geom, codec, codes_here, pegs0 - lev, index, w, masks_here, run_parts, threads)
-        del index
-        store.put_masks(lev, masks_here)
-        below = (codes_here, masks_here)
+        links = fwd.links[lev]
+        child = np.empty(links.slots + 1, mask_type)
+        assert k.spread(links.occupied, below, child[:-1]) == len(below)
+        child[-1] = 1 << (pegs0 - lev - 1)
+        masks = below = np.empty(fwd.layers[lev].canonical, mask_type)  # this level's masks, below for the next
+        states = [np.array([lo, 0, 0], np.uint64) for lo, _ in links.parts]
+
+        def fold(i: int, lev: int = lev, child: Codes = child, masks: Codes = masks, states: list[U64s] = states,
+                 ) -> None:
+            path, buf = _edge_file(scratch, lev, i), buffers[i]
+            with open(path, "rb", buffering=0) as f:
+                while got := f.readinto(memoryview(buf).cast("B")):
+                    k.fold_edges(buf, got // buf.itemsize, child, masks, states[i])
+            path.unlink()
+
+        run_parts(fold, len(links.parts))
+        del child
+        assert [int(x[0]) for x in states] == [hi for _, hi in links.parts], "an edge file ended early"
+        bad += sum(int(x[2]) for x in states)
+        perm = np.fromfile(scratch / "perm", np.uint32, count=len(masks), offset=4 * int(offsets[lev]))
+        store.put_masks(lev, masks[perm])
+        del perm
         if progress:
             progress("scores", last - lev + 1, last + 1)
     if bad:
-        raise AssertionError(f"{bad} children missing from the next level: census and fold disagree")
+        raise AssertionError(f"{bad} edges to empty slots: census and fold disagree")
 
 
 def _unmap_freed_arrays() -> None:
@@ -464,9 +541,9 @@ def run(geom: BitboardLayout, store: LevelStore, progress: Progress | None = Non
         codec = bb.make_codec(geom.holes, geom.height)
         store.begin(codec, bin(geom.start).count("1"))
         with tempfile.TemporaryDirectory(prefix="pegtwin-census-") as scratch:
-            fwd = _forward(geom, store, codec, _Spool(Path(scratch)), progress, run_parts, threads)
-        t_forward, c_forward = time.perf_counter() - t0, time.process_time() - c0
-        _fold_all(geom, store, codec, len(fwd.layers) - 1, progress, run_parts, threads)
+            fwd = _forward(geom, store, codec, Path(scratch), progress, run_parts, threads)
+            t_forward, c_forward = time.perf_counter() - t0, time.process_time() - c0
+            _fold_all(geom, store, fwd, Path(scratch), progress, run_parts)
     seconds, cpu = time.perf_counter() - t0, time.process_time() - c0
     return Census(geom.board.name, fwd.layers, fwd.dead_ends, seconds,
                   {"forward": t_forward, "scores": seconds - t_forward,

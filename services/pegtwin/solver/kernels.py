@@ -14,6 +14,11 @@ parents' children by the half their hash picks, and :func:`settle` sums one half
 buffers into that half's table, so no two threads ever write the same row.  The
 children's canonical forms come from the parent's eight images XOR the move's
 (:func:`bitboard.canonical_children`), not from eight word shuffles per child.
+
+The slots the children took are the edges of the level (:func:`link`), kept for the fold:
+folding a level back is then one pass over its edges, each a load from the masks of the
+level below laid out like its table (:func:`fold_edges`), with no child generated, encoded
+or looked up a second time.
 """
 
 from __future__ import annotations
@@ -35,7 +40,6 @@ from .bitboard import (
     canonical,
     canonical_children,
     children,
-    decode,
     encode,
     jit,
     orbit_size,
@@ -193,7 +197,8 @@ def settle(table: U64s, thi: U64s, ck: U64s, cs: I32s, cp: I32s, n: int, flo: U6
     memory).  Each child class gets the sum, over moves from canonical parents, of the
     parent's count: with counts kept per orbit, that is the number of sequences reaching the
     child's orbit.  Returns how many rows it filled.  Rows a few children ahead are
-    prefetched, so their cache misses overlap.
+    prefetched, so their cache misses overlap.  Each child's slot goes back into ``cs``, where
+    :func:`link` picks it up for the fold's edge list.
     """
     fill = 0
     late_s = np.empty(BATCH * MAX_MOVES, np.int64)
@@ -206,6 +211,7 @@ def settle(table: U64s, thi: U64s, ck: U64s, cs: I32s, cp: I32s, n: int, flo: U6
                 prefetch(table, 2 * int(cs[r + AHEAD]))
             c = ck[r]
             s = find_slot(table, c, np.int64(cs[r]))
+            cs[r] = np.int32(s)
             if table[2 * s] == EMPTY:
                 table[2 * s] = c
                 fill += 1
@@ -254,100 +260,98 @@ def index_table(keys: U64s, masks: U64s, cap: int) -> U64s:
     return table
 
 
-LOW32 = U64(0xFFFFFFFF)
-
-
-@jit(inline="always")
-def find_row(table: U64s, w: int, key: np.uint64, s: Word, base: Word, cap: Word) -> Word:
-    """The slot holding ``key`` (or the free one it would take) in a fold index of ``w``-word rows.
-
-    ``w == 1``: a row is ``code | mask << 32`` (a 32-bit code; a mask is never 0, so neither
-    is a used row); ``w == 2``: (code, mask) words, code 0 free (no position is the empty board).
-    """
-    while True:
-        row = table[w * (base + s)]
-        if row == EMPTY:
-            return base + s
-        if (row & LOW32 if w == 1 else row) == key:
-            return base + s
-        s += 1
-        if s == cap:
-            s = 0
-
-
-@jit(inline="always")
-def row_mask(table: U64s, w: int, t: Word) -> Word:
-    return table[t] >> U64(32) if w == 1 else table[2 * t + 1]
+LAST = U64(1) << U64(31)  # on an edge: the parent's last child
 
 
 @jit(nogil=True)
-def index_half(codes: Any, masks: Any, half: int, table: U64s, w: int) -> None:
-    """Rows (code, score mask) of the codes whose hash picks ``half``, into that half of ``table``.
+def link(cs: I32s, cp: I32s, filled: I64s, lo: int, hi: int, cap: int, out: Any) -> int:
+    """The edges of parents ``lo..hi`` (one :func:`spawn`, its two :func:`settle` runs) into ``out``; returns how many.
 
-    The children's side of the fold: the two halves share no row, so two threads build them at once.
+    An edge is the child's slot in the children's table (half ``h``'s slot ``s`` is ``h * cap + s``),
+    the last of a parent's edges marked with :data:`LAST`; a dead end gets the one edge
+    ``LAST | 2 * cap``, a slot past the table that the fold fills with the dead end's score.
+    Each half's buffer lists its children in parent order, so the two merge in one pass.
     """
-    cap = table.shape[0] // (2 * w)
-    base = half * cap
-    for i in range(codes.shape[0]):
-        c = U64(codes[i])
-        h, home = half_slot(c, cap)
-        if h == half:
-            t = find_row(table, w, c, home, base, cap)
-            if w == 1:
-                table[t] = c | (U64(masks[i]) << U64(32))
-            else:
-                table[2 * t] = c
-                table[2 * t + 1] = U64(masks[i])
+    n0 = filled[0]
+    n1 = filled[1]
+    r0 = 0
+    r1 = 0
+    n = 0
+    dead = U64(2 * cap) | LAST
+    for p in range(lo, hi):
+        start = n
+        while r0 < n0 and cp[0, r0] == p:
+            out[n] = U64(cs[0, r0])
+            n += 1
+            r0 += 1
+        while r1 < n1 and cp[1, r1] == p:
+            out[n] = U64(cap + cs[1, r1])
+            n += 1
+            r1 += 1
+        if n == start:
+            out[n] = dead
+            n += 1
+        else:
+            out[n - 1] = U64(out[n - 1]) | LAST
+    return n
 
 
 @jit(nogil=True)
-def fold(
-    codes: Any, lo: int, hi: int, pegs: int, codec: U64s, holes: np.uint64, shifts: I64s, moved: U64s, group: int,
-    width: int, height: int, table: U64s, w: int, out: Any,
-) -> int:
-    """Dead-end scores reachable from positions ``lo..hi``: a dead end's own peg count, else its children's union.
+def spread(bits: Any, dense: Any, out: Any) -> int:
+    """``dense`` (one entry per occupied slot, in slot order) out to the slots ``bits`` marks; returns how many.
 
-    ``codes`` are the level's compact codes (positions of ``pegs`` pegs).  Bit ``p - 1`` of
-    ``out[i]`` stands for ending with ``p`` pegs; ``table`` maps the next level's codes to
-    their masks, in two halves (:func:`index_half`).  Children of a batch of parents are
-    hashed and their rows prefetched before any is probed, so the cache misses overlap.
-    Returns how many children were missing from it (0, unless the census and the fold
-    disagree).  Releases the GIL, so blocks can run on threads.
+    ``bits`` is a table's occupancy, eight slots a byte, lowest bit first; other slots get 0.
     """
-    buf = np.empty(MAX_MOVES, np.uint64)
-    moves = np.empty(BATCH, np.int64)
-    ck = np.empty(BATCH * MAX_MOVES, np.uint64)
-    cs = np.empty(BATCH * MAX_MOVES, np.int64)
-    cp = np.empty(BATCH * MAX_MOVES, np.int64)
-    missing = 0
-    cap = table.shape[0] // (2 * w)  # slots per half
-    dead_bit = U64(1) << U64(pegs - 1)
-    for i in range(lo, hi, BATCH):
-        e = min(hi, i + BATCH)
-        q = 0
-        for p in range(i, e):
-            m = canonical_children(decode(U64(codes[p]), pegs, codec), holes, shifts, moved, group, width, height,
-                                   buf)
-            moves[p - i] = m
-            for j in range(m):
-                c = encode(buf[j], codec)
-                h, home = half_slot(c, cap)
-                row = h * cap + home
-                prefetch(table, w * row)
-                ck[q] = c
-                cs[q] = row
-                cp[q] = p
-                q += 1
-        for p in range(i, e):
-            out[p] = dead_bit if moves[p - i] == 0 else U64(0)
-        for r in range(q):
-            base = cap if cs[r] >= cap else 0
-            s = find_row(table, w, ck[r], cs[r] - base, base, cap)
-            if table[w * s] == EMPTY:
-                missing += 1
-            else:
-                out[cp[r]] |= row_mask(table, w, s)
-    return missing
+    j = 0
+    for s in range(out.shape[0]):
+        if bits[s >> 3] >> (s & 7) & 1:
+            out[s] = dense[j]
+            j += 1
+        else:
+            out[s] = 0
+    return j
+
+
+@jit(nogil=True)
+def fold_edges(edges: Any, n: int, child: Any, out: Any, state: U64s) -> None:
+    """Dead-end scores of parents from ``n`` edges of their list (:func:`link`): the union of their children's.
+
+    ``child[slot]`` is the mask of the child in that slot of the children's table (its last entry, past
+    the table, is a dead end's own score); ``out`` gets one mask per parent, in the order the
+    parents were expanded.  ``state`` is (next parent, mask so far, edges to empty slots) and carries
+    a parent whose edges run on into the next block.  Branch-free: the loads of the children's masks
+    are independent of one another, so their cache misses overlap.
+    """
+    p = np.int64(state[0])
+    acc = state[1]
+    bad = state[2]
+    for i in range(n):
+        e = U64(edges[i])
+        last = e >> U64(31)
+        m = child[np.int64(e & (LAST - U64(1)))]
+        bad += U64(m == 0)
+        acc |= U64(m)
+        out[p] = acc
+        p += np.int64(last)
+        acc &= last - U64(1)
+    state[0] = U64(p)
+    state[1] = acc
+    state[2] = bad
+
+
+@jit(nogil=True)
+def code_pairs(keys: U64s, codec: U64s, out: U64s) -> None:
+    """``code << 32 | i`` for each key ``i``: sorted, these give a level's codes in order and where each came from."""
+    for i in range(keys.shape[0]):
+        out[i] = (U64(encode(keys[i], codec)) << U64(32)) | U64(i)
+
+
+@jit(nogil=True)
+def unpair(pairs: U64s, high: Any, low: Any) -> None:
+    """The two 32-bit halves of each pair."""
+    for i in range(pairs.shape[0]):
+        high[i] = pairs[i] >> U64(32)
+        low[i] = pairs[i] & U64(0xFFFFFFFF)
 
 
 @jit(nogil=True)
