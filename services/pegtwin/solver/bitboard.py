@@ -126,17 +126,25 @@ def canonical(x: np.uint64, group: int, width: int, height: int) -> np.uint64:
 
 
 @jit(inline="always")
-def orbit_size(x: np.uint64, group: int, width: int, height: int) -> Word:
-    """How many distinct positions the symmetries map ``x`` to: the group's order over the stabiliser's."""
-    imgs = images(x, width, height)
-    order = 0
+def _fixed(imgs: tuple[np.uint64, ...], x: np.uint64, group: int) -> Word:
+    """How many of the symmetries in ``group`` map ``x`` (whose images are ``imgs``) to itself."""
     fixed = 0
     for k in range(8):
-        if group >> k & 1:
-            order += 1
-            if imgs[k] == x:
-                fixed += 1
-    return order // fixed
+        if group >> k & 1 and imgs[k] == x:
+            fixed += 1
+    return fixed
+
+
+@jit(inline="always")
+def orbit_of(order: int, fixed: int) -> Word:
+    """The orbit's size: the group's order over the stabiliser's, both powers of two (a shift, not a division)."""
+    return order >> (np.int64(fixed > 1) + np.int64(fixed > 2) + np.int64(fixed > 4))
+
+
+@jit(inline="always")
+def orbit_size(x: np.uint64, group: int, width: int, height: int) -> Word:
+    """How many distinct positions the symmetries map ``x`` to: the group's order over the stabiliser's."""
+    return orbit_of(popcount(U64(group)), _fixed(images(x, width, height), x, group))
 
 
 @jit(inline="always")
@@ -149,8 +157,10 @@ def popcount(x: np.uint64) -> Word:
 
 @jit(inline="always")
 def _jumps(x: np.uint64, holes: np.uint64, shifts: I64s, moved: U64s, group: int, width: int, height: int,
-           out: U64s, canon: bool) -> int:
+           out: U64s, canon: bool) -> tuple[Word, Word]:
     """Every position one jump from ``x`` into ``out``, canonical when ``canon``; returns how many (0: a dead end).
+
+    Also returns how many symmetries fix ``x`` when ``canon`` (from the images it needs anyway), else 1.
 
     For a direction of bit offset s, the pegs that can jump are those with a peg at +s and
     an empty hole at +2s: ``x & (x >> s) & (empty >> 2s)``, all at once.  The padding column
@@ -178,7 +188,7 @@ def _jumps(x: np.uint64, holes: np.uint64, shifts: I64s, moved: U64s, group: int
             else:
                 out[n] = x ^ b ^ _shl(b, s) ^ _shl(b, 2 * s)
             n += 1
-    return n
+    return n, _fixed(imgs, x, group) if canon else 1
 
 
 _NOT_MOVED = np.zeros((1, 64, 8), np.uint64)  # :func:`children` reads no move images
@@ -187,7 +197,7 @@ _NOT_MOVED = np.zeros((1, 64, 8), np.uint64)  # :func:`children` reads no move i
 @jit(inline="always")
 def children(x: np.uint64, holes: np.uint64, shifts: I64s, out: U64s) -> int:
     """Write every position one jump from ``x`` into ``out``; returns how many (0: a dead end)."""
-    return _jumps(x, holes, shifts, _NOT_MOVED, 1, 1, 1, out, False)
+    return _jumps(x, holes, shifts, _NOT_MOVED, 1, 1, 1, out, False)[0]
 
 
 @jit()
@@ -215,6 +225,13 @@ def move_images(holes: np.uint64, shifts: I64s, width: int, height: int) -> U64s
 def canonical_children(x: np.uint64, holes: np.uint64, shifts: I64s, moved: U64s, group: int, width: int,
                        height: int, out: U64s) -> int:
     """:func:`children` of ``x``, each already :func:`canonical`; ``moved`` is :func:`move_images`' table."""
+    return _jumps(x, holes, shifts, moved, group, width, height, out, True)[0]
+
+
+@jit(inline="always")
+def canonical_children_fixed(x: np.uint64, holes: np.uint64, shifts: I64s, moved: U64s, group: int, width: int,
+                             height: int, out: U64s) -> tuple[Word, Word]:
+    """:func:`canonical_children`, and how many symmetries fix ``x`` (see :func:`orbit_of`)."""
     return _jumps(x, holes, shifts, moved, group, width, height, out, True)
 
 

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import functools
 import itertools
 import mmap
 import os
@@ -43,14 +44,14 @@ from .bitboard import MAX_MOVES, BitboardLayout, I32s, I64s, U64s
 
 Progress = Callable[[str, int, int], None]  # (phase, done, total)
 TAIL = 2500  # levels of at most this many classes keep their per-class counts
-LOAD = 0.75  # target fill of the forward tables; a level is redone bigger past GROW_AT
+LOAD = 0.82  # target fill of the forward tables; a level is redone bigger past GROW_AT
 GROWTH_MARGIN = 1.04  # slack on the guessed children per parent
-SPOOL_BLOCK = 1 << 16  # table slots compacted into the spool at a time
+SPOOL_BLOCK = 1 << 14  # table slots compacted into the spool at a time (a multiple of 8)
 FOLD_BLOCK = 1 << 20  # edges a fold thread reads at a time
 GROW_AT = 0.88
 HALVES = 2  # an expand's table is two halves, picked by a hash bit, each filled by its own thread
 M_MMAP_THRESHOLD = -3  # mallopt's parameter number in glibc
-ROOM = 1 << 16  # children a producer buffers per half before they are settled
+ROOM = 1 << 15  # children a producer buffers per half before they are settled
 PARALLEL_FROM = 65536  # smaller levels run on one thread: a thread hand-off costs more than they do
 FIRST_GROWTH = 8.0  # children per parent the first level's table is sized for
 
@@ -181,7 +182,7 @@ class _Links:
 
     parts: list[tuple[int, int]]  # parents (in expansion order) whose edges each edge file holds
     slots: int  # slots of the children's table (both halves)
-    occupied: npt.NDArray[np.uint8]  # which of them hold a child: eight slots a byte, lowest bit first
+    occupied: int  # where in the occupancy file the table's starts: which slots hold a child, eight a byte
 
 
 @dataclass
@@ -196,7 +197,7 @@ class _Forward:
 
 @dataclass
 class _Spawned:
-    """One producer's buffers and its share of the level's figures (summed by the caller)."""
+    """One producer's buffers and its share of the level's figures (summed by the caller), kept from level to level."""
 
     ck: U64s
     cs: I32s
@@ -206,18 +207,39 @@ class _Spawned:
     seq: U64s
     dead: I64s
     dead_f: U64s
-    edges: npt.NDArray[np.uint32]  # the edges of the buffered parents (:func:`kernels.link`)
-    lo: int = 0  # the buffered parents: lo..hi
-    hi: int = 0
+    order: npt.NDArray[np.uint32]  # where the buffered parents' children went (:func:`kernels.spawn`), then their edges
 
     @classmethod
     def empty(cls, room: int, n_cells: int) -> _Spawned:
         rows = (HALVES, room)
         per_peg = 2 * (n_cells + 1)
-        return cls(np.empty(rows, np.uint64), np.empty(rows, np.int32), np.empty(rows, np.int32),
-                   np.zeros(HALVES, np.int64), np.zeros(1, np.int64), np.zeros(2, np.uint64),
-                   np.zeros(per_peg, np.int64), np.zeros(per_peg, np.uint64),
-                   np.empty((HALVES + 1) * room, np.uint32))  # a parent's children, or its one dead-end edge
+        # at most ``room`` parents a call: their children, or each one dead-end entry, fit ``order``
+        return cls(np.empty(rows, np.uint64), np.empty((HALVES, room + 1), np.int32), np.empty(rows, np.int32),
+                   np.zeros(HALVES + 1, np.int64), np.zeros(1, np.int64), np.zeros(2, np.uint64),
+                   np.zeros(per_peg, np.int64), np.zeros(per_peg, np.uint64), np.empty((HALVES + 1) * room, np.uint32))
+
+    def reset(self, cap: int) -> None:
+        """Ready for an expand into halves of ``cap`` slots."""
+        for a in (self.filled, self.stats, self.seq, self.dead, self.dead_f):
+            a[:] = 0
+        self.cs[1, -1] = cap  # a dead end's row: its edge names slot 2 * cap
+
+
+@dataclass
+class _Expand:
+    """What every level's expand shares: the board, the threads and their buffers, the overflow flag."""
+
+    geom: BitboardLayout
+    run_parts: Pool
+    threads: int
+    spawned: list[_Spawned]
+    overflow: U64s
+
+    @classmethod
+    def of(cls, geom: BitboardLayout, run_parts: Pool, threads: int) -> _Expand:
+        room = max(MAX_MOVES, ROOM)  # room for any parent's children
+        return cls(geom, run_parts, threads, [_Spawned.empty(room, len(geom.board.cells)) for _ in range(threads)],
+                   np.zeros(1, np.uint64))
 
 
 @dataclass
@@ -227,6 +249,7 @@ class _Level:
     halves: list[tuple[U64s, U64s]]  # (rows of key and count lo, count hi words) per half
     cap: int  # slots per half
     parts: list[tuple[int, int]]  # parents whose edges each edge file got
+    fills: list[int]  # children in each half
     count: int
     stats: int  # distinct positions
     seq: int  # sequences reaching the level
@@ -237,17 +260,26 @@ class _Level:
 Release = Callable[[int, int], None]  # (lo, hi): parents read and settled, whose pages can go
 
 
-def _expand_level(geom: BitboardLayout, keys: U64s, flo: U64s, fhi: U64s, growth: float, overflow: U64s,
-                  run_parts: Pool, threads: int, release: Release, edges: Callable[[int], Path]) -> _Level:
+def _expand_level(ex: _Expand, keys: U64s, flo: U64s, fhi: U64s, growth: float, release: Release,
+                  edges: Callable[[int], Path]) -> _Level:
     """One level's children in two half tables sized by ``growth`` (redone bigger when the guess was short).
 
     The edges of parent slice ``i`` go to the file ``edges(i)``.
     """
     cap = max(64, int(len(keys) * growth / LOAD / HALVES))  # slots per half
-    while (level := _try_level(geom, keys, flo, fhi, -(-cap // 64) * 64, growth, overflow, run_parts, threads,
-                               release, edges)) is None:
+    while (level := _try_level(ex, keys, flo, fhi, -(-cap // 64) * 64, release, edges)) is None:
         cap = int(cap * 1.6) + 64
     return level
+
+
+def _line_aligned(n: int) -> U64s:
+    """``n`` zero words from a cache line's start, so that each bucket of rows is one line.
+
+    calloc'd: unwritten pages cost nothing.
+    """
+    raw = np.zeros(n + 8, np.uint64)
+    skip = (-raw.ctypes.data % 64) // 8
+    return raw[skip:skip + n]
 
 
 def _write_all(fd: int, a: npt.NDArray[Any]) -> None:
@@ -256,9 +288,9 @@ def _write_all(fd: int, a: npt.NDArray[Any]) -> None:
         view = view[os.write(fd, view):]
 
 
-def _try_level(geom: BitboardLayout, keys: U64s, flo: U64s, fhi: U64s, cap: int, growth: float, overflow: U64s,
-               run_parts: Pool, threads: int, release: Release, edges: Callable[[int], Path]) -> _Level | None:
-    """Expand into halves of ``cap`` slots (a multiple of 8); None once one fills past :data:`GROW_AT`.
+def _try_level(ex: _Expand, keys: U64s, flo: U64s, fhi: U64s, cap: int, release: Release,
+               edges: Callable[[int], Path]) -> _Level | None:
+    """Expand into halves of ``cap`` slots (a multiple of 64); None once one fills past :data:`GROW_AT`.
 
     ``threads`` producers each take a slice of the parents and buffer their children by half
     (:func:`kernels.spawn`), then one thread per half sums the buffers into it
@@ -267,34 +299,34 @@ def _try_level(geom: BitboardLayout, keys: U64s, flo: U64s, fhi: U64s, cap: int,
     it buffers the next parents.
     """
     assert 2 * cap + 1 < int(k.LAST), "the children's table is too big for 31-bit edges"
+    geom, run_parts, overflow = ex.geom, ex.run_parts, ex.overflow
     n_cells = len(geom.board.cells)
     n = len(keys)
-    producers = threads if n >= PARALLEL_FROM else 1
-    room = max(MAX_MOVES, min(ROOM, 2 * int(n * growth / producers)))  # room for any parent's children
+    producers = ex.threads if n >= PARALLEL_FROM else 1
     bounds = [n * i // producers for i in range(producers + 1)]
     shared = (np.uint64(geom.holes), geom.shifts_array, geom.moved, geom.group, geom.width, geom.height)
-    spawned = [_Spawned.empty(room, n_cells) for _ in range(producers)]
-    halves = [(np.zeros(2 * cap, np.uint64), np.zeros(cap, np.uint64))  # calloc'd: unwritten pages cost nothing
-              for _ in range(HALVES)]
+    spawned = ex.spawned[:producers]
+    for sp in spawned:
+        sp.reset(cap)
+    room = spawned[0].ck.shape[1]
+    halves = [(_line_aligned(2 * cap), np.zeros(cap, np.uint64)) for _ in range(HALVES)]
     fill = [0] * HALVES
     at = bounds[:-1]
     fds = [os.open(edges(i), os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600) for i in range(producers)]
 
     def link(i: int) -> None:
         sp = spawned[i]
-        if sp.hi > sp.lo:
-            _write_all(fds[i], sp.edges[:k.link(sp.cs, sp.cp, sp.filled, sp.lo, sp.hi, cap, sp.edges)])
-        sp.lo = sp.hi
+        n_edges = int(sp.filled[HALVES])
+        if n_edges:
+            k.link(sp.order, n_edges, sp.cs, cap, sp.order)  # in place: edge i comes from entry i alone
+            _write_all(fds[i], sp.order[:n_edges])
+        sp.filled[:] = 0
 
     def produce(i: int) -> int:
         link(i)
         sp = spawned[i]
-        sp.filled[:] = 0
-        sp.lo = at[i]
-        # at most ``room`` parents at a time, so that their edges (dead ends included) fit ``sp.edges``
-        sp.hi = int(k.spawn(keys, at[i], min(bounds[i + 1], at[i] + room), flo, fhi, *shared, cap, sp.ck, sp.cs,
-                            sp.cp, sp.filled, sp.stats, sp.seq, sp.dead, sp.dead_f, overflow))
-        return sp.hi
+        return int(k.spawn(keys, at[i], min(bounds[i + 1], at[i] + room), flo, fhi, *shared, cap, sp.ck, sp.cs,
+                           sp.cp, sp.order, sp.filled, sp.stats, sp.seq, sp.dead, sp.dead_f, overflow))
 
     def settle(h: int) -> int:
         table, thi = halves[h]
@@ -314,7 +346,7 @@ def _try_level(geom: BitboardLayout, keys: U64s, flo: U64s, fhi: U64s, cap: int,
     finally:
         for fd in fds:
             os.close(fd)
-    return _Level(halves, cap, list(itertools.pairwise(bounds)), sum(fill),
+    return _Level(halves, cap, list(itertools.pairwise(bounds)), fill, sum(fill),
                   sum(int(sp.stats[0]) for sp in spawned),
                   sum(_u128(sp.seq[0], sp.seq[1]) for sp in spawned), np.sum([sp.dead for sp in spawned], axis=0),
                   [sum(_u128(sp.dead_f[2 * p], sp.dead_f[2 * p + 1]) for sp in spawned) for p in range(n_cells + 1)])
@@ -347,6 +379,14 @@ class _Spool:
             a.tofile(f)
         self.count += len(keys)
 
+    def write_at(self, row: int, keys: U64s, lo: U64s, hi: U64s) -> None:
+        """Rows from ``row`` on (threads may write apart at once; the caller sets :attr:`count`)."""
+        for f, a in zip(self._files, (keys, lo, hi), strict=True):
+            view, at = memoryview(a).cast("B"), 8 * row
+            while view:
+                done = os.pwrite(f.fileno(), view, at)
+                view, at = view[done:], at + done
+
     def read(self) -> tuple[U64s, U64s, U64s]:
         """The level just written, mapped."""
         for f in self._files:
@@ -375,36 +415,58 @@ class _Spool:
                     mm.madvise(mmap.MADV_DONTNEED, a, b - a)
 
 
-def _children(level: _Level, spool: _Spool) -> npt.NDArray[np.uint8]:
-    """The occupied rows of both halves into the spool, a block of slots at a time; the halves go as they are copied.
+def _children(level: _Level, spool: _Spool, occupancy: IO[bytes], run_parts: Pool) -> None:
+    """The occupied rows of both halves into the spool, one thread a half, a block of slots at a time.
 
-    Returns which slots were occupied (the fold's map from the slots the edges name to the spool's order).
+    Which slots were occupied goes to ``occupancy`` (the fold's map from the slots the edges name to the spool's order).
     """
-    keys, lo, hi = (np.empty(SPOOL_BLOCK, np.uint64) for _ in range(3))
-    occupied = []
     spool.start()
-    while level.halves:
-        table, thi = level.halves.pop(0)
-        occupied.append(np.packbits(table[0::2] != 0, bitorder="little"))
+    starts = [sum(level.fills[:h]) for h in range(HALVES)]
+    bits: list[npt.NDArray[np.uint8]] = [np.zeros(0, np.uint8)] * HALVES
+
+    def half(h: int) -> None:
+        table, thi = level.halves[h]
+        bits[h] = np.empty(len(thi) // 8, np.uint8)
+        keys, lo, hi = (np.empty(SPOOL_BLOCK, np.uint64) for _ in range(3))
+        row = starts[h]
         for s0 in range(0, len(thi), SPOOL_BLOCK):
-            n = int(k.compact(table, thi, s0, min(len(thi), s0 + SPOOL_BLOCK), keys, lo, hi))
-            spool.write(keys[:n], lo[:n], hi[:n])
-        del table, thi
-    assert spool.count == level.count
-    return np.concatenate(occupied)
+            n = int(k.compact(table, thi, s0, min(len(thi), s0 + SPOOL_BLOCK), keys, lo, hi, bits[h]))
+            spool.write_at(row, keys[:n], lo[:n], hi[:n])
+            row += n
+        assert row == starts[h] + level.fills[h]
+
+    run_parts(half, HALVES)
+    level.halves.clear()
+    for b in bits:
+        b.tofile(occupancy)
+    spool.count = level.count
 
 
-def _sorted_codes(keys: U64s, codec: U64s) -> tuple[Codes, npt.NDArray[np.uint32]]:
-    """A level's codes, ascending (the code keeps the order of the words within a level), and where each came from."""
+def _sorted_codes(keys: U64s, codec: U64s, read: Callable[[], None], run_parts: Pool,
+                  parts: int) -> tuple[Codes, npt.NDArray[np.uint32]]:
+    """A level's codes, ascending (the code keeps the order of the words within a level), and where each came from.
+
+    ``read`` is called once the keys have been read.  With 32-bit codes, each thread sorts
+    (code, index) pairs of a slice of the keys, and the sorted slices are merged.
+    """
+    n = len(keys)
     if codec_is_narrow(codec):
-        pairs = np.empty(len(keys), np.uint64)
-        k.code_pairs(keys, codec, pairs)
-        pairs.sort()
-        codes, perm = np.empty(len(keys), np.uint32), np.empty(len(keys), np.uint32)
-        k.unpair(pairs, codes, perm)
+        pairs = np.empty(n, np.uint64)
+        bounds = [n * i // parts for i in range(parts + 1)]
+
+        def sort(i: int) -> None:
+            a, b = bounds[i], bounds[i + 1]
+            k.code_pairs(keys[a:b], a, codec, pairs[a:b])
+            pairs[a:b].sort()
+
+        run_parts(sort, parts)
+        read()
+        codes, perm = np.empty(n, np.uint32), np.empty(n, np.uint32)
+        k.merge_pairs(pairs, bounds[1] if parts > 1 else n, codes, perm)
         return codes, perm
-    codes = np.empty(len(keys), np.uint64)
+    codes = np.empty(n, np.uint64)
     bb.encode_many(keys, codec, codes)
+    read()
     perm = np.argsort(codes).astype(np.uint32)
     return codes[perm], perm
 
@@ -431,7 +493,7 @@ def _forward(geom: BitboardLayout, store: LevelStore, codec: U64s, scratch: Path
     n_cells = len(geom.board.cells)
     dead_total = np.zeros(2 * (n_cells + 1), np.int64)
     games = [0] * (n_cells + 1)
-    overflow = np.zeros(1, np.uint64)
+    ex = _Expand.of(geom, run_parts, threads)
     spool = _Spool(scratch)
     spool.start()  # the level being expanded: keys, counts lo, hi
     spool.write(np.array([geom.canonical(geom.start)], np.uint64), np.ones(1, np.uint64), np.zeros(1, np.uint64))
@@ -440,17 +502,18 @@ def _forward(geom: BitboardLayout, store: LevelStore, codec: U64s, scratch: Path
     links: list[_Links] = []
     growth = FIRST_GROWTH
     ratios: list[float] = []
-    with open(scratch / "perm", "wb") as perms:
+    occupied = 0
+    with open(scratch / "perm", "wb") as perms, open(scratch / "occupancy", "wb") as occupancy:
         for level in range(pegs0):
             keys, flo, fhi = spool.read()
-            codes, perm = _sorted_codes(keys, codec)
+            codes, perm = _sorted_codes(keys, codec, functools.partial(spool.release, 0, len(keys)), run_parts,
+                                        threads if len(keys) >= PARALLEL_FROM else 1)
             store.put_keys(level, codes)
             perm.tofile(perms)
             del codes, perm
-            spool.release(0, len(keys))
             if len(keys) <= TAIL:
                 counts[level] = {int(x): _u128(int(a), int(b)) for x, a, b in zip(keys, flo, fhi, strict=True)}
-            lv = _expand_level(geom, keys, flo, fhi, growth, overflow, run_parts, threads, spool.release,
+            lv = _expand_level(ex, keys, flo, fhi, growth, spool.release,
                                lambda part, level=level: _edge_file(scratch, level, part))
             dead_total += lv.dead
             games = [a + b for a, b in zip(games, lv.dead_f, strict=True)]
@@ -458,18 +521,36 @@ def _forward(geom: BitboardLayout, store: LevelStore, codec: U64s, scratch: Path
             if progress:
                 progress("census", level + 1, pegs0)
             del keys, flo, fhi
+            links.append(_Links(lv.parts, HALVES * lv.cap, occupied))
+            occupied += HALVES * lv.cap // 8
             if lv.count == 0:
-                links.append(_Links(lv.parts, HALVES * lv.cap, np.zeros(HALVES * lv.cap // 8, np.uint8)))
+                np.zeros(HALVES * lv.cap // 8, np.uint8).tofile(occupancy)
                 break
-            links.append(_Links(lv.parts, HALVES * lv.cap, _children(lv, spool)))
+            _children(lv, spool, occupancy, run_parts)
             ratios.append(lv.count / max(1, layers[-1].canonical))
             del lv
             growth = _growth(ratios)
-    if overflow[0]:
+    if ex.overflow[0]:
         raise CountOverflow("a sequence count passed 2**128")
     dead_ends = [DeadEnds(p, int(dead_total[2 * p + 1]), int(dead_total[2 * p]), games[p])
                  for p in range(n_cells + 1) if dead_total[2 * p]]
     return _Forward(layers, dead_ends, counts, links)
+
+
+def _fold_part(path: Path, buf: npt.NDArray[np.uint32], child: Codes, masks: Codes, state: U64s) -> None:
+    """Fold the parents whose edges one file holds, a block of edges at a time; the file goes once read."""
+    with open(path, "rb", buffering=0) as f:
+        while got := f.readinto(memoryview(buf).cast("B")):
+            k.fold_edges(buf, got // buf.itemsize, child, masks, state)
+    path.unlink()
+
+
+def _fold_level(scratch: Path, lev: int, parts: list[tuple[int, int]], buffers: list[npt.NDArray[np.uint32]],
+                child: Codes, masks: Codes, run_parts: Pool) -> list[U64s]:
+    """Fold a level's edge files on the threads, one a thread; returns each file's final fold state."""
+    states = [np.array([lo, 0, 0], np.uint64) for lo, _ in parts]
+    run_parts(lambda i: _fold_part(_edge_file(scratch, lev, i), buffers[i], child, masks, states[i]), len(parts))
+    return states
 
 
 def _fold_all(geom: BitboardLayout, store: LevelStore, fwd: _Forward, scratch: Path, progress: Progress | None,
@@ -490,20 +571,12 @@ def _fold_all(geom: BitboardLayout, store: LevelStore, fwd: _Forward, scratch: P
     for lev in range(last, -1, -1):
         links = fwd.links[lev]
         child = np.empty(links.slots + 1, mask_type)
-        assert k.spread(links.occupied, below, child[:-1]) == len(below)
+        occupied = np.fromfile(scratch / "occupancy", np.uint8, count=links.slots // 8, offset=links.occupied)
+        assert k.spread(occupied, below, child[:-1]) == len(below)
         child[-1] = 1 << (pegs0 - lev - 1)
         masks = below = np.empty(fwd.layers[lev].canonical, mask_type)  # this level's masks, below for the next
-        states = [np.array([lo, 0, 0], np.uint64) for lo, _ in links.parts]
-
-        def fold(i: int, lev: int = lev, child: Codes = child, masks: Codes = masks, states: list[U64s] = states,
-                 ) -> None:
-            path, buf = _edge_file(scratch, lev, i), buffers[i]
-            with open(path, "rb", buffering=0) as f:
-                while got := f.readinto(memoryview(buf).cast("B")):
-                    k.fold_edges(buf, got // buf.itemsize, child, masks, states[i])
-            path.unlink()
-
-        run_parts(fold, len(links.parts))
+        del occupied
+        states = _fold_level(scratch, lev, links.parts, buffers, child, masks, run_parts)
         del child
         assert [int(x[0]) for x in states] == [hi for _, hi in links.parts], "an edge file ended early"
         bad += sum(int(x[2]) for x in states)

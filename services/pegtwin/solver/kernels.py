@@ -38,18 +38,19 @@ from .bitboard import (
     U64s,
     Word,
     canonical,
-    canonical_children,
+    canonical_children_fixed,
     children,
     encode,
     jit,
-    orbit_size,
+    orbit_of,
     popcount,
 )
 
 U64 = np.uint64
 EMPTY = U64(0)
 BATCH = 64  # parents whose children are hashed and prefetched together
-AHEAD = 8  # rows a settle prefetches ahead of the one it adds to
+AHEAD = 16  # rows a settle prefetches ahead of the one it adds to
+BUCKET = 4  # rows of an expand table a cache line holds (16-byte rows, tables aligned to the line)
 _MIX1 = U64(0xBF58476D1CE4E5B9)
 _MIX2 = U64(0x94D049BB133111EB)
 
@@ -122,6 +123,34 @@ def find_slot(table: U64s, key: np.uint64, s: Word) -> Word:
 
 
 @jit(inline="always")
+def _lowest4(x: np.uint64) -> Word:
+    """Index of the lowest set bit of a nonzero 4-bit mask (a nibble table, no branch)."""
+    return np.int64((U64(0x0102010301020100) >> (x * U64(4))) & U64(15))
+
+
+@jit(inline="always")
+def find_in_buckets(table: U64s, key: np.uint64, b: Word, buckets: Word) -> Word:
+    """The row holding ``key``, or the free one it would take, in a table of 16-byte rows in buckets of four.
+
+    From bucket ``b`` on: rows fill a bucket from its first, so the first row that holds the key
+    or is free is the one; the four compares have no branch, and a bucket is one cache line.
+    """
+    while True:
+        base = 2 * BUCKET * b
+        k0 = table[base]
+        k1 = table[base + 2]
+        k2 = table[base + 4]
+        k3 = table[base + 6]
+        hit = ((U64(k0 == key) | U64(k0 == EMPTY)) | (U64(k1 == key) | U64(k1 == EMPTY)) << U64(1)
+               | (U64(k2 == key) | U64(k2 == EMPTY)) << U64(2) | (U64(k3 == key) | U64(k3 == EMPTY)) << U64(3))
+        if hit != U64(0):
+            return BUCKET * b + _lowest4(hit)
+        b += 1
+        if b == buckets:
+            b = 0
+
+
+@jit(inline="always")
 def add128(a: U64s, i: int, b: U64s, j: int, c_lo: np.uint64, c_hi: np.uint64, overflow: U64s) -> None:
     """``(b[j], a[i]) += (c_hi, c_lo)`` as one 128-bit number; sets ``overflow[0]`` past 2**128.
 
@@ -139,51 +168,79 @@ def add128(a: U64s, i: int, b: U64s, j: int, c_lo: np.uint64, c_hi: np.uint64, o
 
 
 @jit(inline="always")
-def _level_stats(
-    x: np.uint64, f_lo: np.uint64, f_hi: np.uint64, m: int, group: int, width: int,
-    height: int, stats: I64s, seq: U64s, dead: I64s, dead_f: U64s, overflow: U64s,
-) -> None:
-    orb = orbit_size(x, group, width, height)
-    stats[0] += orb
-    add128(seq, 0, seq, 1, f_lo, f_hi, overflow)
-    if m == 0:
-        p = popcount(x)
-        dead[2 * p] += 1
-        dead[2 * p + 1] += orb
-        add128(dead_f, 2 * p, dead_f, 2 * p + 1, f_lo, f_hi, overflow)
+def _dead_end(x: np.uint64, orb: int, f_lo: np.uint64, f_hi: np.uint64, dead: I64s, dead_f: U64s,
+              overflow: U64s) -> None:
+    p = popcount(x)
+    dead[2 * p] += 1
+    dead[2 * p + 1] += orb
+    add128(dead_f, 2 * p, dead_f, 2 * p + 1, f_lo, f_hi, overflow)
 
 
 @jit(nogil=True)
 def spawn(
     keys: U64s, lo: int, hi: int, flo: U64s, fhi: U64s, holes: np.uint64, shifts: I64s, moved: U64s, group: int,
-    width: int, height: int, cap: int, ck: U64s, cs: I32s, cp: I32s, filled: I64s,
+    width: int, height: int, cap: int, ck: U64s, cs: I32s, cp: I32s, order: Any, filled: I64s,
     stats: I64s, seq: U64s, dead: I64s, dead_f: U64s, overflow: U64s,
 ) -> int:
     """Canonical children of parents ``lo..hi`` into the buffers of the two half tables; returns the next parent.
 
-    The first half of an expand: a child goes to half ``mix(c) & 1`` with its home slot (the
-    hash's high bits) in a half of ``cap`` slots, and its parent's index.  ``filled[h]`` counts
-    the rows of buffer ``h`` (``ck[h]``, ``cs[h]``, ``cp[h]``); it stops early, before a parent
-    whose children might not fit, so the caller settles the buffers and calls again.  Also
-    gathers the parents' figures (see :func:`_level_stats`), each parent once.
+    The first half of an expand: a child goes to half ``mix(c) & 1`` with its home bucket (the
+    hash's high bits; see :func:`find_in_buckets`) in a half of ``cap`` slots, and its parent's
+    index.  ``filled[h]`` counts the rows of buffer ``h`` (``ck[h]``, ``cs[h]``, ``cp[h]``);
+    it stops early, before a parent whose children might not fit, so the caller settles the
+    buffers and calls again.  Also gathers the parents' figures (positions, sequences, dead ends),
+    each parent once.
+
+    ``order`` gets, in parent order, where each child went (``h << 30 | row``), the last of a
+    parent's marked with :data:`LAST`, and a dead end the one entry ``1 << 30 | room`` (a row
+    of half 1 past the buffer); ``filled[2]`` counts its entries.  :func:`link` turns it into edges.
     """
     buf = np.empty(MAX_MOVES, np.uint64)
     room = ck.shape[1]
+    order_g = popcount(U64(group))
+    q = filled[2]
+    positions = stats[0]  # the figures add up in registers, not through memory, and are stored at the end
+    s_lo = seq[0]
+    s_hi = seq[1]
+    lost = U64(0)
     p = lo
     while p < hi:
-        m = canonical_children(keys[p], holes, shifts, moved, group, width, height, buf)
+        x = keys[p]
+        m, fixed = canonical_children_fixed(x, holes, shifts, moved, group, width, height, buf)
         if filled[0] + m > room or filled[1] + m > room:
             break
-        _level_stats(keys[p], flo[p], fhi[p], m, group, width, height, stats, seq, dead, dead_f, overflow)
+        orb = orbit_of(order_g, fixed)
+        positions += orb
+        f_lo = flo[p]
+        f_hi = fhi[p]
+        s_lo += f_lo
+        up = f_hi + U64(s_lo < f_lo)
+        s_hi += up
+        lost |= U64(up < f_hi) | U64(s_hi < up)
+        if m == 0:
+            _dead_end(x, orb, f_lo, f_hi, dead, dead_f, overflow)
         for j in range(m):
             c = buf[j]
-            h, home = half_slot(c, cap)
+            h, home = half_slot(c, cap // BUCKET)
             r = filled[h]
             ck[h, r] = c
             cs[h, r] = np.int32(home)
             cp[h, r] = np.int32(p)
             filled[h] = r + 1
+            order[q + j] = U64(r) | U64(h) << U64(30)
+        if m == 0:
+            order[q] = U64(room) | U64(1) << U64(30) | LAST
+            q += 1
+        else:
+            q += m
+            order[q - 1] = U64(order[q - 1]) | LAST
         p += 1
+    filled[2] = q
+    stats[0] = positions
+    seq[0] = s_lo
+    seq[1] = s_hi
+    if lost:
+        overflow[0] = U64(1)
     return p
 
 
@@ -192,7 +249,7 @@ def settle(table: U64s, thi: U64s, ck: U64s, cs: I32s, cp: I32s, n: int, flo: U6
            overflow: U64s) -> int:
     """The second half of an expand: sum ``n`` buffered children's parent counts into a half table.
 
-    ``table`` holds 16-byte rows (key, count lo), four to a cache line; the count's high word
+    ``table`` holds 16-byte rows (key, count lo), a bucket of four to a cache line; the count's high word
     goes to ``thi``, written only on a carry, so its pages mostly stay untouched (and cost no
     memory).  Each child class gets the sum, over moves from canonical parents, of the
     parent's count: with counts kept per orbit, that is the number of sequences reaching the
@@ -201,16 +258,19 @@ def settle(table: U64s, thi: U64s, ck: U64s, cs: I32s, cp: I32s, n: int, flo: U6
     :func:`link` picks it up for the fold's edge list.
     """
     fill = 0
+    buckets = table.shape[0] // (2 * BUCKET)
     late_s = np.empty(BATCH * MAX_MOVES, np.int64)
     late_h = np.empty(BATCH * MAX_MOVES, np.uint64)
     for i in range(0, n, BATCH * MAX_MOVES):
         e = min(n, i + BATCH * MAX_MOVES)
         late = 0  # rows whose high word needs a carry or a high part: kept apart so that the hot
         for r in range(i, e):  # loop never loads from ``thi`` (compilers hoist such loads out of a branch)
-            if r + AHEAD < n:
-                prefetch(table, 2 * int(cs[r + AHEAD]))
+            if r + AHEAD < n:  # the home bucket and the next, where a full one spills
+                at = 2 * BUCKET * int(cs[r + AHEAD])
+                prefetch(table, at)
+                prefetch(table, at + 2 * BUCKET)
             c = ck[r]
-            s = find_slot(table, c, np.int64(cs[r]))
+            s = find_in_buckets(table, c, np.int64(cs[r]), buckets)
             cs[r] = np.int32(s)
             if table[2 * s] == EMPTY:
                 table[2 * s] = c
@@ -236,14 +296,20 @@ def settle(table: U64s, thi: U64s, ck: U64s, cs: I32s, cp: I32s, n: int, flo: U6
 
 
 @jit(nogil=True)
-def compact(table: U64s, thi: U64s, s0: int, s1: int, keys: U64s, lo: U64s, hi: U64s) -> int:
-    """Copy the occupied rows of slots ``s0..s1`` of an expand table to ``keys``, ``lo``, ``hi``; returns how many."""
+def compact(table: U64s, thi: U64s, s0: int, s1: int, keys: U64s, lo: U64s, hi: U64s, bits: Any) -> int:
+    """Copy the occupied rows of slots ``s0..s1`` of an expand table to ``keys``, ``lo``, ``hi``; returns how many.
+
+    ``bits`` gets which slots are occupied, eight a byte, lowest bit first (``s0`` a multiple of 8).
+    """
     j = 0
     for s in range(s0, s1):
+        if s & 7 == 0:
+            bits[s >> 3] = 0
         if table[2 * s] != EMPTY:
             keys[j] = table[2 * s]
             lo[j] = table[2 * s + 1]
             hi[j] = thi[s]
+            bits[s >> 3] |= np.uint8(1 << (s & 7))
             j += 1
     return j
 
@@ -264,36 +330,18 @@ LAST = U64(1) << U64(31)  # on an edge: the parent's last child
 
 
 @jit(nogil=True)
-def link(cs: I32s, cp: I32s, filled: I64s, lo: int, hi: int, cap: int, out: Any) -> int:
-    """The edges of parents ``lo..hi`` (one :func:`spawn`, its two :func:`settle` runs) into ``out``; returns how many.
+def link(order: Any, n: int, cs: I32s, cap: int, out: Any) -> None:
+    """The edges of ``n`` entries of a :func:`spawn` order, once :func:`settle` put the slots in ``cs``, into ``out``.
 
     An edge is the child's slot in the children's table (half ``h``'s slot ``s`` is ``h * cap + s``),
     the last of a parent's edges marked with :data:`LAST`; a dead end gets the one edge
-    ``LAST | 2 * cap``, a slot past the table that the fold fills with the dead end's score.
-    Each half's buffer lists its children in parent order, so the two merge in one pass.
+    ``LAST | 2 * cap``, a slot past the table that the fold fills with the dead end's score
+    (``cs[1, room]`` holds ``cap`` for it).
     """
-    n0 = filled[0]
-    n1 = filled[1]
-    r0 = 0
-    r1 = 0
-    n = 0
-    dead = U64(2 * cap) | LAST
-    for p in range(lo, hi):
-        start = n
-        while r0 < n0 and cp[0, r0] == p:
-            out[n] = U64(cs[0, r0])
-            n += 1
-            r0 += 1
-        while r1 < n1 and cp[1, r1] == p:
-            out[n] = U64(cap + cs[1, r1])
-            n += 1
-            r1 += 1
-        if n == start:
-            out[n] = dead
-            n += 1
-        else:
-            out[n - 1] = U64(out[n - 1]) | LAST
-    return n
+    for i in range(n):
+        e = U64(order[i])
+        h = (e >> U64(30)) & U64(1)
+        out[i] = (U64(cs[h, e & U64(0x3FFFFFFF)]) + h * U64(cap)) | (e & LAST)
 
 
 @jit(nogil=True)
@@ -340,18 +388,28 @@ def fold_edges(edges: Any, n: int, child: Any, out: Any, state: U64s) -> None:
 
 
 @jit(nogil=True)
-def code_pairs(keys: U64s, codec: U64s, out: U64s) -> None:
-    """``code << 32 | i`` for each key ``i``: sorted, these give a level's codes in order and where each came from."""
+def code_pairs(keys: U64s, first: int, codec: U64s, out: U64s) -> None:
+    """``code << 32 | first + i`` for each key ``i``: sorted, these give a level's codes in order and where each
+    came from."""
     for i in range(keys.shape[0]):
-        out[i] = (U64(encode(keys[i], codec)) << U64(32)) | U64(i)
+        out[i] = (U64(encode(keys[i], codec)) << U64(32)) | U64(first + i)
 
 
 @jit(nogil=True)
-def unpair(pairs: U64s, high: Any, low: Any) -> None:
-    """The two 32-bit halves of each pair."""
-    for i in range(pairs.shape[0]):
-        high[i] = pairs[i] >> U64(32)
-        low[i] = pairs[i] & U64(0xFFFFFFFF)
+def merge_pairs(pairs: U64s, mid: int, high: Any, low: Any) -> None:
+    """The sorted runs ``pairs[:mid]`` and ``pairs[mid:]`` merged, each pair split into its two 32-bit halves."""
+    i = 0
+    j = mid
+    n = pairs.shape[0]
+    for t in range(n):
+        if j == n or (i < mid and pairs[i] < pairs[j]):
+            x = pairs[i]
+            i += 1
+        else:
+            x = pairs[j]
+            j += 1
+        high[t] = x >> U64(32)
+        low[t] = x & U64(0xFFFFFFFF)
 
 
 @jit(nogil=True)
