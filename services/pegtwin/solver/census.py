@@ -51,7 +51,7 @@ FOLD_BLOCK = 1 << 20  # edges a fold thread reads at a time
 GROW_AT = 0.88
 HALVES = 2  # an expand's table is two halves, picked by a hash bit, each filled by its own thread
 M_MMAP_THRESHOLD = -3  # mallopt's parameter number in glibc
-ROOM = 1 << 15  # children a producer buffers per half before they are settled
+ROOM = 1 << 16  # children a producer buffers per half before they are settled
 PARALLEL_FROM = 65536  # smaller levels run on one thread: a thread hand-off costs more than they do
 FIRST_GROWTH = 8.0  # children per parent the first level's table is sized for
 
@@ -358,39 +358,47 @@ class _Spool:
     In memory, the level being expanded and the one being built would both sit beside the
     expand's tables; on file, only the pages being read are resident, and :meth:`release`
     hands back those already read (the page cache keeps them, this process does not).  Two
-    sets of files take turns, so a level is written while the one before is still mapped.
+    sets of files take turns, so a level is written while the one before is still mapped; a
+    level overwrites the one two before it in place, so that the page cache reuses its pages
+    rather than freeing them and finding fresh ones.  A count's high word is almost never
+    set: only those that are are kept (in memory), and a level's high words are read back as
+    zeros with those put in.
     """
 
     def __init__(self, folder: Path) -> None:
-        self._sets = [[folder / f"spool{i}.{name}" for name in ("keys", "lo", "hi")] for i in range(2)]
+        self._sets = [[folder / f"spool{i}.{name}" for name in ("keys", "lo")] for i in range(2)]
         self._turn = 0
-        self._files: list[IO[bytes]] = []
+        self._files: list[int] = []
         self._maps: list[mmap.mmap | None] = []
+        self._high: list[tuple[I64s, U64s]] = []  # (rows, high words) of the level being written
         self.count = 0
 
     def start(self) -> None:
         """Start writing the next level (into the set of files not mapped now)."""
         self._turn ^= 1
-        self._files = [open(p, "wb") for p in self._sets[self._turn]]  # noqa: SIM115 - closed in read()
+        self._files = [os.open(p, os.O_WRONLY | os.O_CREAT, 0o600) for p in self._sets[self._turn]]  # closed in read()
+        self._high = []
         self.count = 0
 
     def write(self, keys: U64s, lo: U64s, hi: U64s) -> None:
-        for f, a in zip(self._files, (keys, lo, hi), strict=True):
-            a.tofile(f)
+        self.write_at(self.count, keys, lo, hi)
         self.count += len(keys)
 
     def write_at(self, row: int, keys: U64s, lo: U64s, hi: U64s) -> None:
         """Rows from ``row`` on (threads may write apart at once; the caller sets :attr:`count`)."""
-        for f, a in zip(self._files, (keys, lo, hi), strict=True):
+        for fd, a in zip(self._files, (keys, lo), strict=True):
             view, at = memoryview(a).cast("B"), 8 * row
             while view:
-                done = os.pwrite(f.fileno(), view, at)
+                done = os.pwrite(fd, view, at)
                 view, at = view[done:], at + done
+        if (set_rows := np.flatnonzero(hi)).size:
+            self._high.append((row + set_rows, hi[set_rows]))
 
     def read(self) -> tuple[U64s, U64s, U64s]:
-        """The level just written, mapped."""
-        for f in self._files:
-            f.close()
+        """The level just written: keys and count low words mapped, high words in memory."""
+        for fd in self._files:
+            os.ftruncate(fd, 8 * self.count)  # what is left of the level before goes
+            os.close(fd)
         self._files = []
         self._maps = []
         out = []
@@ -403,7 +411,10 @@ class _Spool:
                 mm = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)
             self._maps.append(mm)
             out.append(np.frombuffer(mm, np.uint64))
-        return out[0], out[1], out[2]
+        hi = np.zeros(self.count, np.uint64)  # calloc'd: pages only read cost nothing
+        for rows, words in self._high:
+            hi[rows] = words
+        return out[0], out[1], hi
 
     def release(self, lo: int, hi: int) -> None:
         """Hand back the pages that hold only rows ``lo..hi`` of the mapped level."""
@@ -462,7 +473,7 @@ def _sorted_codes(keys: U64s, codec: U64s, read: Callable[[], None], run_parts: 
         run_parts(sort, parts)
         read()
         codes, perm = np.empty(n, np.uint32), np.empty(n, np.uint32)
-        k.merge_pairs(pairs, bounds[1] if parts > 1 else n, codes, perm)
+        run_parts(lambda i: k.merge_pairs(pairs, bounds[1] if parts > 1 else n, i == 0, codes, perm), 2)
         return codes, perm
     codes = np.empty(n, np.uint64)
     bb.encode_many(keys, codec, codes)
@@ -553,6 +564,15 @@ def _fold_level(scratch: Path, lev: int, parts: list[tuple[int, int]], buffers: 
     return states
 
 
+def _in_code_order(masks: Codes, scratch: Path, offset: int, parts: int, run_parts: Pool) -> Codes:
+    """A level's masks from expansion order into its codes' order, by the permutation the forward pass kept."""
+    n = len(masks)
+    perm = np.fromfile(scratch / "perm", np.uint32, count=n, offset=4 * offset)
+    out = np.empty_like(masks)
+    run_parts(lambda i: k.gather(masks, perm, n * i // parts, n * (i + 1) // parts, out), parts)
+    return out
+
+
 def _fold_all(geom: BitboardLayout, store: LevelStore, fwd: _Forward, scratch: Path, progress: Progress | None,
               run_parts: Pool) -> None:
     """Masks level by level from the last up, each from its edges and the masks of the level below.
@@ -580,9 +600,7 @@ def _fold_all(geom: BitboardLayout, store: LevelStore, fwd: _Forward, scratch: P
         del child
         assert [int(x[0]) for x in states] == [hi for _, hi in links.parts], "an edge file ended early"
         bad += sum(int(x[2]) for x in states)
-        perm = np.fromfile(scratch / "perm", np.uint32, count=len(masks), offset=4 * int(offsets[lev]))
-        store.put_masks(lev, masks[perm])
-        del perm
+        store.put_masks(lev, _in_code_order(masks, scratch, int(offsets[lev]), len(links.parts), run_parts))
         if progress:
             progress("scores", last - lev + 1, last + 1)
     if bad:

@@ -396,20 +396,44 @@ def code_pairs(keys: U64s, first: int, codec: U64s, out: U64s) -> None:
 
 
 @jit(nogil=True)
-def merge_pairs(pairs: U64s, mid: int, high: Any, low: Any) -> None:
-    """The sorted runs ``pairs[:mid]`` and ``pairs[mid:]`` merged, each pair split into its two 32-bit halves."""
-    i = 0
-    j = mid
+def merge_pairs(pairs: U64s, mid: int, front: bool, high: Any, low: Any) -> None:
+    """The sorted runs ``pairs[:mid]`` and ``pairs[mid:]`` merged, each pair split into its two 32-bit halves.
+
+    ``front``: the first ``n // 2`` of the merged order, from the start; else the rest, from the end
+    (the two halves are independent, so two threads can merge at once).  Pairs are distinct.
+    """
     n = pairs.shape[0]
-    for t in range(n):
-        if j == n or (i < mid and pairs[i] < pairs[j]):
-            x = pairs[i]
-            i += 1
-        else:
-            x = pairs[j]
-            j += 1
-        high[t] = x >> U64(32)
-        low[t] = x & U64(0xFFFFFFFF)
+    if front:
+        i = 0
+        j = mid
+        for t in range(n // 2):
+            if j == n or (i < mid and pairs[i] < pairs[j]):
+                x = pairs[i]
+                i += 1
+            else:
+                x = pairs[j]
+                j += 1
+            high[t] = x >> U64(32)
+            low[t] = x & U64(0xFFFFFFFF)
+    else:
+        i = mid - 1
+        j = n - 1
+        for t in range(n - 1, n // 2 - 1, -1):
+            if j < mid or (i >= 0 and pairs[i] > pairs[j]):
+                x = pairs[i]
+                i -= 1
+            else:
+                x = pairs[j]
+                j -= 1
+            high[t] = x >> U64(32)
+            low[t] = x & U64(0xFFFFFFFF)
+
+
+@jit(nogil=True)
+def gather(values: Any, at: Any, lo: int, hi: int, out: Any) -> None:
+    """``out[i] = values[at[i]]`` for ``i`` in ``lo..hi``."""
+    for i in range(lo, hi):
+        out[i] = values[at[i]]
 
 
 @jit(nogil=True)
