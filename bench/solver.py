@@ -2,10 +2,10 @@
 
 Prints one JSON object:
 - census: the full cold census of the English board (empty cache dir, warm JIT) in a subprocess of its own,
-  so its peak RSS is its own: wall and CPU seconds of the census (forward enumeration with every figure) and
-  of the score table (the backward fold), both passes on two threads, peak RSS in MB, time per canonical and
-  distinct position (the machine is shared: ``load_avg_*`` says how busy it was, and CPU seconds are the steadier
-  figure);
+  so its peak RSS is its own: wall and CPU seconds of the whole build (``wall_s``, ``cpu_s``), of the census
+  (forward enumeration with every figure) and of the score table (the backward fold), both passes on two threads,
+  peak RSS in MB, time per canonical and distinct position (the machine is shared: ``load_avg_*`` says how busy
+  it was, and CPU seconds are the steadier figure);
 - naive: a pure-Python breadth-first search without symmetry or bits over the first levels, in this run,
   with its time per distinct position (the baseline the census's per-position time is set beside);
 - jit: seconds to compile the kernels with an empty numba cache, and to load them from a warm one;
@@ -38,10 +38,11 @@ import json, resource, sys, time
 from pathlib import Path
 from pegtwin.solver import table
 from pegtwin.solver.bitboard import load_geometry
-t = time.perf_counter()
-tb = table.build(load_geometry(), Path(sys.argv[1]), show_progress=False)
-wall = time.perf_counter() - t
-print(json.dumps({"wall_s": wall, "phases": tb.census.phases,
+geom = load_geometry()
+t, c = time.perf_counter(), time.process_time()
+tb = table.build(geom, Path(sys.argv[1]), show_progress=False)
+wall, cpu = time.perf_counter() - t, time.process_time() - c
+print(json.dumps({"wall_s": wall, "cpu_s": cpu, "phases": tb.census.phases,
                   "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
                   "canonical": len(tb), "positions": sum(x.positions for x in tb.census.layers)}))
 """

@@ -197,7 +197,8 @@ _NOT_MOVED = np.zeros((1, 64, 8), np.uint64)  # :func:`children` reads no move i
 @jit(inline="always")
 def children(x: np.uint64, holes: np.uint64, shifts: I64s, out: U64s) -> int:
     """Write every position one jump from ``x`` into ``out``; returns how many (0: a dead end)."""
-    return _jumps(x, holes, shifts, _NOT_MOVED, 1, 1, 1, out, False)[0]
+    n: int = _jumps(x, holes, shifts, _NOT_MOVED, 1, 1, 1, out, False)[0]
+    return n
 
 
 @jit()
@@ -225,7 +226,8 @@ def move_images(holes: np.uint64, shifts: I64s, width: int, height: int) -> U64s
 def canonical_children(x: np.uint64, holes: np.uint64, shifts: I64s, moved: U64s, group: int, width: int,
                        height: int, out: U64s) -> int:
     """:func:`children` of ``x``, each already :func:`canonical`; ``moved`` is :func:`move_images`' table."""
-    return _jumps(x, holes, shifts, moved, group, width, height, out, True)[0]
+    n: int = _jumps(x, holes, shifts, moved, group, width, height, out, True)[0]
+    return n
 
 
 @jit(inline="always")

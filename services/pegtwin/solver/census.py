@@ -283,7 +283,7 @@ def _line_aligned(n: int) -> U64s:
 
 
 def _write_all(fd: int, a: npt.NDArray[Any]) -> None:
-    view = memoryview(a).cast("B")
+    view = a.data.cast("B")
     while view:
         view = view[os.write(fd, view):]
 
@@ -387,7 +387,7 @@ class _Spool:
     def write_at(self, row: int, keys: U64s, lo: U64s, hi: U64s) -> None:
         """Rows from ``row`` on (threads may write apart at once; the caller sets :attr:`count`)."""
         for fd, a in zip(self._files, (keys, lo), strict=True):
-            view, at = memoryview(a).cast("B"), 8 * row
+            view, at = a.data.cast("B"), 8 * row
             while view:
                 done = os.pwrite(fd, view, at)
                 view, at = view[done:], at + done
@@ -524,8 +524,7 @@ def _forward(geom: BitboardLayout, store: LevelStore, codec: U64s, scratch: Path
             del codes, perm
             if len(keys) <= TAIL:
                 counts[level] = {int(x): _u128(int(a), int(b)) for x, a, b in zip(keys, flo, fhi, strict=True)}
-            lv = _expand_level(ex, keys, flo, fhi, growth, spool.release,
-                               lambda part, level=level: _edge_file(scratch, level, part))
+            lv = _expand_level(ex, keys, flo, fhi, growth, spool.release, functools.partial(_edge_file, scratch, level))
             dead_total += lv.dead
             games = [a + b for a, b in zip(games, lv.dead_f, strict=True)]
             layers.append(Layer(level, pegs0 - level, lv.stats, len(keys), lv.seq))
@@ -551,7 +550,7 @@ def _forward(geom: BitboardLayout, store: LevelStore, codec: U64s, scratch: Path
 def _fold_part(path: Path, buf: npt.NDArray[np.uint32], child: Codes, masks: Codes, state: U64s) -> None:
     """Fold the parents whose edges one file holds, a block of edges at a time; the file goes once read."""
     with open(path, "rb", buffering=0) as f:
-        while got := f.readinto(memoryview(buf).cast("B")):
+        while got := f.readinto(buf.data.cast("B")):
             k.fold_edges(buf, got // buf.itemsize, child, masks, state)
     path.unlink()
 
@@ -618,11 +617,14 @@ def _unmap_freed_arrays() -> None:
 
 
 def run(geom: BitboardLayout, store: LevelStore, progress: Progress | None = None,
-        threads: int | None = None) -> Census:
+        threads: int | None = None, scratch: Path | None = None) -> Census:
     """Enumerate every level from the start, then fold the reachable scores back; returns the figures.
 
     ``threads`` (default: the CPUs this process may use, at most 2) share both passes.
     Levels of at most :data:`TAIL` classes keep their exact per-class counts in ``counts``.
+    The scratch files (the spooled levels, the edges: a few bytes a move between
+    positions) go to a private folder under ``scratch`` (default: the system's temporary
+    folder), removed at the end.
     """
     threads = threads or min(2, len(os.sched_getaffinity(0)))
     _unmap_freed_arrays()
@@ -631,10 +633,10 @@ def run(geom: BitboardLayout, store: LevelStore, progress: Progress | None = Non
         run_parts = _pool_map(pool)
         codec = bb.make_codec(geom.holes, geom.height)
         store.begin(codec, bin(geom.start).count("1"))
-        with tempfile.TemporaryDirectory(prefix="pegtwin-census-") as scratch:
-            fwd = _forward(geom, store, codec, Path(scratch), progress, run_parts, threads)
+        with tempfile.TemporaryDirectory(prefix="pegtwin-census-", dir=scratch) as folder:
+            fwd = _forward(geom, store, codec, Path(folder), progress, run_parts, threads)
             t_forward, c_forward = time.perf_counter() - t0, time.process_time() - c0
-            _fold_all(geom, store, fwd, Path(scratch), progress, run_parts)
+            _fold_all(geom, store, fwd, Path(folder), progress, run_parts)
     seconds, cpu = time.perf_counter() - t0, time.process_time() - c0
     return Census(geom.board.name, fwd.layers, fwd.dead_ends, seconds,
                   {"forward": t_forward, "scores": seconds - t_forward,

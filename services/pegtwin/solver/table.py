@@ -285,7 +285,7 @@ def build(geom: BitboardLayout, root: Path | None = None, progress: cen.Progress
             progress, bar = _progress_bar()
         with bar:
             try:
-                result = cen.run(geom, store, progress)
+                result = cen.run(geom, store, progress, scratch=work)  # scratch on the cache's disk, not /tmp
             finally:
                 store.finish()
         meta = {"format": FORMAT, "fingerprint": fingerprint(geom), "board": geom.board.name,
