@@ -168,6 +168,16 @@ def _jumps(x: np.uint64, holes: np.uint64, shifts: I64s, moved: U64s, group: int
     a constant at every call, so the compiler keeps one branch.)
     """
     imgs = images(x, width, height)  # unused (and dropped by the compiler) when not canon
+    # a symmetry outside the group stands in as the identity (``moved`` does the same), so that
+    # every child takes the least of eight images without a branch
+    i0 = imgs[0]
+    i1 = imgs[1] if group >> 1 & 1 else x
+    i2 = imgs[2] if group >> 2 & 1 else x
+    i3 = imgs[3] if group >> 3 & 1 else x
+    i4 = imgs[4] if group >> 4 & 1 else x
+    i5 = imgs[5] if group >> 5 & 1 else x
+    i6 = imgs[6] if group >> 6 & 1 else x
+    i7 = imgs[7] if group >> 7 & 1 else x
     empty = holes & ~x
     n = 0
     for d in range(shifts.shape[0]):
@@ -177,14 +187,9 @@ def _jumps(x: np.uint64, holes: np.uint64, shifts: I64s, moved: U64s, group: int
             b = movers & (~movers + U64(1))
             movers ^= b
             if canon:
-                at = popcount(b - U64(1))
-                best = imgs[0] ^ moved[d, at, 0]
-                for k in range(1, 8):
-                    if group >> k & 1:
-                        c = imgs[k] ^ moved[d, at, k]
-                        if c < best:
-                            best = c
-                out[n] = best
+                m = moved[d, popcount(b - U64(1))]
+                out[n] = min(min(min(i0 ^ m[0], i1 ^ m[1]), min(i2 ^ m[2], i3 ^ m[3])),
+                             min(min(i4 ^ m[4], i5 ^ m[5]), min(i6 ^ m[6], i7 ^ m[7])))
             else:
                 out[n] = x ^ b ^ _shl(b, s) ^ _shl(b, 2 * s)
             n += 1
@@ -202,12 +207,13 @@ def children(x: np.uint64, holes: np.uint64, shifts: I64s, out: U64s) -> int:
 
 
 @jit()
-def move_images(holes: np.uint64, shifts: I64s, width: int, height: int) -> U64s:
+def move_images(holes: np.uint64, shifts: I64s, width: int, height: int, group: int) -> U64s:
     """``[d, b, k]``: the eight images of the three cells a jump in direction ``d`` from bit ``b`` changes.
 
     Every symmetry is a permutation of the board's bits, so it maps ``a ^ b`` to the XOR of
     the images: a child's images are its parent's XOR the move's, eight XORs instead of the
-    word shuffles of :func:`images` for every child.
+    word shuffles of :func:`images` for every child.  A symmetry outside ``group`` gets the
+    move itself (the identity's image).
     """
     out = np.zeros((shifts.shape[0], 64, 8), np.uint64)
     for d in range(shifts.shape[0]):
@@ -218,7 +224,7 @@ def move_images(holes: np.uint64, shifts: I64s, width: int, height: int) -> U64s
             if popcount(move) == 3 and move & holes == move:
                 imgs = images(move, width, height)
                 for k in range(8):
-                    out[d, b, k] = imgs[k]
+                    out[d, b, k] = imgs[k] if group >> k & 1 else move
     return out
 
 
@@ -393,7 +399,7 @@ class BitboardLayout:
     @cached_property
     def moved(self) -> U64s:
         """The images of every jump's three cells (see :func:`move_images`)."""
-        return move_images(U64(self.holes), self.shifts_array, self.width, self.height)
+        return move_images(U64(self.holes), self.shifts_array, self.width, self.height, self.group)
 
     @property
     def symmetries(self) -> tuple[int, ...]:
