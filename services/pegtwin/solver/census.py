@@ -591,7 +591,8 @@ def _fold_all(geom: BitboardLayout, store: LevelStore, fwd: _Forward, scratch: P
         links = fwd.links[lev]
         child = np.empty(links.slots + 1, mask_type)
         occupied = np.fromfile(scratch / "occupancy", np.uint8, count=links.slots // 8, offset=links.occupied)
-        assert k.spread(occupied, below, child[:-1]) == len(below)
+        spread = k.spread(occupied, below, child[:-1])
+        assert spread == len(below), "the table's occupancy and the level below disagree"
         child[-1] = 1 << (pegs0 - lev - 1)
         masks = below = np.empty(fwd.layers[lev].canonical, mask_type)  # this level's masks, below for the next
         del occupied

@@ -5,9 +5,11 @@ reaching a middle level passes 2**64 on the English board.  An add that would pa
 2**128 sets the overflow flag, so a count is either exact or reported as lost.
 
 The tables are open-addressing hash tables in flat uint64 arrays (one row per slot,
-0 marks a free slot since no position is the empty board).  Probes are random over
-100+ MB, so the loops hash a batch of children first and prefetch their rows: the
-cache misses then overlap instead of queueing one after another.
+0 marks a free slot since no position is the empty board).  An expand table's rows come
+in buckets of four, one cache line each, probed a bucket at a time without branches
+(:func:`find_in_buckets`).  Probes are random over tens of MB, so the loops prefetch the
+rows of children a few ahead: the cache misses then overlap instead of queueing one
+after another.
 
 An expand runs on two threads in two halves: :func:`spawn` buffers a slice of the
 parents' children by the half their hash picks, and :func:`settle` sums one half's
@@ -48,7 +50,7 @@ from .bitboard import (
 
 U64 = np.uint64
 EMPTY = U64(0)
-BATCH = 64  # parents whose children are hashed and prefetched together
+BATCH = 64  # a settle adds up its carries after every BATCH * MAX_MOVES children
 AHEAD = 16  # rows a settle prefetches ahead of the one it adds to
 BUCKET = 4  # rows of an expand table a cache line holds (16-byte rows, tables aligned to the line)
 _MIX1 = U64(0xBF58476D1CE4E5B9)
