@@ -5,15 +5,22 @@ reaching a middle level passes 2**64 on the English board.  An add that would pa
 2**128 sets the overflow flag, so a count is either exact or reported as lost.
 
 The tables are open-addressing hash tables in flat uint64 arrays (one row per slot,
-0 marks a free slot since no position is the empty board).  Probes are random over
-100+ MB, so the loops hash a batch of children first and prefetch their rows: the
-cache misses then overlap instead of queueing one after another.
+0 marks a free slot since no position is the empty board).  An expand table's rows come
+in buckets of four, one cache line each, probed a bucket at a time without branches
+(:func:`find_in_buckets`).  Probes are random over tens of MB, so the loops prefetch the
+rows of children a few ahead: the cache misses then overlap instead of queueing one
+after another.
 
 An expand runs on two threads in two halves: :func:`spawn` buffers a slice of the
 parents' children by the half their hash picks, and :func:`settle` sums one half's
 buffers into that half's table, so no two threads ever write the same row.  The
 children's canonical forms come from the parent's eight images XOR the move's
 (:func:`bitboard.canonical_children`), not from eight word shuffles per child.
+
+The slots the children took are the edges of the level (:func:`link`), kept for the fold:
+folding a level back is then one pass over its edges, each a load from the masks of the
+level below laid out like its table (:func:`fold_edges`), with no child generated, encoded
+or looked up a second time.
 """
 
 from __future__ import annotations
@@ -33,19 +40,19 @@ from .bitboard import (
     U64s,
     Word,
     canonical,
-    canonical_children,
+    canonical_children_fixed,
     children,
-    decode,
     encode,
     jit,
-    orbit_size,
+    orbit_of,
     popcount,
 )
 
 U64 = np.uint64
 EMPTY = U64(0)
-BATCH = 64  # parents whose children are hashed and prefetched together
-AHEAD = 8  # rows a settle prefetches ahead of the one it adds to
+BATCH = 64  # a settle adds up its carries after every BATCH * MAX_MOVES children
+AHEAD = 16  # rows a settle prefetches ahead of the one it adds to
+BUCKET = 4  # rows of an expand table a cache line holds (16-byte rows, tables aligned to the line)
 _MIX1 = U64(0xBF58476D1CE4E5B9)
 _MIX2 = U64(0x94D049BB133111EB)
 
@@ -118,6 +125,34 @@ def find_slot(table: U64s, key: np.uint64, s: Word) -> Word:
 
 
 @jit(inline="always")
+def _lowest4(x: np.uint64) -> Word:
+    """Index of the lowest set bit of a nonzero 4-bit mask (a nibble table, no branch)."""
+    return np.int64((U64(0x0102010301020100) >> (x * U64(4))) & U64(15))
+
+
+@jit(inline="always")
+def find_in_buckets(table: U64s, key: np.uint64, b: Word, buckets: Word) -> Word:
+    """The row holding ``key``, or the free one it would take, in a table of 16-byte rows in buckets of four.
+
+    From bucket ``b`` on: rows fill a bucket from its first, so the first row that holds the key
+    or is free is the one; the four compares have no branch, and a bucket is one cache line.
+    """
+    while True:
+        base = 2 * BUCKET * b
+        k0 = table[base]
+        k1 = table[base + 2]
+        k2 = table[base + 4]
+        k3 = table[base + 6]
+        hit = ((U64(k0 == key) | U64(k0 == EMPTY)) | (U64(k1 == key) | U64(k1 == EMPTY)) << U64(1)
+               | (U64(k2 == key) | U64(k2 == EMPTY)) << U64(2) | (U64(k3 == key) | U64(k3 == EMPTY)) << U64(3))
+        if hit != U64(0):
+            return BUCKET * b + _lowest4(hit)
+        b += 1
+        if b == buckets:
+            b = 0
+
+
+@jit(inline="always")
 def add128(a: U64s, i: int, b: U64s, j: int, c_lo: np.uint64, c_hi: np.uint64, overflow: U64s) -> None:
     """``(b[j], a[i]) += (c_hi, c_lo)`` as one 128-bit number; sets ``overflow[0]`` past 2**128.
 
@@ -135,51 +170,79 @@ def add128(a: U64s, i: int, b: U64s, j: int, c_lo: np.uint64, c_hi: np.uint64, o
 
 
 @jit(inline="always")
-def _level_stats(
-    x: np.uint64, f_lo: np.uint64, f_hi: np.uint64, m: int, group: int, width: int,
-    height: int, stats: I64s, seq: U64s, dead: I64s, dead_f: U64s, overflow: U64s,
-) -> None:
-    orb = orbit_size(x, group, width, height)
-    stats[0] += orb
-    add128(seq, 0, seq, 1, f_lo, f_hi, overflow)
-    if m == 0:
-        p = popcount(x)
-        dead[2 * p] += 1
-        dead[2 * p + 1] += orb
-        add128(dead_f, 2 * p, dead_f, 2 * p + 1, f_lo, f_hi, overflow)
+def _dead_end(x: np.uint64, orb: int, f_lo: np.uint64, f_hi: np.uint64, dead: I64s, dead_f: U64s,
+              overflow: U64s) -> None:
+    p = popcount(x)
+    dead[2 * p] += 1
+    dead[2 * p + 1] += orb
+    add128(dead_f, 2 * p, dead_f, 2 * p + 1, f_lo, f_hi, overflow)
 
 
 @jit(nogil=True)
 def spawn(
     keys: U64s, lo: int, hi: int, flo: U64s, fhi: U64s, holes: np.uint64, shifts: I64s, moved: U64s, group: int,
-    width: int, height: int, cap: int, ck: U64s, cs: I32s, cp: I32s, filled: I64s,
+    width: int, height: int, cap: int, ck: U64s, cs: I32s, cp: I32s, order: Any, filled: I64s,
     stats: I64s, seq: U64s, dead: I64s, dead_f: U64s, overflow: U64s,
 ) -> int:
     """Canonical children of parents ``lo..hi`` into the buffers of the two half tables; returns the next parent.
 
-    The first half of an expand: a child goes to half ``mix(c) & 1`` with its home slot (the
-    hash's high bits) in a half of ``cap`` slots, and its parent's index.  ``filled[h]`` counts
-    the rows of buffer ``h`` (``ck[h]``, ``cs[h]``, ``cp[h]``); it stops early, before a parent
-    whose children might not fit, so the caller settles the buffers and calls again.  Also
-    gathers the parents' figures (see :func:`_level_stats`), each parent once.
+    The first half of an expand: a child goes to half ``mix(c) & 1`` with its home bucket (the
+    hash's high bits; see :func:`find_in_buckets`) in a half of ``cap`` slots, and its parent's
+    index.  ``filled[h]`` counts the rows of buffer ``h`` (``ck[h]``, ``cs[h]``, ``cp[h]``);
+    it stops early, before a parent whose children might not fit, so the caller settles the
+    buffers and calls again.  Also gathers the parents' figures (positions, sequences, dead ends),
+    each parent once.
+
+    ``order`` gets, in parent order, where each child went (``h << 30 | row``), the last of a
+    parent's marked with :data:`LAST`, and a dead end the one entry ``1 << 30 | room`` (a row
+    of half 1 past the buffer); ``filled[2]`` counts its entries.  :func:`link` turns it into edges.
     """
     buf = np.empty(MAX_MOVES, np.uint64)
     room = ck.shape[1]
+    order_g = popcount(U64(group))
+    q = filled[2]
+    positions = stats[0]  # the figures add up in registers, not through memory, and are stored at the end
+    s_lo = seq[0]
+    s_hi = seq[1]
+    lost = U64(0)
     p = lo
     while p < hi:
-        m = canonical_children(keys[p], holes, shifts, moved, group, width, height, buf)
+        x = keys[p]
+        m, fixed = canonical_children_fixed(x, holes, shifts, moved, group, width, height, buf)
         if filled[0] + m > room or filled[1] + m > room:
             break
-        _level_stats(keys[p], flo[p], fhi[p], m, group, width, height, stats, seq, dead, dead_f, overflow)
+        orb = orbit_of(order_g, fixed)
+        positions += orb
+        f_lo = flo[p]
+        f_hi = fhi[p]
+        s_lo += f_lo
+        up = f_hi + U64(s_lo < f_lo)
+        s_hi += up
+        lost |= U64(up < f_hi) | U64(s_hi < up)
+        if m == 0:
+            _dead_end(x, orb, f_lo, f_hi, dead, dead_f, overflow)
         for j in range(m):
             c = buf[j]
-            h, home = half_slot(c, cap)
+            h, home = half_slot(c, cap // BUCKET)
             r = filled[h]
             ck[h, r] = c
             cs[h, r] = np.int32(home)
             cp[h, r] = np.int32(p)
             filled[h] = r + 1
+            order[q + j] = U64(r) | U64(h) << U64(30)
+        if m == 0:
+            order[q] = U64(room) | U64(1) << U64(30) | LAST
+            q += 1
+        else:
+            q += m
+            order[q - 1] = U64(order[q - 1]) | LAST
         p += 1
+    filled[2] = q
+    stats[0] = positions
+    seq[0] = s_lo
+    seq[1] = s_hi
+    if lost:
+        overflow[0] = U64(1)
     return p
 
 
@@ -188,24 +251,29 @@ def settle(table: U64s, thi: U64s, ck: U64s, cs: I32s, cp: I32s, n: int, flo: U6
            overflow: U64s) -> int:
     """The second half of an expand: sum ``n`` buffered children's parent counts into a half table.
 
-    ``table`` holds 16-byte rows (key, count lo), four to a cache line; the count's high word
+    ``table`` holds 16-byte rows (key, count lo), a bucket of four to a cache line; the count's high word
     goes to ``thi``, written only on a carry, so its pages mostly stay untouched (and cost no
     memory).  Each child class gets the sum, over moves from canonical parents, of the
     parent's count: with counts kept per orbit, that is the number of sequences reaching the
     child's orbit.  Returns how many rows it filled.  Rows a few children ahead are
-    prefetched, so their cache misses overlap.
+    prefetched, so their cache misses overlap.  Each child's slot goes back into ``cs``, where
+    :func:`link` picks it up for the fold's edge list.
     """
     fill = 0
+    buckets = table.shape[0] // (2 * BUCKET)
     late_s = np.empty(BATCH * MAX_MOVES, np.int64)
     late_h = np.empty(BATCH * MAX_MOVES, np.uint64)
     for i in range(0, n, BATCH * MAX_MOVES):
         e = min(n, i + BATCH * MAX_MOVES)
         late = 0  # rows whose high word needs a carry or a high part: kept apart so that the hot
         for r in range(i, e):  # loop never loads from ``thi`` (compilers hoist such loads out of a branch)
-            if r + AHEAD < n:
-                prefetch(table, 2 * int(cs[r + AHEAD]))
+            if r + AHEAD < n:  # the home bucket and the next, where a full one spills
+                at = 2 * BUCKET * int(cs[r + AHEAD])
+                prefetch(table, at)
+                prefetch(table, at + 2 * BUCKET)
             c = ck[r]
-            s = find_slot(table, c, np.int64(cs[r]))
+            s = find_in_buckets(table, c, np.int64(cs[r]), buckets)
+            cs[r] = np.int32(s)
             if table[2 * s] == EMPTY:
                 table[2 * s] = c
                 fill += 1
@@ -230,14 +298,20 @@ def settle(table: U64s, thi: U64s, ck: U64s, cs: I32s, cp: I32s, n: int, flo: U6
 
 
 @jit(nogil=True)
-def compact(table: U64s, thi: U64s, s0: int, s1: int, keys: U64s, lo: U64s, hi: U64s) -> int:
-    """Copy the occupied rows of slots ``s0..s1`` of an expand table to ``keys``, ``lo``, ``hi``; returns how many."""
+def compact(table: U64s, thi: U64s, s0: int, s1: int, keys: U64s, lo: U64s, hi: U64s, bits: Any) -> int:
+    """Copy the occupied rows of slots ``s0..s1`` of an expand table to ``keys``, ``lo``, ``hi``; returns how many.
+
+    ``bits`` gets which slots are occupied, eight a byte, lowest bit first (``s0`` a multiple of 8).
+    """
     j = 0
     for s in range(s0, s1):
+        if s & 7 == 0:
+            bits[s >> 3] = 0
         if table[2 * s] != EMPTY:
             keys[j] = table[2 * s]
             lo[j] = table[2 * s + 1]
             hi[j] = thi[s]
+            bits[s >> 3] |= np.uint8(1 << (s & 7))
             j += 1
     return j
 
@@ -254,100 +328,114 @@ def index_table(keys: U64s, masks: U64s, cap: int) -> U64s:
     return table
 
 
-LOW32 = U64(0xFFFFFFFF)
-
-
-@jit(inline="always")
-def find_row(table: U64s, w: int, key: np.uint64, s: Word, base: Word, cap: Word) -> Word:
-    """The slot holding ``key`` (or the free one it would take) in a fold index of ``w``-word rows.
-
-    ``w == 1``: a row is ``code | mask << 32`` (a 32-bit code; a mask is never 0, so neither
-    is a used row); ``w == 2``: (code, mask) words, code 0 free (no position is the empty board).
-    """
-    while True:
-        row = table[w * (base + s)]
-        if row == EMPTY:
-            return base + s
-        if (row & LOW32 if w == 1 else row) == key:
-            return base + s
-        s += 1
-        if s == cap:
-            s = 0
-
-
-@jit(inline="always")
-def row_mask(table: U64s, w: int, t: Word) -> Word:
-    return table[t] >> U64(32) if w == 1 else table[2 * t + 1]
+LAST = U64(1) << U64(31)  # on an edge: the parent's last child
 
 
 @jit(nogil=True)
-def index_half(codes: Any, masks: Any, half: int, table: U64s, w: int) -> None:
-    """Rows (code, score mask) of the codes whose hash picks ``half``, into that half of ``table``.
+def link(order: Any, n: int, cs: I32s, cap: int, out: Any) -> None:
+    """The edges of ``n`` entries of a :func:`spawn` order, once :func:`settle` put the slots in ``cs``, into ``out``.
 
-    The children's side of the fold: the two halves share no row, so two threads build them at once.
+    An edge is the child's slot in the children's table (half ``h``'s slot ``s`` is ``h * cap + s``),
+    the last of a parent's edges marked with :data:`LAST`; a dead end gets the one edge
+    ``LAST | 2 * cap``, a slot past the table that the fold fills with the dead end's score
+    (``cs[1, room]`` holds ``cap`` for it).
     """
-    cap = table.shape[0] // (2 * w)
-    base = half * cap
-    for i in range(codes.shape[0]):
-        c = U64(codes[i])
-        h, home = half_slot(c, cap)
-        if h == half:
-            t = find_row(table, w, c, home, base, cap)
-            if w == 1:
-                table[t] = c | (U64(masks[i]) << U64(32))
-            else:
-                table[2 * t] = c
-                table[2 * t + 1] = U64(masks[i])
+    for i in range(n):
+        e = U64(order[i])
+        h = (e >> U64(30)) & U64(1)
+        out[i] = (U64(cs[h, e & U64(0x3FFFFFFF)]) + h * U64(cap)) | (e & LAST)
 
 
 @jit(nogil=True)
-def fold(
-    codes: Any, lo: int, hi: int, pegs: int, codec: U64s, holes: np.uint64, shifts: I64s, moved: U64s, group: int,
-    width: int, height: int, table: U64s, w: int, out: Any,
-) -> int:
-    """Dead-end scores reachable from positions ``lo..hi``: a dead end's own peg count, else its children's union.
+def spread(bits: Any, dense: Any, out: Any) -> int:
+    """``dense`` (one entry per occupied slot, in slot order) out to the slots ``bits`` marks; returns how many.
 
-    ``codes`` are the level's compact codes (positions of ``pegs`` pegs).  Bit ``p - 1`` of
-    ``out[i]`` stands for ending with ``p`` pegs; ``table`` maps the next level's codes to
-    their masks, in two halves (:func:`index_half`).  Children of a batch of parents are
-    hashed and their rows prefetched before any is probed, so the cache misses overlap.
-    Returns how many children were missing from it (0, unless the census and the fold
-    disagree).  Releases the GIL, so blocks can run on threads.
+    ``bits`` is a table's occupancy, eight slots a byte, lowest bit first; other slots get 0.
     """
-    buf = np.empty(MAX_MOVES, np.uint64)
-    moves = np.empty(BATCH, np.int64)
-    ck = np.empty(BATCH * MAX_MOVES, np.uint64)
-    cs = np.empty(BATCH * MAX_MOVES, np.int64)
-    cp = np.empty(BATCH * MAX_MOVES, np.int64)
-    missing = 0
-    cap = table.shape[0] // (2 * w)  # slots per half
-    dead_bit = U64(1) << U64(pegs - 1)
-    for i in range(lo, hi, BATCH):
-        e = min(hi, i + BATCH)
-        q = 0
-        for p in range(i, e):
-            m = canonical_children(decode(U64(codes[p]), pegs, codec), holes, shifts, moved, group, width, height,
-                                   buf)
-            moves[p - i] = m
-            for j in range(m):
-                c = encode(buf[j], codec)
-                h, home = half_slot(c, cap)
-                row = h * cap + home
-                prefetch(table, w * row)
-                ck[q] = c
-                cs[q] = row
-                cp[q] = p
-                q += 1
-        for p in range(i, e):
-            out[p] = dead_bit if moves[p - i] == 0 else U64(0)
-        for r in range(q):
-            base = cap if cs[r] >= cap else 0
-            s = find_row(table, w, ck[r], cs[r] - base, base, cap)
-            if table[w * s] == EMPTY:
-                missing += 1
+    j = 0
+    for s in range(out.shape[0]):
+        if bits[s >> 3] >> (s & 7) & 1:
+            out[s] = dense[j]
+            j += 1
+        else:
+            out[s] = 0
+    return j
+
+
+@jit(nogil=True)
+def fold_edges(edges: Any, n: int, child: Any, out: Any, state: U64s) -> None:
+    """Dead-end scores of parents from ``n`` edges of their list (:func:`link`): the union of their children's.
+
+    ``child[slot]`` is the mask of the child in that slot of the children's table (its last entry, past
+    the table, is a dead end's own score); ``out`` gets one mask per parent, in the order the
+    parents were expanded.  ``state`` is (next parent, mask so far, edges to empty slots) and carries
+    a parent whose edges run on into the next block.  Branch-free: the loads of the children's masks
+    are independent of one another, so their cache misses overlap.
+    """
+    p = np.int64(state[0])
+    acc = state[1]
+    bad = state[2]
+    for i in range(n):
+        e = U64(edges[i])
+        last = e >> U64(31)
+        m = child[np.int64(e & (LAST - U64(1)))]
+        bad += U64(m == 0)
+        acc |= U64(m)
+        out[p] = acc
+        p += np.int64(last)
+        acc &= last - U64(1)
+    state[0] = U64(p)
+    state[1] = acc
+    state[2] = bad
+
+
+@jit(nogil=True)
+def code_pairs(keys: U64s, first: int, codec: U64s, out: U64s) -> None:
+    """``code << 32 | first + i`` for each key ``i``: sorted, these give a level's codes in order and where each
+    came from."""
+    for i in range(keys.shape[0]):
+        out[i] = (U64(encode(keys[i], codec)) << U64(32)) | U64(first + i)
+
+
+@jit(nogil=True)
+def merge_pairs(pairs: U64s, mid: int, front: bool, high: Any, low: Any) -> None:
+    """The sorted runs ``pairs[:mid]`` and ``pairs[mid:]`` merged, each pair split into its two 32-bit halves.
+
+    ``front``: the first ``n // 2`` of the merged order, from the start; else the rest, from the end
+    (the two halves are independent, so two threads can merge at once).  Pairs are distinct.
+    """
+    n = pairs.shape[0]
+    if front:
+        i = 0
+        j = mid
+        for t in range(n // 2):
+            if j == n or (i < mid and pairs[i] < pairs[j]):
+                x = pairs[i]
+                i += 1
             else:
-                out[cp[r]] |= row_mask(table, w, s)
-    return missing
+                x = pairs[j]
+                j += 1
+            high[t] = x >> U64(32)
+            low[t] = x & U64(0xFFFFFFFF)
+    else:
+        i = mid - 1
+        j = n - 1
+        for t in range(n - 1, n // 2 - 1, -1):
+            if j < mid or (i >= 0 and pairs[i] > pairs[j]):
+                x = pairs[i]
+                i -= 1
+            else:
+                x = pairs[j]
+                j -= 1
+            high[t] = x >> U64(32)
+            low[t] = x & U64(0xFFFFFFFF)
+
+
+@jit(nogil=True)
+def gather(values: Any, at: Any, lo: int, hi: int, out: Any) -> None:
+    """``out[i] = values[at[i]]`` for ``i`` in ``lo..hi``."""
+    for i in range(lo, hi):
+        out[i] = values[at[i]]
 
 
 @jit(nogil=True)
