@@ -136,10 +136,15 @@ def _map(path: Path, dtype: type[np.generic]) -> npt.NDArray[Any]:
     return np.frombuffer(mm, dtype=dtype)
 
 
-def _touch_pages(a: npt.NDArray[Any]) -> None:
-    """Read one element of every page, so that the mapping has them all before the first request does."""
-    step = max(1, mmap.PAGESIZE // a.itemsize)
-    int(a[::step].sum())
+def _read_ahead(a: npt.NDArray[Any]) -> None:
+    """Ask the kernel to bring the file's pages into the page cache now (MADV_WILLNEED), without mapping them.
+
+    The walks then meet only minor faults on pages already in memory, and the process maps just the pages its
+    lookups touch: the rest of the table stays page cache, shared and reclaimable, not this process's memory.
+    """
+    base = a.base
+    if isinstance(base, mmap.mmap) and hasattr(mmap, "MADV_WILLNEED"):
+        base.madvise(mmap.MADV_WILLNEED)
 
 
 class _View:
@@ -232,14 +237,14 @@ class Table:
         return None if idx < 0 else int(self.palette[self.mask_ids[idx]])
 
     def warm(self) -> Table:
-        """Load the walk's compiled code and map the table's pages in now, not on the first requests.
+        """Load the walk's compiled code and read the table's pages in now, not on the first requests.
 
-        A walk binary-searches every level: on pages not yet mapped, each probe is a page fault,
-        which would slow the first requests' moves many times over.  The pages are the page cache's,
-        shared by every process that maps the table.
+        A walk binary-searches every level: on pages not read from disk yet, each probe waits for the disk,
+        which would slow the first requests' moves many times over.  The pages are the page cache's, shared by
+        every process that maps the table; each process maps only those its walks use.
         """
-        _touch_pages(self.codes)
-        _touch_pages(self.mask_ids)
+        _read_ahead(self.codes)
+        _read_ahead(self.mask_ids)
         if self.scores:
             self.walk(self.geom.start, self.scores[0], [0.5] * self.pegs0)
         return self
