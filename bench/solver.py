@@ -108,7 +108,7 @@ def warm_core(n: int) -> dict[str, Any]:
     from pegtwin.solver.games import seeded_rng, table_steps
 
     geom = load_geometry()
-    tb = table.load(geom, show_progress=False).warm()  # as the service has it: compiled walk, pages mapped in
+    tb = table.load(geom, show_progress=False).warm()  # as the service has it: compiled walk, pages read ahead
     table_mb = sum(f.stat().st_size for f in tb.folder.iterdir()) / 2**20
     scores = tb.scores
     times = []
