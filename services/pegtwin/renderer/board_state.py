@@ -69,17 +69,24 @@ class BoardState:
         self.ledger.held = peg
 
     def _check(self, pose: Pose) -> None:
-        names = self.start if pose.board is None else frozenset(pose.board)
-        unknown = (names if pose.board is not None else frozenset()) - self.cells.keys()
+        names = self._check_events(self.start, pose.board, pose.events, "pose")
+        if pose.held_peg is not None and pose.held_peg not in names:
+            raise ValueError(f"pose holds peg {pose.held_peg}, which no starting cell holds")
+
+    def _check_events(self, start: frozenset[int], board: list[int] | None, events: list[BoardEvent],
+                      what: str) -> frozenset[int]:
+        """ValueError unless ``board`` (a new start, when set) and ``events`` name only holes and the pegs of
+        that start, else of ``start``; the names of the pegs they may use."""
+        names = start if board is None else frozenset(board)
+        unknown = (names if board is not None else frozenset()) - self.cells.keys()
         if unknown:
-            raise ValueError(f"pose's new board names cells {sorted(unknown)} that are not holes")
-        for ev in pose.events:
+            raise ValueError(f"{what}'s new board names cells {sorted(unknown)} that are not holes")
+        for ev in events:
             if ev.peg not in names:
                 raise ValueError(f"event {ev.kind} names peg {ev.peg}, which no starting cell holds")
             if ev.cell not in self.cells:
                 raise ValueError(f"event {ev.kind} names cell {ev.cell}, which is not a hole")
-        if pose.held_peg is not None and pose.held_peg not in names:
-            raise ValueError(f"pose holds peg {pose.held_peg}, which no starting cell holds")
+        return names
 
     def apply(self, pose: Pose) -> None:
         """Advance to ``pose``: its events in order, then what it says it holds. ValueError leaves state as it was."""
@@ -103,12 +110,7 @@ class BoardState:
     def replay(self, board_log: BoardLog) -> None:
         """Jump to where ``board_log`` says the game is (a renderer starting mid-game); ValueError when it names
         cells that are not holes or pegs no start holds, the state left as it was."""
-        names = frozenset(board_log.board) if board_log.board is not None else self.origin
-        unknown = (names - self.cells.keys()) | {e.cell for e in board_log.events} - self.cells.keys()
-        strangers = {e.peg for e in board_log.events} - names
-        if unknown or strangers:
-            raise ValueError(f"board log names cells {sorted(unknown)} that are not holes"
-                             if unknown else f"board log names pegs {sorted(strangers)}, which no start holds")
+        self._check_events(self.origin, board_log.board, board_log.events, "board log")
         self.reset()
         if board_log.board is not None:
             self._new_start(board_log.board)

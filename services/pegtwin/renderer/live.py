@@ -166,11 +166,13 @@ class LiveRenderer:
             game = self._game(gid, now)
             if game.board_log is not None and board_log.frame <= game.board_log.frame:
                 return  # the retained log and a live one can cross: the newer wins
+            replayed = None
             if self._scene is not None:
-                BoardState.from_scene(self._scene, self._starts.get(gid)).replay(board_log)  # refuse a bad log here
+                replayed = BoardState.from_scene(self._scene, self._starts.get(gid))
+                replayed.replay(board_log)  # a bad log is refused here, before it replaces anything
             game.board_log = board_log
             game.board = None
-            self._build(gid, game, now)
+            self._build(gid, game, now, replayed)
             self._cv.notify_all()
 
     def _game(self, gid: str, now: float) -> _GameRenderState:
@@ -179,9 +181,11 @@ class LiveRenderer:
             game = self._games[gid] = _GameRenderState(last_seen=now, joined=now)
         return game
 
-    def _build(self, gid: str, game: _GameRenderState, now: float) -> None:
+    def _build(self, gid: str, game: _GameRenderState, now: float, replayed: BoardState | None = None) -> None:
         """Give the game a board once there is a scene and a place to start: its board log, its frame 0 or a
-        new start in the poses kept, or, after LOG_WAIT_S without a log, its start board."""
+        new start in the poses kept, or, after LOG_WAIT_S without a log, its start board.
+
+        ``replayed``: the board log already replayed on the game's start board (as it arrived)."""
         if self._scene is None or (game.pending is None and game.board_log is None):
             return
         base = game.board_log
@@ -191,8 +195,8 @@ class LiveRenderer:
             return
         if base is None and not starts_here:
             log.warning("game %s: no board log within %.1f s; drawing it from its start board", gid, LOG_WAIT_S)
-        board = BoardState.from_scene(self._scene, self._starts.get(gid))
-        if base is not None:
+        board = replayed if replayed is not None else BoardState.from_scene(self._scene, self._starts.get(gid))
+        if base is not None and replayed is None:
             try:
                 board.replay(base)
             except ValueError as exc:  # checked on arrival, but against the start known then
