@@ -32,7 +32,7 @@ log = logging.getLogger("pegtwin.animator")
 
 Publish = Callable[[list[tuple[str, bytes]]], None]  # (game id, pose payload) pairs, sent back to back
 Progress = Callable[[str, int, bool, int], None]  # (game id, last frame published, realtime, fps)
-LogSink = Callable[[BoardLog], None]
+LogSink = Callable[[str, BoardLog | None], None]  # (game id, its board log, or None: clear it, the game was stopped)
 PROGRESS_EVERY_S = 0.5  # how often a game's progress is reported (for a restart to resume from)
 LEAD_S = 0.05  # first frame of a realtime game this long after its first segment
 REFILL_BELOW = 40  # frames left in a realtime game's buffer that trigger evaluating the next batch
@@ -138,7 +138,8 @@ class Scheduler:
                  on_done: Callable[[str], None] | None = None, clock: Callable[[], float] = time.monotonic,
                  on_progress: Progress | None = None, wall: Callable[[], float] = time.time,
                  on_board_log: LogSink | None = None) -> None:
-        """``on_board_log`` gets a game's board log after poses with events went out (as background work)."""
+        """``on_board_log`` gets a game's board log after poses with events went out (as background work), and
+        None when a stopped game is over, which leaves no log behind."""
         self._make = make
         self._publish = publish
         self._on_done = on_done
@@ -372,12 +373,13 @@ class Scheduler:
     def _report_board_logs(self) -> None:
         assert self._on_board_log is not None
         for gid in list(itertools.islice(self._logs_due, PROGRESS_PER_TURN)):
-            self._on_board_log(self._logs_due.pop(gid).board_log.message())
+            self._on_board_log(gid, self._logs_due.pop(gid).board_log.message())
 
     def _finish(self, run: GameRun) -> None:
         self._progress_due.pop(run.game_id, None)  # a report after the release would claim the game again
-        if run.stopping:
-            self._logs_due.pop(run.game_id, None)  # a stopped game leaves nothing retained (the service clears it)
+        if run.stopping and self._on_board_log is not None:  # a stopped game leaves nothing retained
+            self._logs_due.pop(run.game_id, None)
+            self._on_board_log(run.game_id, None)
         with self._cond:
             run.finished = True
             self._games.pop(run.game_id, None)

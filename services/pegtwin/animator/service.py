@@ -46,7 +46,6 @@ class AnimatorService:
         self.scene = build_scene(board, skel.skeleton)
         self._requests: BoundedLRU[str, GameRequest] = BoundedLRU(REQUESTS_KEPT)
         self._resuming: dict[str, tuple[Resume, bool, int]] = {}  # games held before a restart
-        self._stopped: BoundedLRU[str, None] = BoundedLRU(REQUESTS_KEPT)  # games ended by a game_end, until done
         self._clock = clock
         self._last_sent: dict[str, float] = {}  # game -> clock time its last pose went out (for the spacing)
         self.registry = service_registry(bus)
@@ -90,8 +89,11 @@ class AnimatorService:
         last_sent.update((gid, now) for gid, _ in poses)
         self._spacing.observe_many(np.array(spacing))
 
-    def _publish_board_log(self, board_log: BoardLog) -> None:
-        self.bus.publish(tp.game(board_log.game_id, "board"), board_log)
+    def _publish_board_log(self, game_id: str, board_log: BoardLog | None) -> None:
+        if board_log is None:
+            self.bus.clear_retained(tp.game(game_id, "board"))
+        else:
+            self.bus.publish(tp.game(game_id, "board"), board_log)
 
     def _on_request(self, topic: str, req: GameRequest) -> None:
         if req.game_id is not None:
@@ -100,9 +102,7 @@ class AnimatorService:
     def _on_end(self, topic: str, end: GameEnd) -> None:
         """Stop the avatar at its next idle; a game not animated here is refused from now on."""
         self._resuming.pop(end.game_id, None)
-        if self.scheduler.stop(end.game_id):
-            self._stopped.put(end.game_id, None)
-        else:
+        if not self.scheduler.stop(end.game_id):
             self.own.release(end.game_id)
 
     def _on_plan(self, topic: str, seg: PlanSegment) -> None:
@@ -151,8 +151,6 @@ class AnimatorService:
         self.own.progress(game_id, frame, realtime=realtime, fps=fps)
 
     def _done(self, game_id: str) -> None:
-        if self._stopped.pop(game_id, False) is None:  # a stopped game leaves no retained state
-            self.bus.clear_retained(tp.game(game_id, "board"))
         self._games_done.inc()
         self._last_sent.pop(game_id, None)
         self._resuming.pop(game_id, None)
