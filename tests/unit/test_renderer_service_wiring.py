@@ -8,6 +8,8 @@ offscreen GL the other renderer tests use.
 from __future__ import annotations
 
 import io
+from collections.abc import Iterator
+from typing import Any, NamedTuple
 
 import pytest
 from PIL import Image
@@ -47,51 +49,57 @@ def poses(game_id: str) -> list[Pose]:
     return [p.model_copy(update={"game_id": game_id}) for p in played()]
 
 
-def test_a_game_is_drawn_into_frames_and_stats_and_its_claim_released_at_the_end() -> None:
-    broker = MemoryBroker()
-    svc = renderer(broker)
-    try:
-        animator = publisher(broker, "animator")
-        animator.publish(tp.SCENE, SCENE)
-        watch(broker, "g1")
-        stream = poses("g1")
-        animator.publish(tp.game("g1", "pose"), stream[0])
-        claim = retained(broker, tp.claim("g1", "renderer"), GameClaim)
-        assert claim is not None and claim.instance == "r1"
-        assert svc.core.step()
-        (frame,) = sent(broker, Frame, tp.game("g1", "frame"))
-        assert frame.frame == stream[0].frame and Image.open(io.BytesIO(frame.jpeg)).size == (160, 200)
-        (stats,) = sent(broker, RenderStats, tp.game("g1", "stats"))
-        assert stats.frame == frame.frame and stats.draw_calls > 0
-        for p in stream[1:]:
-            animator.publish(tp.game("g1", "pose"), p)
-        assert svc.core.step()  # newest pose wins: the last one, which ends the game
-        assert sent(broker, Frame, tp.game("g1", "frame"))[-1].frame == stream[-1].frame
-        assert tp.claim("g1", "renderer") not in broker.retained
-        assert dead_letters(broker, "renderer") == []
-    finally:
-        svc.close()
+class Rig(NamedTuple):
+    """A renderer service ``r1`` on an in-memory broker, and an animator's hand that has sent the scene."""
+
+    broker: MemoryBroker
+    svc: RendererService
+    animator: Any
 
 
-def test_bad_poses_are_dead_lettered_and_the_renderer_serves_on() -> None:
+@pytest.fixture
+def rig() -> Iterator[Rig]:
     broker = MemoryBroker()
     svc = renderer(broker)
-    try:
-        animator = publisher(broker, "animator")
-        animator.publish(tp.SCENE, SCENE)
-        watch(broker, "g2")
-        stream = poses("g2")
-        animator.publish(tp.game("g2", "pose"), stream[0].model_copy(update={"game_id": "other"}))
-        animator.publish(tp.game("g2", "pose"), stream[0].model_copy(update={"rotations": stream[0].rotations[:-16]}))
-        animator.publish_raw(tp.game("g2", "pose"), b"\x00", qos=0)
-        reasons = [d.reason for d in dead_letters(broker, "renderer")]
-        assert reasons[0] == "message of game 'other' on the topic of game 'g2'"
-        assert reasons[1].startswith("handler error: ValueError: pose carries")
-        assert "not a msgpack map" in reasons[2]
-        animator.publish(tp.game("g2", "pose"), stream[0])
-        assert svc.core.step() and sent(broker, Frame, tp.game("g2", "frame"))[0].frame == stream[0].frame
-    finally:
-        svc.close()
+    animator = publisher(broker, "animator")
+    animator.publish(tp.SCENE, SCENE)
+    yield Rig(broker, svc, animator)
+    svc.close()
+
+
+def test_a_game_is_drawn_into_frames_and_stats_and_its_claim_released_at_the_end(rig: Rig) -> None:
+    broker, svc, animator = rig
+    watch(broker, "g1")
+    stream = poses("g1")
+    animator.publish(tp.game("g1", "pose"), stream[0])
+    claim = retained(broker, tp.claim("g1", "renderer"), GameClaim)
+    assert claim is not None and claim.instance == "r1"
+    assert svc.core.step()
+    (frame,) = sent(broker, Frame, tp.game("g1", "frame"))
+    assert frame.frame == stream[0].frame and Image.open(io.BytesIO(frame.jpeg)).size == (160, 200)
+    (stats,) = sent(broker, RenderStats, tp.game("g1", "stats"))
+    assert stats.frame == frame.frame and stats.draw_calls > 0
+    for p in stream[1:]:
+        animator.publish(tp.game("g1", "pose"), p)
+    assert svc.core.step()  # newest pose wins: the last one, which ends the game
+    assert sent(broker, Frame, tp.game("g1", "frame"))[-1].frame == stream[-1].frame
+    assert tp.claim("g1", "renderer") not in broker.retained
+    assert dead_letters(broker, "renderer") == []
+
+
+def test_bad_poses_are_dead_lettered_and_the_renderer_serves_on(rig: Rig) -> None:
+    broker, svc, animator = rig
+    watch(broker, "g2")
+    stream = poses("g2")
+    animator.publish(tp.game("g2", "pose"), stream[0].model_copy(update={"game_id": "other"}))
+    animator.publish(tp.game("g2", "pose"), stream[0].model_copy(update={"rotations": stream[0].rotations[:-16]}))
+    animator.publish_raw(tp.game("g2", "pose"), b"\x00", qos=0)
+    reasons = [d.reason for d in dead_letters(broker, "renderer")]
+    assert reasons[0] == "message of game 'other' on the topic of game 'g2'"
+    assert reasons[1].startswith("handler error: ValueError: pose carries")
+    assert "not a msgpack map" in reasons[2]
+    animator.publish(tp.game("g2", "pose"), stream[0])
+    assert svc.core.step() and sent(broker, Frame, tp.game("g2", "frame"))[0].frame == stream[0].frame
 
 
 def test_two_renderers_split_the_games_by_claim() -> None:
