@@ -575,6 +575,11 @@ class Evaluator:
             if not (far and (free_to_step or strained)):
                 return lk.x, lk.z, 0.0
             lk.step_from, lk.step_start, lk.step_h0 = (lk.x, lk.z), t, 0.0
+        elif (lk.last is not None and t - lk.step_start >= step_t
+              and math.hypot(tx - lk.last[0], tz - lk.last[1]) > limit):
+            # the step is over but its target moved on (a run cycle starting puts the foot elsewhere): what is
+            # left would be covered in this one frame, on the board, so the foot steps again from where it is
+            lk.step_from, lk.step_start, lk.step_h0 = lk.last, t, lk.h
         u = min(1.0, (t - lk.step_start) / step_t)
         # cover this frame's share of what is left to the target: a target that moves on
         # is taken up over the rest of the step
