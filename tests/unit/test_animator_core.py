@@ -266,3 +266,32 @@ def test_hot_path_payloads_are_the_codecs_bytes_with_the_send_time_written_in() 
     sent = decode(out.stamped(1765500000.25), Pose)
     assert sent == checked[0].model_copy(update={"ts": 1765500000.25})
     assert decode(out.stamped(2.5), Pose).ts == 2.5
+
+
+@pytest.mark.parametrize("idle_frames", range(20, 36))
+def test_an_avatar_that_idled_before_its_first_move_never_drags_a_planted_foot(idle_frames: int) -> None:
+    """A followed game waits for its person: the avatar holds at idle before the first move's plan comes.
+    With 25 to 28 frames of it, a step of the left foot used to end just as the carry's run cycle put the
+    foot elsewhere, and the rest of the way was covered in one frame on the board: a 10 cm slide."""
+    from pegtwin.animator.scene import build_scene
+    from pegtwin.checks.motion import check_motion
+    from pegtwin.planner.plan import GamePlanner
+
+    board = load_board()
+    planner = GamePlanner("g1", board=board)
+    opening, move = planner.opening(0.05), planner.plan_move(22, 23, 24, 1)
+    ev = evaluator("g1")
+    for seg in opening:
+        ev.add(seg)
+    batches = []
+    while (batch := ev.next_batch()) is not None:
+        batches.append(batch)
+    while sum(len(b) for b in batches) < idle_frames:  # the person has not moved yet
+        batches.append(ev.hold(1))
+    for seg in move:
+        ev.add(seg)
+    while (batch := ev.next_batch()) is not None:
+        batches.append(batch)
+    poses = poses_of(batches)
+    assert poses[-1].seq == 1 and any(e.kind == "remove" for p in poses for e in p.events)
+    assert check_motion(build_scene(board, skel().skeleton), poses) == []
