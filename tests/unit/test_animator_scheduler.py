@@ -134,13 +134,22 @@ def test_realtime_games_of_a_tick_go_out_in_one_burst_and_report_progress_betwee
     def progress(gid: str, frame: int, realtime: bool, fps: int) -> None:
         reports.append((time.monotonic(), gid, frame))
 
-    sch = Scheduler(lambda gid, fps: evaluator(gid, fps), publish, on_done=sink.finished, on_progress=progress)
+    # A game starts on the first tick after the clock reads at its add; building its evaluator takes a while,
+    # so a real clock could let a tick pass between two adds. The clock stands still until they are all in.
+    frozen: list[float] = [time.monotonic()]
+
+    def clock() -> float:
+        return frozen[0] if frozen else time.monotonic()
+
+    sch = Scheduler(lambda gid, fps: evaluator(gid, fps), publish, on_done=sink.finished, on_progress=progress,
+                    clock=clock)
     games = [f"rt{i}" for i in range(5)]
     plan = tiny_plan("x", load_board())
     with sch._cond:  # every game is added before the thread looks: they start on the same tick
         for gid in games:
             for seg in plan:
                 sch.add(seg.model_copy(update={"game_id": gid}), realtime=True, fps=60)
+        frozen.clear()
     sch.start()
     try:
         assert sink.wait(lambda: sorted(sink.done) == games)
