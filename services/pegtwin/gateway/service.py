@@ -127,9 +127,8 @@ class GatewayService:
             if self.discovery_prefix and not self._discovery_sent:  # retained: once a start is enough
                 self._send(discovery_configs(self.discovery_prefix, __version__))
                 self._discovery_sent = True
-            with self._dashboard_lock:
-                due = self.dashboard.due(self.clock())
-            self._send(due)
+            with self._dashboard_lock:  # sent under the lock: a game's clearing must not overtake its last summary
+                self._send(self.dashboard.due(self.clock()))
         self._loop.call_later(DASHBOARD_TICK_S, self._dashboard_tick)
 
     async def _serve(self) -> None:
@@ -161,10 +160,10 @@ class GatewayService:
         self.bus.publish(t.game(obs.game_id, "observed"), obs)
 
     def _project(self, topic: str, msg: Message) -> None:
-        with self._dashboard_lock:
+        with self._dashboard_lock:  # projected and sent in one order, so a stopped game's clearing comes last
             out = self.dashboard.feed(topic, msg, self.clock())
-        if self.bus.connected:  # a retained status delivered while reconnecting: its summary comes with the next
-            self._send(out)
+            if self.bus.connected:  # a retained status delivered while reconnecting: its summary comes with the next
+                self._send(out)
 
     def _on_message(self, topic: str, msg: Message) -> None:
         """Bus thread: a message the bus decoded and checked (its game is the topic's); over to the web loop."""
