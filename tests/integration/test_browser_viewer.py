@@ -23,7 +23,7 @@ from pegtwin.gateway.service import GatewayService
 from pegtwin.kinematics import Rig, unpack_rotations
 
 from ..helpers import wait_until
-from .gateway_feed import SyntheticGame, running_gateway, skeleton, wait_gateway_sees_online
+from .gateway_feed import SyntheticGame, running_gateway, scene, skeleton, wait_gateway_sees_online
 
 pytestmark = [pytest.mark.integration, pytest.mark.browser, pytest.mark.slow]
 
@@ -107,6 +107,53 @@ def test_viewer_plays_a_requested_game(gateway: GatewayService, broker_url: str,
         assert world["frame"] == last.frame
         np.testing.assert_allclose(np.array(world["positions"]).reshape(-1, 3), pos, atol=1e-6)
         page.screenshot(path=str(artifacts / "browser_viewer_final.png"))
+    assert page.errors == []
+
+
+def test_a_new_scene_during_an_avatar_load_gets_its_own_avatar(gateway: GatewayService, broker_url: str,
+                                                                page: Any) -> None:
+    """The page's avatar is the skeleton of the scene it holds, even when the scene changes during a load.
+
+    The first scene's avatar.glb is fetched from the gateway but held back from the page until the second
+    scene (another skeleton) has arrived. three.js shares a load with one of the same URL still in flight,
+    so an unnamed ``/avatar.glb`` gave the second scene the first one's avatar ("lacks joints ...").
+    """
+    from pegtwin.animator.scene import build_scene
+    from pegtwin.animator.skeleton import load_skeleton
+    from pegtwin.boards import load_board
+
+    shipped, stick = build_scene(load_board(), load_skeleton().skeleton), scene()
+    held: list[tuple[Any, Any]] = []
+
+    def hold_the_first(route: Any) -> None:
+        if held:
+            route.continue_()
+        else:
+            held.append((route, route.fetch()))  # the gateway answered, with the first scene its newest
+
+    page.route("**/avatar.glb*", hold_the_first)
+    feed = Bus(broker_url, service="animator", instance=f"test-{time.monotonic_ns()}")
+    feed.start()
+    try:
+        feed.publish(t.SCENE, shipped)
+        wait_until(lambda: gateway.games.scene is not None and gateway.games.scene == shipped, 10,
+                   "the gateway holds the first scene")
+        page.goto(f"{gateway.url}/?game=t-scenes-{time.monotonic_ns()}")
+        page.wait_for_function("window.pegtwin && window.pegtwin.state.received.scene === 1", timeout=15_000)
+        deadline = time.monotonic() + 10
+        while not held:  # playwright runs the route handler while the page is being waited on
+            assert time.monotonic() < deadline, "the page never asked for its avatar"
+            page.wait_for_timeout(20)
+        feed.publish(t.SCENE, stick)
+        page.wait_for_function("window.pegtwin.state.received.scene === 2", timeout=10_000)
+        route, response = held[0]
+        route.fulfill(response=response)
+        page.wait_for_function("window.pegtwin.state.avatarLoaded || window.pegtwin.state.error", timeout=15_000)
+        state = page.evaluate("({error: window.pegtwin.state.error, names: window.pegtwin.state.rig.names})")
+        assert state == {"error": None, "names": [j.name for j in stick.skeleton.joints]}
+    finally:
+        feed.close()
+        page.unroute("**/avatar.glb*")
     assert page.errors == []
 
 

@@ -104,3 +104,35 @@ def test_health_follows_the_bus_connection(broker: MemoryBroker, gateway: Gatewa
     assert http("GET", gateway.url + "/healthz") == (200, {"status": "ok", "broker": "connected"})
     gateway.bus.crash()  # type: ignore[attr-defined]
     assert http("GET", gateway.url + "/healthz") == (503, {"status": "degraded", "broker": "disconnected"})
+
+
+def glb_joints(url: str) -> list[str]:
+    from pygltflib import GLTF2
+
+    with urllib.request.urlopen(url, timeout=5) as resp:
+        assert resp.headers["Content-Type"] == "model/gltf-binary"
+        doc = GLTF2.load_from_bytes(resp.read())
+    return [n.name for n in doc.nodes if n.name is not None]
+
+
+def test_avatar_glb_serves_the_skeleton_a_viewer_names(broker: MemoryBroker, gateway: GatewayService) -> None:
+    from pegtwin.animator.scene import build_scene
+    from pegtwin.animator.skeleton import load_skeleton
+    from pegtwin.boards import load_board
+    from pegtwin.contracts.scene import Joint, Skeleton
+
+    shipped = load_skeleton().skeleton
+    stick = Skeleton(name="stick", hands=[], feet=[], joints=[
+        Joint(name="root", parent=-1, offset=(0, 1, 0)), Joint(name="arm", parent=0, offset=(0.3, 0, 0))])
+    # before any scene: the shipped avatar, by name or not
+    assert glb_joints(gateway.url + "/avatar.glb") == [j.name for j in shipped.joints]
+    feed = publisher(broker, "animator")
+    feed.publish(t.SCENE, build_scene(load_board(), shipped))
+    feed.publish(t.SCENE, build_scene(load_board(), stick))
+    assert wait_until(lambda: gateway.games.scene is not None and gateway.games.scene.skeleton.name == "stick")
+    assert glb_joints(gateway.url + "/avatar.glb") == ["root", "arm"]  # the newest scene's
+    # a viewer still holding the first scene gets that scene's avatar
+    assert glb_joints(f"{gateway.url}/avatar.glb?skeleton={shipped.name}") == [j.name for j in shipped.joints]
+    assert glb_joints(gateway.url + "/avatar.glb?skeleton=stick") == ["root", "arm"]
+    status, body = http("GET", gateway.url + "/avatar.glb?skeleton=nobody")
+    assert status == 404 and body == {"error": "no recent scene has a skeleton named 'nobody'"}

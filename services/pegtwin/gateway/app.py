@@ -2,8 +2,8 @@
 
 Routes: the viewer (``/``, ``/static/``), ``POST /api/games``, ``POST /api/games/{id}/observe`` (play mode),
 ``GET /api/games[/{id}]``, ``GET /api/census``, ``GET /api/board``, ``GET /api/services``, ``/ws/games/{id}``,
-``/api/games/{id}/video.mjpeg``, ``/api/games/{id}/frame.jpg``, ``/avatar.glb``, ``/api/camera``, ``/healthz``
-and ``/metrics``.
+``/api/games/{id}/video.mjpeg``, ``/api/games/{id}/frame.jpg``, ``/avatar.glb[?skeleton=NAME]``, ``/api/camera``,
+``/healthz`` and ``/metrics``.
 
 ``POST /api/games`` is guarded in order of cost: a per-client token bucket (429 with ``Retry-After``),
 the body size (413, from Content-Length or while reading a chunked body), the content type (415),
@@ -187,13 +187,26 @@ async def services(request: web.Request) -> web.Response:
 
 
 async def avatar(request: web.Request) -> web.Response:
-    """The renderer's avatar as glTF binary, rest pose, one node per joint: the viewer poses it from the stream."""
+    """The renderer's avatar as glTF binary, rest pose, one node per joint: the viewer poses it from the stream.
+
+    ``?skeleton=NAME`` names the skeleton of the scene the client holds (a recent scene's, or the shipped
+    one); without it, the newest scene's skeleton, else the shipped one.  A viewer names it, because the
+    gateway's scene may change between the scene it forwarded and the viewer's request.
+    """
     from ..animator.skeleton import load_skeleton
     from ..export.gltf import MEDIA_TYPE, avatar_glb
 
-    scene = request.app[HUB].games.scene  # the animator's skeleton once its scene arrived, else the shipped one
-    glb = avatar_glb(scene.skeleton if scene is not None else load_skeleton().skeleton)
-    return web.Response(body=glb, content_type=MEDIA_TYPE, headers={"Cache-Control": "no-cache"})
+    games = request.app[HUB].games
+    shipped = load_skeleton().skeleton
+    name = request.query.get("skeleton")
+    if name is None:
+        skeleton = games.scene.skeleton if games.scene is not None else shipped
+    else:
+        found = games.skeletons.get(name) or (shipped if name == shipped.name else None)
+        if found is None:
+            return _error(404, f"no recent scene has a skeleton named {name[:64]!r}")
+        skeleton = found
+    return web.Response(body=avatar_glb(skeleton), content_type=MEDIA_TYPE, headers={"Cache-Control": "no-cache"})
 
 
 async def camera(request: web.Request) -> web.Response:

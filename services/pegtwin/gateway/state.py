@@ -16,6 +16,8 @@ from typing import Any
 
 from ..contracts import BoardAnalysis, Frame, GameRequest, GameStatus, Message, Move, PlanSegment, Pose, Scene, Solution
 from ..contracts import topics as t
+from ..contracts.scene import Skeleton
+from ..lru import BoundedLRU
 
 FINISHED_PHASES = frozenset({"done", "failed"})
 # Channels whose every message a late joiner needs; the others are telemetry where the newest is enough.
@@ -158,6 +160,9 @@ class Games:
         self._games: OrderedDict[str, GameState] = OrderedDict()
         self.scene: Scene | None = None
         self.scene_payload: bytes | None = None
+        # the skeletons of recent scenes by name: a viewer asks for the avatar of the scene it holds, which
+        # may already be older than the gateway's newest (GET /avatar.glb?skeleton=NAME)
+        self.skeletons: BoundedLRU[str, Skeleton] = BoundedLRU(8)
 
     def __len__(self) -> int:
         return len(self._games)
@@ -190,6 +195,7 @@ class Games:
         channel = channel_of(topic) or "other"
         if isinstance(msg, Scene):
             self.scene, self.scene_payload = msg, payload
+            self.skeletons.put(msg.skeleton.name, msg.skeleton)
             return None, channel
         game_id = t.game_id_of(topic)
         if game_id is None:

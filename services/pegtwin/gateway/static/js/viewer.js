@@ -138,7 +138,11 @@ function buildAvatar(rig) {
     state.avatarLoaded = true;
     return;
   }
-  new GLTFLoader().load('/avatar.glb', (gltf) => {
+  // The avatar of the scene this page holds, by its skeleton's name: the gateway's newest scene may already be
+  // another one, and a load of the same URL still in flight (an earlier scene's) would be shared with this one.
+  const skeletonName = state.scene?.skeleton?.name;
+  const url = skeletonName ? `/avatar.glb?skeleton=${encodeURIComponent(skeletonName)}` : '/avatar.glb';
+  new GLTFLoader().load(url, (gltf) => {
     if (state.rig !== rig) return; // a newer scene came meanwhile
     const nodes = rig.names.map((n) => gltf.scene.getObjectByName(n));
     const missing = rig.names.filter((n, i) => !nodes[i]);
