@@ -1214,6 +1214,7 @@ components:
           rss_mb: 200.0
           fps: 30.0
           dropped: 0
+          capped: 0
           backend: osmesa
     scene:
       name: pegtwin.scene
@@ -1355,3 +1356,4 @@ components:
           game_id: g1
           ttl_s: 5.0
           watcher: gateway-mjpeg
+          max_fps: 30.0

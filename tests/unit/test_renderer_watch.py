@@ -4,7 +4,8 @@ An unwatched game costs the renderer no message: it subscribes to a game's poses
 watch is alive, and only the instance that answers for the game does. A game joined mid-way is drawn from its
 retained board log plus the poses since, exactly as a renderer that saw every pose would draw it. The game
 stops being drawn, and is unsubscribed, when the watch's TTL has run out. A watched game that cannot keep up
-drops frames, never poses' board events, and counts the drops.
+drops frames, never poses' board events, and counts the drops. A watch may cap the frame rate (``max_fps``): the
+game is drawn at the highest cap of its live watches, and the poses the cap leaves out are counted apart from drops.
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ from __future__ import annotations
 from collections.abc import Iterator
 from dataclasses import dataclass
 
+import msgpack
 import pytest
 
 from pegtwin.animator.scene import build_scene
@@ -50,9 +52,10 @@ def poses(game_id: str) -> list[Pose]:
     return [p.model_copy(update={"game_id": game_id}) for p in STREAM]
 
 
-def watch(broker: MemoryBroker, game_id: str, ttl_s: float = 5.0) -> None:
+def watch(broker: MemoryBroker, game_id: str, ttl_s: float = 5.0, max_fps: float | None = None,
+          watcher: str = "test") -> None:
     publisher(broker, "client").publish(tp.game(game_id, "watch"), Watch(game_id=game_id, ttl_s=ttl_s,
-                                                                          watcher="test"))
+                                                                          watcher=watcher, max_fps=max_fps))
 
 
 class Animator:
@@ -231,3 +234,33 @@ def test_only_the_instance_that_answers_for_the_game_takes_its_watch_and_its_pos
     finally:
         for s in services.values():
             s.close()
+
+
+def test_watch_caps_reach_the_core_the_highest_live_one_holds_and_an_old_sender_asks_for_every_frame(
+        rig: Rig) -> None:
+    broker, clock, svc = rig.broker, rig.clock, rig.svc
+    watch(broker, "c1", ttl_s=1.0, max_fps=30.0, watcher="dashboard")
+    watch(broker, "c1", ttl_s=5.0, max_fps=10.0, watcher="camera")
+    assert svc.core.cap("c1") == 30.0
+    clock.advance(1.1)  # the dashboard's watch ran out: the camera's cap holds
+    assert svc.core.cap("c1") == 10.0 and svc.core.watched("c1")
+    old = Watch(game_id="c1", ttl_s=1.0, watcher="old").model_dump(mode="python")
+    del old["max_fps"]  # a sender from before the field
+    publisher(broker, "client").publish_raw(tp.game("c1", "watch"), msgpack.packb(old, use_bin_type=True), qos=0)
+    assert dead_letters(broker, "renderer") == [] and svc.core.cap("c1") is None
+    clock.advance(1.1)
+    assert svc.core.cap("c1") == 10.0
+
+
+def test_a_capped_game_is_drawn_at_its_cap_and_the_poses_left_out_are_counted_apart_from_drops(rig: Rig) -> None:
+    broker, svc, animator, stream = rig.broker, rig.svc, rig.animator, poses("c2")
+    assert [p.frame for p in stream[:31]] == list(range(31)) and stream[5].t == pytest.approx(5 / 60)
+    watch(broker, "c2", ttl_s=60.0, max_fps=12.0)  # 60 poses a second: every fifth is drawn
+    for p in stream[:31]:
+        animator.play([p])
+        svc.core.step()
+    assert [f.frame for f in sent(broker, Frame, tp.game("c2", "frame"))] == list(range(0, 31, 5))
+    stats = sent(broker, RenderStats, tp.game("c2", "stats"))[-1]
+    assert (stats.capped, stats.dropped) == (24, 0)
+    value = svc.registry.get_sample_value
+    assert value("pegtwin_renderer_poses_capped_total") == 24 and value("pegtwin_renderer_poses_dropped_total") == 0

@@ -35,11 +35,16 @@ class RenderStats(Message):
     triangles: int = Field(ge=0, le=2**40, description="triangles drawn for this frame")
     rss_mb: float = Field(ge=0, description="resident memory of the renderer process, MiB")
     fps: float = Field(ge=0, description="frames per second this game is rendered at, over the last second")
-    dropped: int = Field(ge=0, le=2**40, description="poses skipped because a newer one had arrived")
+    dropped: int = Field(ge=0, le=2**40, description="poses skipped because a newer one had arrived before this one "
+                         "was drawn (the renderer could not keep up), running total for the game")
+    capped: int = Field(default=0, ge=0, le=2**40,
+                        description="poses not drawn because the game's watches cap its frame rate "
+                                    "(Watch.max_fps), running total for the game; not counted in dropped")
     backend: str = Field(max_length=64, description="offscreen GL platform in use: egl or osmesa")
 
 
 DEFAULT_WATCH_TTL_S = 5.0
+MAX_WATCH_FPS = 240.0
 
 
 class Watch(Message):
@@ -55,3 +60,11 @@ class Watch(Message):
                          description="seconds this heartbeat keeps the game rendered, from its arrival")
     watcher: str = Field(default="", max_length=128,
                          description="free text naming who watches (e.g. gateway-mjpeg, pegtwin demo), for logs")
+    max_fps: float | None = Field(
+        default=None, gt=0, le=MAX_WATCH_FPS,
+        description="frames per second this watcher wants at most, counted on the game's pose clock (Pose.t "
+                    "seconds), or null for every pose. The renderer draws the game at no more than the highest "
+                    "max_fps of its live watches, and without a cap while any live watch has none: a pose less "
+                    "than 1/cap seconds of t after the last drawn frame is not drawn (the game's last pose always "
+                    "is). A heartbeat does not replace an earlier one: each counts until its own ttl_s runs out, "
+                    "so a lower cap takes effect once the heartbeats that asked for more have run out")

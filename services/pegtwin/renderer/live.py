@@ -11,7 +11,10 @@ once, so skipping a stale pose never loses a grab or removal.  One render
 thread (:meth:`start`, or :meth:`step` called by hand) takes the newest pending
 pose of the watched game served least recently, draws it, encodes a JPEG and
 hands a ``Frame`` and a ``RenderStats`` to the callbacks.  A pose replaced
-before it was drawn counts as dropped.  When a watch runs out, the game is
+before it was drawn counts as dropped.  A watch may cap the game's frame rate
+(``Watch.max_fps``, :class:`WatchCaps`): a pose that comes sooner after the last
+one the cap let through than the cap allows is not drawn and counts as capped,
+not dropped (drops keep meaning "could not keep up").  When a watch runs out, the game is
 forgotten and ``on_done`` says so.  No bus import here: the service wires the
 callbacks to topics.
 """
@@ -19,6 +22,7 @@ callbacks to topics.
 from __future__ import annotations
 
 import logging
+import math
 import threading
 import time
 from collections import deque
@@ -45,6 +49,46 @@ MAX_WATCHES = 4096  # games with a live watch kept; a flood of watches for made-
 LOG_WAIT_S = 1.0  # a game joined mid-way waits this long for its board log, then starts from its start board
 EVENT_POSES_KEPT = 256  # poses with board events kept per game, to replay on top of a newer board log
 SWEEP_EVERY_S = 0.25  # how often the render thread looks for watches that ran out
+MAX_CAPS = 16  # distinct frame-rate caps kept per watched game; more are merged (toward more frames)
+CAP_SLACK = 1e-3  # a pose this fraction of the cap's interval early still counts as due (t = frame / fps rounds)
+
+
+class WatchCaps:
+    """A game's live watches: when the last of them runs out, and the frame-rate caps they ask for.
+
+    Keyed by game alone, not by ``Watch.watcher`` (free text for logs, empty by default, so two senders may share
+    a name): every heartbeat is a watch of its own that counts until its own TTL runs out, and one heartbeat never
+    replaces another.  The cap is the highest ``max_fps`` among the live watches, none while a live watch has no
+    cap; so several watchers with different caps each get at least what they asked for, and a watcher lowering its
+    cap gets the lower rate once its earlier heartbeats have run out.  Only the caps that can still be the highest
+    are kept: (cap, until) pairs where no other has a cap as high and lives as long (so, in order of cap, each
+    kept one ends sooner than the one below); past MAX_CAPS the lowest is merged into the next one up, which then
+    lives as long as either (a flood of made-up caps errs toward drawing more, never fewer).
+    """
+
+    def __init__(self) -> None:
+        self.until = -math.inf  # when the last live watch runs out
+        self._caps: list[tuple[float, float]] = []  # (frames per second, inf for none; clock time it ends), cap up
+
+    def add(self, until: float, max_fps: float | None) -> None:
+        cap = math.inf if max_fps is None else float(max_fps)
+        self.until = max(self.until, until)
+        if any(c >= cap and u >= until for c, u in self._caps):
+            return  # a watch at least as generous lives at least as long
+        kept = [(c, u) for c, u in self._caps if not (c <= cap and u <= until)]
+        kept.append((cap, until))
+        kept.sort()
+        while len(kept) > MAX_CAPS:
+            (_, u0), (c1, u1) = kept[0], kept[1]
+            kept[:2] = [(c1, max(u0, u1))]
+        self._caps = kept
+
+    def cap(self, now: float) -> float | None:
+        """Frames per second the game is drawn at most now; None for every pose (or no live watch)."""
+        self._caps = [(c, u) for c, u in self._caps if u > now]
+        if not self._caps or self._caps[-1][0] == math.inf:
+            return None
+        return self._caps[-1][0]
 
 
 @dataclass
@@ -60,6 +104,8 @@ class _GameRenderState:
     saw_start: bool = False  # its frame 0 arrived here: it needs no board log
     event_poses: deque[Pose] = field(default_factory=lambda: deque(maxlen=EVENT_POSES_KEPT))
     dropped: int = 0
+    capped: int = 0  # poses not drawn because they came sooner than the watches' cap allows
+    sampled_t: float | None = None  # pose.t of the latest pose the cap let through, what the cap counts from
     rendered: int = 0
     last_served: float = 0.0
     meter: RateMeter = field(default_factory=RateMeter)
@@ -72,6 +118,8 @@ class GameCounts:
     pending: bool
     watched: bool
     from_log: bool  # the board was rebuilt from a board log (the game was joined mid-way)
+    capped: int = 0  # poses not drawn because of the watches' frame-rate cap
+    cap: float | None = None  # the watches' frame-rate cap now, frames per second (None: every pose)
 
 
 class LiveRenderer:
@@ -98,8 +146,8 @@ class LiveRenderer:
         self._scene_serial = 0
         self._games: dict[str, _GameRenderState] = {}
         self._starts: BoundedLRU[str, frozenset[int]] = BoundedLRU(MAX_STARTS)  # a game's start board (solution)
-        # game -> clock time its watch ends; one pushed out by a flood is done like one that ran out
-        self._watched: BoundedLRU[str, float] = BoundedLRU(MAX_WATCHES, on_evict=self._evicted)
+        # game -> its live watches; one pushed out by a flood is done like one that ran out
+        self._watched: BoundedLRU[str, WatchCaps] = BoundedLRU(MAX_WATCHES, on_evict=self._evicted)
         self._evicted_games: list[str] = []
         self._next_sweep = -float("inf")
         self._ended: BoundedLRU[str, None] = BoundedLRU(MAX_STARTS)  # stopped games: their late poses are ignored
@@ -142,13 +190,18 @@ class LiveRenderer:
             if pose.frame < game.newest_frame:  # a new run of the game: an older run's log says nothing of it
                 game.event_poses.clear()
                 game.board_log = None
+                game.sampled_t = None  # and its clock starts again
             if pose.frame == 0:
                 game.saw_start = True
             if pose.events or pose.board is not None:
                 game.event_poses.append(pose)
-            if game.pending is not None:
-                game.dropped += 1
-            game.pending, game.newest_frame, game.last_seen = pose, pose.frame, now
+            if self._due(gid, game, pose, now):
+                if game.pending is not None:
+                    game.dropped += 1  # the cap let it through, but it was not drawn in time: the drawing is behind
+                game.pending, game.sampled_t = pose, pose.t
+            else:
+                game.capped += 1  # the one pending, if any, is the newest the cap lets through: it stays
+            game.newest_frame, game.last_seen = pose.frame, now
             if game.board is None:
                 self._build(gid, game, now)
             self._cv.notify_all()
@@ -174,6 +227,30 @@ class LiveRenderer:
             game.board = None
             self._build(gid, game, now, replayed)
             self._cv.notify_all()
+
+    def _due(self, gid: str, game: _GameRenderState, pose: Pose, now: float) -> bool:
+        """Whether the watches' cap lets ``pose`` be drawn: the game's last pose always, others once 1/cap
+        seconds have passed since the latest pose it let through.
+
+        That pose is the last drawn frame whenever the drawing keeps up; when it does not, the poses the cap lets
+        through are the ones that can be dropped, so capped counts only what the cap left out and dropped only
+        what the drawing could not keep up with, and the frames drawn are still at least 1/cap apart.
+
+        Counted on the game's pose clock (``pose.t``), not the wall clock: the cap says how finely the game's
+        motion is sampled, so the cap lets through the same poses, and counts the same ones as capped, however
+        the bus bunches or delays them and however fast the drawing is (deterministic: tests need no timing), and
+        a game played faster than real time still gives frames evenly spaced in its own time (what drawing it
+        costs is bounded anyway by newest-pose-wins, counted as drops).  For a realtime game t runs with the wall
+        clock, so the cap is then a rate in wall seconds too.
+        """
+        if pose.last or game.sampled_t is None:
+            return True
+        watches = self._watched.get(gid)
+        cap = watches.cap(now) if watches is not None else None
+        if cap is None:
+            return True
+        elapsed = pose.t - game.sampled_t
+        return elapsed < 0 or elapsed >= (1.0 - CAP_SLACK) / cap  # t going back: a new run or a replay
 
     def _game(self, gid: str, now: float) -> _GameRenderState:
         game = self._games.get(gid)
@@ -213,8 +290,9 @@ class LiveRenderer:
                 log.warning("game %s: pose %d left out of its board: %s", gid, pose.frame, exc)
         game.board = board
 
-    def watch(self, game_id: str, ttl_s: float) -> bool:
-        """Someone wants ``game_id``'s frames for the next ``ttl_s`` seconds: its newest pose is drawn at once.
+    def watch(self, game_id: str, ttl_s: float, max_fps: float | None = None) -> bool:
+        """Someone wants ``game_id``'s frames for the next ``ttl_s`` seconds, at most ``max_fps`` a second
+        (None: every pose) for that time; see :class:`WatchCaps` for several watches.
 
         False when the game has ended here (nothing will be drawn); the caller then need not follow it.
         """
@@ -222,20 +300,30 @@ class LiveRenderer:
             if game_id in self._ended:
                 return False
             until = self._clock() + ttl_s
-            if until > self._watched.get(game_id, until - 1.0):
-                self._watched.put(game_id, until)
+            watches = self._watched.get(game_id)
+            if watches is None:
+                watches = WatchCaps()
+            if until > watches.until:
+                self._watched.put(game_id, watches)  # most recent: a flood of other games pushes it out last
+            watches.add(until, max_fps)
             self._cv.notify_all()
             return True
+
+    def cap(self, game_id: str) -> float | None:
+        """The frame-rate cap of the game's live watches now, frames per second; None for every pose."""
+        with self._cv:
+            watches = self._watched.get(game_id)
+            return watches.cap(self._clock()) if watches is not None else None
 
     def watched(self, game_id: str) -> bool:
         with self._cv:
             return self._watched_at(game_id, self._clock())
 
     def _watched_at(self, game_id: str, now: float) -> bool:
-        until = self._watched.get(game_id)
-        return until is not None and until > now  # one that ran out is done by the sweep (``_sweep``)
+        watches = self._watched.get(game_id)
+        return watches is not None and watches.until > now  # one that ran out is done by the sweep (``_sweep``)
 
-    def _evicted(self, game_id: str, until: float) -> None:
+    def _evicted(self, game_id: str, watches: WatchCaps) -> None:
         self._games.pop(game_id, None)
         self._evicted_games.append(game_id)
 
@@ -275,8 +363,10 @@ class LiveRenderer:
             g = self._games.get(game_id)
             if g is None:
                 return None
-            return GameCounts(g.rendered, g.dropped, g.pending is not None,
-                              self._watched_at(game_id, self._clock()), g.board_log is not None)
+            now = self._clock()
+            watches = self._watched.get(game_id)
+            return GameCounts(g.rendered, g.dropped, g.pending is not None, self._watched_at(game_id, now),
+                              g.board_log is not None, g.capped, watches.cap(now) if watches is not None else None)
 
     def board_pegs(self, game_id: str) -> frozenset[int] | None:
         """The pegs on the game's board as the renderer follows it (None before its first pose or scene)."""
@@ -310,7 +400,7 @@ class LiveRenderer:
             pegs = {k: v.copy() for k, v in game.board.positions().items()}
             scene, serial = self._scene, self._scene_serial
             game.last_served = time.monotonic()
-            dropped = game.dropped
+            dropped, capped = game.dropped, game.capped
         try:
             painter = self._painter_for(scene, serial)
             painted = painter.paint(pose, pegs)
@@ -327,7 +417,7 @@ class LiveRenderer:
         w, h = painted.image.width, painted.image.height
         self.on_frame(Frame(game_id=gid, frame=pose.frame, t=pose.t, width=w, height=h, jpeg=data))
         cost = FrameCost(painted.cpu_ms, encode_ms, painted.draw_calls, painted.triangles)
-        self.on_stats(render_stats(gid, pose.frame, cost, fps, dropped, painter.backend))
+        self.on_stats(render_stats(gid, pose.frame, cost, fps, dropped, painter.backend, capped=capped))
         if pose.last:
             with self._cv:
                 if self._games.get(gid) is game and game.pending is None:
@@ -344,8 +434,8 @@ class LiveRenderer:
                 return
             self._next_sweep = now + SWEEP_EVERY_S
             done, self._evicted_games = self._evicted_games, []
-            for gid, until in list(self._watched.items()):
-                if until <= now:
+            for gid, watches in list(self._watched.items()):
+                if watches.until <= now:
                     self._watched.pop(gid)
                     self._games.pop(gid, None)
                     done.append(gid)

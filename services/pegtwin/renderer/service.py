@@ -1,6 +1,7 @@
 """Bus wiring of the renderer: scene, watches, and the poses and board logs of watched games in; frames out.
 
-A game is drawn only while a ``pegtwin.watch`` heartbeat for it is alive; the instance that answers for the
+A game is drawn only while a ``pegtwin.watch`` heartbeat for it is alive, at no more than the highest ``max_fps``
+of its live watches (the core's rule, ``live.WatchCaps``); the instance that answers for the
 game (its claim holder, else the rendezvous winner) takes the watch, the others ignore it.  Only for that time
 does it subscribe to the game's poses and board log, so games nobody watches cost this service no messages.
 """
@@ -50,13 +51,16 @@ class RendererService:
         self.registry = service_registry(bus)
         self._frames = Counter("pegtwin_renderer_frames", "JPEG frames published.", registry=self.registry)
         self._dropped = Counter("pegtwin_renderer_poses_dropped", "Poses skipped because a newer one of the same "
-                                "game had arrived.", registry=self.registry)
+                                "game had arrived (the drawing could not keep up).", registry=self.registry)
+        self._capped = Counter("pegtwin_renderer_poses_capped", "Poses not drawn because the game's watches cap its "
+                               "frame rate (pegtwin.watch max_fps).", registry=self.registry)
         self._cpu_s = Histogram("pegtwin_renderer_frame_seconds", "Renderer CPU time per frame (scene update, draw, "
                                 "read-back).", buckets=LATENCY_BUCKETS, registry=self.registry)
         self._encode_s = Histogram("pegtwin_renderer_encode_seconds", "JPEG encoding time per frame.",
                                    buckets=LATENCY_BUCKETS, registry=self.registry)
         self._game_fps: dict[str, float] = {}  # game -> its frame rate over the last second
         self._game_dropped: dict[str, int] = {}  # game -> poses dropped so far (the stats carry running totals)
+        self._game_capped: dict[str, int] = {}  # game -> poses capped so far
         Gauge("pegtwin_renderer_frames_per_second", "Frames per second rendered now, all games together.",
               registry=self.registry).set_function(lambda: sum(list(self._game_fps.values())))
         self.core = LiveRenderer(options.view, self._publish_frame, self._publish_stats, self._done,
@@ -78,7 +82,7 @@ class RendererService:
         self.core.set_start(solution.game_id, solution.start)  # kept for any game: claiming happens on poses
 
     def _on_watch(self, topic: str, watch: Watch) -> None:
-        if self.own.responsible(watch.game_id) and self.core.watch(watch.game_id, watch.ttl_s):
+        if self.own.responsible(watch.game_id) and self.core.watch(watch.game_id, watch.ttl_s, watch.max_fps):
             self._follow(watch.game_id)  # claims nothing yet: a watched game may never start
 
     def _follow(self, game_id: str) -> None:
@@ -122,11 +126,14 @@ class RendererService:
         self._game_fps[stats.game_id] = stats.fps
         self._dropped.inc(max(0, stats.dropped - self._game_dropped.get(stats.game_id, 0)))
         self._game_dropped[stats.game_id] = stats.dropped
+        self._capped.inc(max(0, stats.capped - self._game_capped.get(stats.game_id, 0)))
+        self._game_capped[stats.game_id] = stats.capped
 
     def _done(self, game_id: str) -> None:
         """The game is no longer drawn here (its watch ran out, it ended, or its last pose was drawn)."""
         self._game_fps.pop(game_id, None)
         self._game_dropped.pop(game_id, None)
+        self._game_capped.pop(game_id, None)
         self._unfollow(game_id)
         self.own.release(game_id)
 

@@ -58,9 +58,12 @@ class FrameCost:
     triangles: int
 
 
-def render_stats(game_id: str, frame: int, cost: FrameCost, fps: float, dropped: int, backend: str) -> RenderStats:
+def render_stats(game_id: str, frame: int, cost: FrameCost, fps: float, dropped: int, backend: str, *,
+                 capped: int = 0) -> RenderStats:
+    """``dropped``: poses the drawing could not keep up with; ``capped``: poses the watches' frame-rate cap left
+    out (both running totals for the game)."""
     return RenderStats(
         game_id=game_id, frame=frame, cpu_ms=round(cost.cpu_ms, 3), encode_ms=round(cost.encode_ms, 3),
         draw_calls=cost.draw_calls, triangles=cost.triangles, rss_mb=round(rss_mb(), 1), fps=round(fps, 2),
-        dropped=dropped, backend=backend,
+        dropped=dropped, capped=capped, backend=backend,
     )
