@@ -21,7 +21,9 @@ def test_help_lists_the_core_subcommands() -> None:
 
 
 @pytest.mark.parametrize("args", [["bogus"], ["watch", "--broker", "http://nowhere"], ["up", "--only", "nope"],
-                                  ["watch", "--frames", "no such/game"], ["watch", "--frames", "g1", "--ttl", "0"]])
+                                  ["watch", "--frames", "no such/game"], ["watch", "--frames", "g1", "--ttl", "0"],
+                                  ["watch", "--fps", "5"], ["watch", "--frames", "g1", "--fps", "fast"],
+                                  ["gateway", "--frame-fps", "0.0.1"]])
 def test_bad_arguments_print_one_line_and_fail(args: list[str]) -> None:
     res = run(*args)
     assert res.returncode != 0
@@ -40,6 +42,21 @@ def test_watch_on_unreachable_broker_exits_1(capsys: pytest.CaptureFixture[str])
         os.environ.pop("PEGTWIN_CONNECT_TIMEOUT")
     assert code == 1
     assert "cannot" in capsys.readouterr().err
+
+
+def test_watch_frames_asks_for_the_frame_rate_it_is_given(monkeypatch: pytest.MonkeyPatch,
+                                                         capsys: pytest.CaptureFixture[str]) -> None:
+    import json
+
+    from pegtwin.bus.memory import MemoryBroker
+    from pegtwin.runtime import commands
+
+    broker = MemoryBroker()
+    monkeypatch.setattr(commands, "bus_from_args", lambda *a, **k: broker.bus("gateway", "w", announce=False))
+    assert main(["watch", "--frames", "g1", "--fps", "5", "--count", "1"]) == 0  # it sees its own watch
+    (line,) = capsys.readouterr().out.splitlines()
+    shown = json.loads(line)
+    assert shown["topic"] == "pegtwin/v1/games/g1/watch" and shown["message"]["max_fps"] == 5.0
 
 
 def test_command_table_matches_what_modules_register() -> None:

@@ -1,4 +1,5 @@
-"""The gateway is safe by default: loopback only, a capped POST body and a rate limit, unless told otherwise."""
+"""The gateway is safe by default: loopback only, a capped POST body and a rate limit, unless told otherwise; and it
+asks the renderer for 30 frames a second at most (``--frame-fps``) unless told otherwise."""
 
 from __future__ import annotations
 
@@ -10,7 +11,8 @@ import pytest
 from aiohttp.test_utils import TestClient, TestServer
 
 from pegtwin.bus.memory import MemoryBroker
-from pegtwin.cli import build_parser
+from pegtwin.bus.watch import DEFAULT_FRAME_FPS, parse_max_fps
+from pegtwin.cli import build_parser, main
 from pegtwin.gateway import service as gateway_service
 from pegtwin.gateway.api import MAX_BODY
 from pegtwin.gateway.app import make_app
@@ -21,7 +23,8 @@ from pegtwin.gateway.service import DEFAULT_RATE_LIMIT, GatewayService
 
 @pytest.fixture
 def no_gateway_env(monkeypatch: pytest.MonkeyPatch) -> None:
-    for var in ("PEGTWIN_GATEWAY_HOST", "PEGTWIN_GATEWAY_RATE_LIMIT", "PEGTWIN_GATEWAY_RATE_BURST"):
+    for var in ("PEGTWIN_GATEWAY_HOST", "PEGTWIN_GATEWAY_RATE_LIMIT", "PEGTWIN_GATEWAY_RATE_BURST",
+                "PEGTWIN_GATEWAY_FRAME_FPS"):
         monkeypatch.delenv(var, raising=False)
 
 
@@ -72,3 +75,47 @@ def test_a_default_gateway_refuses_a_large_body_and_a_flood_of_requests() -> Non
     # the two big bodies spent two tokens of the burst; the rest of it is served, then 429
     assert 429 in flood and flood.index(429) <= len(flood) - 3, flood
     assert flood[-1] == 429 and 422 in flood, flood  # served requests got past the limiter to validation
+
+
+def test_frame_clients_are_capped_at_30_fps_by_default(no_gateway_env: None) -> None:
+    args = build_parser("gateway").parse_args(["gateway"])
+    assert parse_max_fps(args.frame_fps) == DEFAULT_FRAME_FPS == 30.0
+    for fn in (GatewayService.__init__, gateway_service.attach):
+        assert inspect.signature(fn).parameters["frame_fps"].default == DEFAULT_FRAME_FPS, fn
+    assert GatewayService(bus=MemoryBroker().bus("gateway", "g")).watching.max_fps == DEFAULT_FRAME_FPS
+
+
+@pytest.mark.parametrize(("given", "env", "fps"), [(["--frame-fps", "12.5"], None, 12.5),
+                                                  (["--frame-fps", "off"], None, None),
+                                                  ([], "8", 8.0), (["--frame-fps", "6"], "8", 6.0)])
+def test_the_frame_fps_option_reaches_the_service(given: list[str], env: str | None, fps: float | None,
+                                                  no_gateway_env: None, monkeypatch: pytest.MonkeyPatch) -> None:
+    from pegtwin.gateway import commands
+
+    if env is not None:
+        monkeypatch.setenv("PEGTWIN_GATEWAY_FRAME_FPS", env)
+    built: dict[str, Any] = {}
+
+    class Recorder:
+        def __init__(self, bus: object, *args: object, **kwargs: Any) -> None:
+            built.update(kwargs)
+
+        def start(self) -> None:
+            pass
+
+    def serve(name: str, args: object, attach: Any) -> int:
+        attach(MemoryBroker().bus("gateway", "g"))
+        return 0
+
+    monkeypatch.setattr(commands, "serve", serve)
+    monkeypatch.setattr(gateway_service, "GatewayService", Recorder)
+    assert main(["gateway", "--foxglove-port", "off", *given]) == 0
+    assert built["frame_fps"] == fps
+
+
+@pytest.mark.parametrize("bad", ["fast", "-2", "1000", "nan"])
+def test_a_bad_frame_fps_is_one_line_and_exit_2(bad: str, no_gateway_env: None,
+                                                capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["gateway", "--frame-fps", bad]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("pegtwin gateway: --frame-fps must") and "\n" not in err and "Traceback" not in err

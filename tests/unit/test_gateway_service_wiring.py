@@ -136,3 +136,43 @@ def test_avatar_glb_serves_the_skeleton_a_viewer_names(broker: MemoryBroker, gat
     assert glb_joints(gateway.url + "/avatar.glb?skeleton=stick") == ["root", "arm"]
     status, body = http("GET", gateway.url + "/avatar.glb?skeleton=nobody")
     assert status == 404 and body == {"error": "no recent scene has a skeleton named 'nobody'"}
+
+
+def test_frame_clients_caps_reach_the_watch_heartbeat(broker: MemoryBroker) -> None:
+    """``--frame-fps`` (here ``frame_fps``) caps a frame client that names none; ``?fps=`` an MJPEG client's own;
+    the game's heartbeat asks for the highest of its clients' wishes."""
+    from pegtwin.contracts import Watch
+
+    bus = broker.bus("gateway", "gw2")
+    service = GatewayService(bus, port=0, census=Census(lambda: {"scores": [1]}), rate_limit=None, frame_fps=12.0)
+    bus.start()
+    service.start()
+    topic = t.game("m1", "watch")
+    streams = []
+    try:
+        def caps() -> list[float | None]:
+            return [w.max_fps for w in sent(broker, Watch, topic)]
+
+        def stream(query: str) -> None:
+            streams.append(urllib.request.urlopen(f"{service.url}/api/games/m1/video.mjpeg{query}", timeout=5))
+
+        stream("?fps=4")
+        assert wait_until(lambda: caps() == [4.0]) and service.watching.cap("m1") == 4.0
+        stream("")  # no wish: the gateway's own cap, higher, so asked for at once
+        assert wait_until(lambda: caps() == [4.0, 12.0])
+        stream("?fps=off")
+        assert wait_until(lambda: caps() == [4.0, 12.0, None])
+        for s in streams[1:]:
+            s.close()
+        assert wait_until(lambda: service.watching.cap("m1") == 4.0)  # the stream notices its client left
+        service.watching.beat_all()
+        assert caps()[-1] == 4.0
+        status, body = http("GET", f"{service.url}/api/games/m1/video.mjpeg?fps=fast")
+        assert status == 422 and "fps must be frames per second" in body["error"]
+        assert http("GET", f"{service.url}/api/games/m2/frame.jpg")[0] == 404  # no frame yet, but now watched
+        assert [w.max_fps for w in sent(broker, Watch, t.game("m2", "watch"))] == [12.0]
+    finally:
+        for s in streams:
+            s.close()
+        service.close()
+        bus.close()

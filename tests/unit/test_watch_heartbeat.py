@@ -8,7 +8,7 @@ import asyncio
 import pytest
 
 from pegtwin.bus.memory import MemoryBroker
-from pegtwin.bus.watch import WatchHeartbeat
+from pegtwin.bus.watch import WatchHeartbeat, parse_max_fps
 from pegtwin.contracts import Watch
 from pegtwin.contracts import topics as t
 from pegtwin.gateway.hub import DEFAULT_VIEWER_CHANNELS, Hub
@@ -69,5 +69,65 @@ def test_the_hub_holds_a_game_while_a_frame_client_is_connected() -> None:
         hub.leave(poses_only)
         hub.watch_once("g2")  # frame.jpg: one beat, nothing held
         assert heartbeat.games == frozenset() and sent(broker, Watch)[-1].game_id == "g2"
+
+    asyncio.run(run())
+
+
+def test_beats_ask_for_the_highest_cap_of_a_games_holders_and_a_raise_is_announced_at_once() -> None:
+    broker = MemoryBroker()
+    heartbeat = WatchHeartbeat(publisher(broker, "gateway"), watcher="gateway", max_fps=30.0)
+    heartbeat.add("g1", max_fps=5.0)
+    assert [w.max_fps for w in sent(broker, Watch)] == [5.0]
+    heartbeat.add("g1", max_fps=2.0)  # lower: nothing to announce
+    heartbeat.add("g1")  # the heartbeat's own cap, higher: announced at once
+    assert [w.max_fps for w in sent(broker, Watch)] == [5.0, 30.0] and heartbeat.cap("g1") == 30.0
+    heartbeat.add("g1", max_fps=None)  # one wants every frame
+    assert sent(broker, Watch)[-1].max_fps is None and heartbeat.cap("g1") is None
+    heartbeat.discard("g1", max_fps=None)
+    heartbeat.discard("g1")
+    heartbeat.beat_all()
+    assert len(sent(broker, Watch)) == 4 and sent(broker, Watch)[-1].max_fps == 5.0
+    heartbeat.discard("g1", max_fps=5.0)
+    heartbeat.discard("g1", max_fps=2.0)
+    assert heartbeat.games == frozenset() and heartbeat.cap("g1") == 30.0  # a beat now (frame.jpg): its own
+    with pytest.raises(ValueError):
+        heartbeat.add("g2", max_fps=0.0)
+    with pytest.raises(ValueError):
+        WatchHeartbeat(publisher(broker, "gateway"), max_fps=500.0)
+    assert heartbeat.games == frozenset()
+    assert WatchHeartbeat(publisher(broker, "demo")).cap("g1") is None  # by default every frame (pegtwin demo)
+
+
+@pytest.mark.parametrize(("text", "fps"), [("30", 30.0), (" 7.5 ", 7.5), ("240", 240.0), ("off", None),
+                                          ("None", None), ("0", None)])
+def test_a_cap_is_written_as_frames_per_second_or_off(text: str, fps: float | None) -> None:
+    assert parse_max_fps(text) == fps
+
+
+@pytest.mark.parametrize("text", ["-1", "241", "nan", "inf", "fast", ""])
+def test_a_bad_cap_says_why_in_one_line(text: str) -> None:
+    with pytest.raises(ValueError, match="frames per second") as info:
+        parse_max_fps(text)
+    assert "\n" not in str(info.value)
+
+
+def test_the_hub_asks_for_each_mjpeg_clients_cap_and_lets_it_go_when_the_client_leaves() -> None:
+    broker = MemoryBroker()
+    heartbeat = WatchHeartbeat(publisher(broker, "gateway"), watcher="gateway", max_fps=30.0)
+    hub = Hub(Games(), Metrics(), lambda request: None, heartbeat)
+
+    async def run() -> None:
+        slow = hub.join_mjpeg("g1", 5.0)
+        assert heartbeat.cap("g1") == 5.0
+        framed = hub.join("g1", DEFAULT_VIEWER_CHANNELS | {"frame"})  # a WebSocket taking frames: the gateway's
+        assert heartbeat.cap("g1") == 30.0
+        every = hub.join_mjpeg("g1", None)
+        assert heartbeat.cap("g1") is None
+        hub.leave_mjpeg(every)
+        hub.leave(framed)
+        assert heartbeat.cap("g1") == 5.0
+        hub.leave_mjpeg(slow)
+        assert heartbeat.games == frozenset()
+        assert [w.max_fps for w in sent(broker, Watch)] == [5.0, 30.0, None]
 
     asyncio.run(run())

@@ -4,56 +4,124 @@ The renderer draws a game only while a ``pegtwin.watch`` on it is alive, so the 
 frame client is connected), ``pegtwin watch --frames``, ``pegtwin demo`` and any other client keep one
 :class:`WatchHeartbeat` running for the games they show. A game added is announced at once, so its first frame
 does not wait for the next beat; a game removed simply stops being announced and runs out after its TTL.
+
+Each holder may cap the frame rate it wants (``Watch.max_fps``; the heartbeat's own ``max_fps`` for a holder that
+names none): a game's beats ask for the highest of its holders' caps, none while a holder wants every frame. A
+holder raising that cap is announced at once; a lower one takes effect at the renderer once the earlier beats'
+TTL runs out.
 """
 
 from __future__ import annotations
 
 import logging
+import math
 import threading
+from collections import Counter
 from collections.abc import Iterable
+from enum import Enum
+from typing import Final, Literal
 
 from ..contracts import topics as t
-from ..contracts.frame import DEFAULT_WATCH_TTL_S, Watch
+from ..contracts.frame import DEFAULT_WATCH_TTL_S, MAX_WATCH_FPS, Watch
 from .client import Bus, BusError
 
 log = logging.getLogger("pegtwin.bus.watch")
+UNCAPPED_WORDS = ("off", "none", "0")  # how a user says "every frame" (like --rate-limit off)
+DEFAULT_FRAME_FPS = 30.0  # frames a second the gateway asks for a frame client that names no cap (--frame-fps)
+
+
+class _Own(Enum):
+    CAP = "the heartbeat's own max_fps"
+
+
+OWN_CAP: Final = _Own.CAP  # a holder that names no cap wants the heartbeat's own
+Cap = float | None | Literal[_Own.CAP]  # frames per second, None for every frame, or OWN_CAP
+
+
+def parse_max_fps(text: str) -> float | None:
+    """A frame-rate cap as a user writes it: frames per second (above 0, at most 240), or off / none / 0 for
+    every frame (None). ValueError says why not, in one line."""
+    word = text.strip().lower()
+    if word in UNCAPPED_WORDS:
+        return None
+    try:
+        fps = float(word)
+    except ValueError:
+        raise ValueError(f"must be frames per second (e.g. 30) or off, not {text[:40]!r}") from None
+    if not (math.isfinite(fps) and 0 < fps <= MAX_WATCH_FPS):
+        raise ValueError(f"must be above 0 and at most {MAX_WATCH_FPS:g} frames per second, or off, "
+                         f"not {text[:40]!r}")
+    return fps
+
+
+def highest_cap(caps: Iterable[float | None]) -> float | None:
+    """The cap that gives every wish at least what it asked for: None (every frame) if any is None, else the
+    highest; None for no wishes."""
+    top = -math.inf
+    for cap in caps:
+        if cap is None:
+            return None
+        top = max(top, cap)
+    return None if top == -math.inf else top
 
 
 class WatchHeartbeat:
     """Sends a watch for each game in its set, at once when added and then every ``ttl_s / 2`` seconds."""
 
     def __init__(self, bus: Bus, games: Iterable[str] = (), *, ttl_s: float = DEFAULT_WATCH_TTL_S,
-                 watcher: str = "") -> None:
+                 watcher: str = "", max_fps: float | None = None) -> None:
+        """``max_fps``: the frame-rate cap of a holder that names none (None: every frame)."""
         if ttl_s <= 0:
             raise ValueError(f"ttl_s must be positive, not {ttl_s}")
+        Watch(game_id="g", max_fps=max_fps)  # a cap the contract refuses is refused here, not at the first beat
         self.bus = bus
         self.ttl_s = ttl_s
         self.watcher = watcher
+        self.max_fps = max_fps
         self.sent = 0  # heartbeats published
         self._lock = threading.Lock()
-        self._games: dict[str, int] = {}  # game -> how many holders want it (the gateway counts its clients)
+        # game -> its holders' caps, counted (the gateway counts its clients); a game held has at least one
+        self._games: dict[str, Counter[float | None]] = {}
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         for game_id in games:
             self.add(game_id, announce=False)
 
-    def add(self, game_id: str, *, announce: bool = True) -> None:
-        """One more holder wants ``game_id``'s frames; the first one announces it at once."""
+    def add(self, game_id: str, *, max_fps: Cap = OWN_CAP, announce: bool = True) -> None:
+        """One more holder wants ``game_id``'s frames, at most ``max_fps`` a second (None: every frame; OWN_CAP:
+        the heartbeat's); announced at once when it is the first or raises the game's cap."""
         t.game(game_id, "watch")  # ValueError for a bad id, before anything is kept
+        cap = self.max_fps if max_fps is OWN_CAP else max_fps
+        Watch(game_id=game_id, max_fps=cap)  # ValueError for a cap the contract refuses
         with self._lock:
-            first = game_id not in self._games
-            self._games[game_id] = self._games.get(game_id, 0) + 1
-        if first and announce:
+            wishes = self._games.get(game_id)
+            before = highest_cap(wishes) if wishes else -math.inf
+            wishes = self._games.setdefault(game_id, Counter())
+            wishes[cap] += 1
+            raised = before is not None and (cap is None or cap > before)
+        if raised and announce:
             self.beat(game_id)
 
-    def discard(self, game_id: str) -> None:
-        """One holder less; the last one leaving stops the beats (the renderer stops at the TTL)."""
+    def discard(self, game_id: str, *, max_fps: Cap = OWN_CAP) -> None:
+        """One holder less (the one that was added with this ``max_fps``); the last one leaving stops the beats
+        (the renderer stops at the TTL)."""
+        cap = self.max_fps if max_fps is OWN_CAP else max_fps
         with self._lock:
-            left = self._games.get(game_id, 0) - 1
-            if left > 0:
-                self._games[game_id] = left
+            wishes = self._games.get(game_id)
+            if wishes is None or cap not in wishes:
+                return  # not held (or not with this cap): nothing to let go
+            if wishes[cap] > 1:
+                wishes[cap] -= 1
             else:
-                self._games.pop(game_id, None)
+                del wishes[cap]
+            if not wishes:
+                del self._games[game_id]
+
+    def cap(self, game_id: str) -> float | None:
+        """The cap the game's beats ask for: the highest of its holders', the heartbeat's own when none holds it."""
+        with self._lock:
+            wishes = self._games.get(game_id)
+            return highest_cap(wishes) if wishes else self.max_fps
 
     @property
     def games(self) -> frozenset[str]:
@@ -61,10 +129,11 @@ class WatchHeartbeat:
             return frozenset(self._games)
 
     def beat(self, game_id: str) -> None:
-        """One heartbeat for ``game_id`` now; none while the bus is not started or closing (the next beat comes)."""
+        """One heartbeat for ``game_id`` now, with its :meth:`cap`; none while the bus is not started or closing
+        (the next beat comes)."""
         try:
             self.bus.publish(t.game(game_id, "watch"), Watch(game_id=game_id, ttl_s=self.ttl_s,
-                                                              watcher=self.watcher))
+                                                              watcher=self.watcher, max_fps=self.cap(game_id)))
         except BusError as exc:
             log.debug("watch heartbeat for %s not sent: %s", game_id, exc)
             return

@@ -2,8 +2,8 @@
 
 Routes: the viewer (``/``, ``/static/``), ``POST /api/games``, ``POST /api/games/{id}/observe`` (play mode),
 ``GET /api/games[/{id}]``, ``GET /api/census``, ``GET /api/board``, ``GET /api/services``, ``/ws/games/{id}``,
-``/api/games/{id}/video.mjpeg``, ``/api/games/{id}/frame.jpg``, ``/avatar.glb[?skeleton=NAME]``, ``/api/camera``,
-``/healthz`` and ``/metrics``.
+``/api/games/{id}/video.mjpeg[?fps=N|off]``, ``/api/games/{id}/frame.jpg``, ``/avatar.glb[?skeleton=NAME]``,
+``/api/camera``, ``/healthz`` and ``/metrics``.
 
 ``POST /api/games`` is guarded in order of cost: a per-client token bucket (429 with ``Retry-After``),
 the body size (413, from Content-Length or while reading a chunked body), the content type (415),
@@ -24,6 +24,7 @@ from pathlib import Path
 from aiohttp import WSMsgType, web
 
 from ..boards import load_board
+from ..bus.watch import OWN_CAP, Cap, parse_max_fps
 from ..contracts import GAME_ID_PATTERN
 from .api import MAX_BODY, InvalidRequest, parse_game_request
 from .census import Census, CensusNotReady
@@ -300,16 +301,31 @@ async def game_socket(request: web.Request) -> web.WebSocketResponse:
     return ws
 
 
+def _max_fps(request: web.Request) -> Cap:
+    """``?fps=N``: the frames a second this client wants at most (``off``: every frame); absent, the gateway's."""
+    wanted = request.query.get("fps")
+    if wanted is None:
+        return OWN_CAP
+    try:
+        return parse_max_fps(wanted)
+    except ValueError as exc:
+        raise _unprocessable(f"fps {exc}") from None
+
+
 async def video(request: web.Request) -> web.StreamResponse:
-    """The renderer's JPEG frames as ``multipart/x-mixed-replace``: an ``<img>`` plays it as video."""
+    """The renderer's JPEG frames as ``multipart/x-mixed-replace``: an ``<img>`` plays it as video.
+
+    ``?fps=N`` (or ``off``) caps the frame rate this client asks the renderer for; without it, the gateway's
+    ``--frame-fps``."""
     game_id = _game_id(request)
+    max_fps = _max_fps(request)
     hub = request.app[HUB]
     resp = web.StreamResponse(headers={
         "Content-Type": f"multipart/x-mixed-replace; boundary={BOUNDARY}",
         "Cache-Control": "no-cache, no-store, private", "Pragma": "no-cache",
     })
     await resp.prepare(request)
-    viewer = hub.join_mjpeg(game_id)
+    viewer = hub.join_mjpeg(game_id, max_fps)
     try:
         while True:
             jpeg = await viewer.take(timeout=1.0)

@@ -6,6 +6,7 @@ import argparse
 import logging
 import os
 
+from ..bus.watch import DEFAULT_FRAME_FPS, parse_max_fps
 from ..cli import CliError, port_number
 from ..runtime.serve import add_bus_args, serve
 from .ratelimit import DEFAULT_BURST, DEFAULT_SPEC, parse_rate_limit
@@ -31,6 +32,10 @@ def add_commands(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-
     g.add_argument("--discovery-prefix", default=os.environ.get("PEGTWIN_DISCOVERY_PREFIX", "homeassistant"),
                    help="Home Assistant MQTT discovery prefix (env PEGTWIN_DISCOVERY_PREFIX, default homeassistant)")
     g.add_argument("--no-discovery", action="store_true", help="publish no Home Assistant discovery configs")
+    g.add_argument("--frame-fps", default=os.environ.get("PEGTWIN_GATEWAY_FRAME_FPS", f"{DEFAULT_FRAME_FPS:g}"),
+                   help="frames a second the renderer is asked for at most while a frame client (MJPEG stream, "
+                        "frame.jpg) is connected, or off for every pose; an MJPEG client may ask for its own with "
+                        f"?fps=N (env PEGTWIN_GATEWAY_FRAME_FPS, default {DEFAULT_FRAME_FPS:g})")
     g.add_argument("--foxglove-port", default=None,
                    help="port of the live Foxglove WebSocket endpoint on --host, or off (env PEGTWIN_FOXGLOVE_PORT, "
                         "default 8765; when the default is taken the gateway runs without it)")
@@ -56,6 +61,10 @@ def _gateway(args: argparse.Namespace) -> int:
     except ValueError as exc:
         raise CliError(f"--rate-limit: {exc}") from None
 
+    try:
+        frame_fps = parse_max_fps(args.frame_fps)
+    except ValueError as exc:
+        raise CliError(f"--frame-fps {exc}") from None
     fox_port, fox_explicit = _foxglove_port(args.foxglove_port)
 
     def attach(bus: Bus) -> GatewayService:
@@ -63,7 +72,7 @@ def _gateway(args: argparse.Namespace) -> int:
 
         def service_with(endpoint: FoxgloveEndpoint | None) -> GatewayService:
             service = GatewayService(bus, args.host, args.port, max_games=args.max_games, rate_limit=rate_limit,
-                                     foxglove=endpoint,
+                                     foxglove=endpoint, frame_fps=frame_fps,
                                      discovery_prefix=None if args.no_discovery else args.discovery_prefix)
             service.start()
             return service

@@ -6,7 +6,9 @@ backlog are (the newest supersedes them), so one slow browser neither stalls
 the others nor grows without bound; a viewer whose backlog of state still
 grows past a hard cap is closed with a reason. MJPEG viewers hold only the
 latest frame. While a game has an MJPEG viewer or a WebSocket viewer that takes
-frames, the hub keeps it in the gateway's watch heartbeat, so the renderer draws it.
+frames, the hub keeps it in the gateway's watch heartbeat, so the renderer draws it:
+an MJPEG viewer at the frame rate it asked for (``?fps=``), the others at the
+heartbeat's own cap (``pegtwin gateway --frame-fps``).
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ from dataclasses import dataclass, field
 from typing import Protocol
 
 from ..boards import Board
+from ..bus.watch import OWN_CAP, Cap
 from ..contracts import BoardObservation, DeadLetter, Frame, GameRequest, Message, ServiceStatus
 from .api import parse_observation
 from .metrics import Metrics
@@ -32,9 +35,9 @@ DEFAULT_VIEWER_CHANNELS = ALL_VIEWER_CHANNELS - {"frame", "stats"}  # frames go 
 class Watching(Protocol):
     """The games whose frames someone here wants (:class:`pegtwin.bus.watch.WatchHeartbeat`)."""
 
-    def add(self, game_id: str) -> None: ...
+    def add(self, game_id: str, *, max_fps: Cap = OWN_CAP) -> None: ...
 
-    def discard(self, game_id: str) -> None: ...
+    def discard(self, game_id: str, *, max_fps: Cap = OWN_CAP) -> None: ...
 
     def beat(self, game_id: str) -> None: ...
 
@@ -95,6 +98,7 @@ class MjpegViewer:
     """One MJPEG stream: only the newest frame waits to be sent."""
 
     game_id: str
+    max_fps: Cap = OWN_CAP  # the frame rate it asked for at most (None: every frame; OWN_CAP: the gateway's)
     jpeg: bytes | None = None
     frame: int = -1
     ready: asyncio.Event = field(default_factory=asyncio.Event)
@@ -227,12 +231,14 @@ class Hub:
             if not viewers:
                 del self.viewers[viewer.game_id]
 
-    def join_mjpeg(self, game_id: str) -> MjpegViewer:
-        viewer = MjpegViewer(game_id)
+    def join_mjpeg(self, game_id: str, max_fps: Cap = OWN_CAP) -> MjpegViewer:
+        """An MJPEG stream wanting at most ``max_fps`` frames a second (None: every frame; OWN_CAP: the gateway's
+        own cap); the game's watch asks for the highest of its clients' wishes."""
+        viewer = MjpegViewer(game_id, max_fps)
         self.mjpeg.setdefault(game_id, set()).add(viewer)
         self.metrics.viewer("mjpeg", 1)
         if self.watching is not None:
-            self.watching.add(game_id)
+            self.watching.add(game_id, max_fps=max_fps)
         game = self.games.get(game_id)
         if game is not None and game.last_frame is not None:
             viewer.offer(game.last_frame)
@@ -244,7 +250,7 @@ class Hub:
             viewers.discard(viewer)
             self.metrics.viewer("mjpeg", -1)
             if self.watching is not None:
-                self.watching.discard(viewer.game_id)
+                self.watching.discard(viewer.game_id, max_fps=viewer.max_fps)
             if not viewers:
                 del self.mjpeg[viewer.game_id]
 

@@ -19,7 +19,7 @@ from aiohttp import web
 
 from .. import __version__
 from ..bus import Bus
-from ..bus.watch import WatchHeartbeat
+from ..bus.watch import DEFAULT_FRAME_FPS, WatchHeartbeat
 from ..contracts import (
     BoardCensus,
     BoardObservation,
@@ -55,7 +55,9 @@ class GatewayService:
     def __init__(self, bus: Bus, host: str = "127.0.0.1", port: int = 8080, *, max_games: int = 256,
                  census: Census | None = None, rate_limit: RateLimit | None = DEFAULT_RATE_LIMIT,
                  discovery_prefix: str | None = t.DISCOVERY_PREFIX, clock: Callable[[], float] = time.time,
-                 foxglove: FoxgloveEndpoint | None = None) -> None:
+                 foxglove: FoxgloveEndpoint | None = None, frame_fps: float | None = DEFAULT_FRAME_FPS) -> None:
+        """``frame_fps``: the frame-rate cap of the watches sent for a frame client that names none (an MJPEG
+        stream without ``?fps=``, ``frame.jpg``, a WebSocket viewer taking frames); None: every frame."""
         self.bus = bus
         self.clock = clock
         self.foxglove = foxglove
@@ -74,7 +76,8 @@ class GatewayService:
         self._runner: web.AppRunner | None = None
         self._web: LoopThread | None = None
         self.hub: Hub | None = None
-        self.watching = WatchHeartbeat(bus, watcher=f"gateway-{bus.instance}")  # games a frame client shows
+        # games a frame client shows
+        self.watching = WatchHeartbeat(bus, watcher=f"gateway-{bus.instance}", max_fps=frame_fps)
         self._closing = False
 
     @property
@@ -220,9 +223,10 @@ class GatewayService:
 
 def attach(bus: Bus, host: str = "127.0.0.1", port: int = 8080, max_games: int = 256,
            rate_limit: RateLimit | None = DEFAULT_RATE_LIMIT,
-           discovery_prefix: str | None = t.DISCOVERY_PREFIX) -> GatewayService:
+           discovery_prefix: str | None = t.DISCOVERY_PREFIX,
+           frame_fps: float | None = DEFAULT_FRAME_FPS) -> GatewayService:
     """Start the gateway on ``bus``; the returned object's ``close()`` stops it."""
     service = GatewayService(bus, host, port, max_games=max_games, rate_limit=rate_limit,
-                             discovery_prefix=discovery_prefix)
+                             discovery_prefix=discovery_prefix, frame_fps=frame_fps)
     service.start()
     return service

@@ -10,7 +10,7 @@ import sys
 import threading
 from typing import Any
 
-from ..bus.watch import WatchHeartbeat
+from ..bus.watch import WatchHeartbeat, parse_max_fps
 from ..cli import CliError, port_number, positive_number
 from ..contracts import DecodeError, unpack
 from ..contracts import topics as t
@@ -71,6 +71,9 @@ def add_commands(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-
                        help="ask for this game's rendered frames: send pegtwin.watch heartbeats while watching")
     watch.add_argument("--ttl", type=float, default=DEFAULT_WATCH_TTL_S,
                        help=f"seconds each heartbeat keeps the game rendered (default {DEFAULT_WATCH_TTL_S:g})")
+    watch.add_argument("--fps", default=None,
+                       help="--frames: frames a second wanted at most (the renderer draws no more than the highest "
+                            "cap of the game's watchers), or off for every pose (default off)")
     watch.set_defaults(handler=_watch)
 
 
@@ -125,6 +128,14 @@ def _watch(args: argparse.Namespace) -> int:
                            f"not {args.frames[:80]!r}") from None
     if not 0 < args.ttl <= 600:
         raise CliError(f"--ttl must be above 0 and at most 600 seconds, not {args.ttl:g}")
+    max_fps = None
+    if args.fps is not None:
+        if args.frames is None:
+            raise CliError("--fps must come with --frames GAME_ID (it caps the frames asked for there)")
+        try:
+            max_fps = parse_max_fps(args.fps)
+        except ValueError as exc:
+            raise CliError(f"--fps {exc}") from None
     if args.topic is None:
         args.topic = f"{t.ROOT}/games/{args.frames}/#" if args.frames else f"{t.ROOT}/#"
     bus = bus_from_args("gateway", args, announce=False)
@@ -152,7 +163,7 @@ def _watch(args: argparse.Namespace) -> int:
     except Exception as exc:
         raise CliError(str(exc), code=1) from None
     heartbeat = WatchHeartbeat(bus, [args.frames] if args.frames else [], ttl_s=args.ttl,
-                               watcher="pegtwin watch --frames").start()
+                               watcher="pegtwin watch --frames", max_fps=max_fps).start()
     done.wait()
     heartbeat.close()
     bus.close()

@@ -107,7 +107,8 @@ class _Demo:
             except BusError as exc:
                 raise CliError(str(exc), code=1) from None
             if self.opts.video == "stream":
-                self.heartbeat = WatchHeartbeat(self.bus, [self.opts.game_id], watcher="pegtwin demo").start()
+                self.heartbeat = WatchHeartbeat(self.bus, [self.opts.game_id], watcher="pegtwin demo",
+                                                max_fps=None).start()  # uncapped: the MP4 keeps every frame
             ready = _wait(lambda: self._gave_up() is not None or (watcher.online >= set(SERVICES)
                                                                   and healthy(self.base)), SERVICES_TIMEOUT_S)
         gave_up = self._gave_up()
