@@ -3,8 +3,9 @@
 Prints one JSON object. Starts a mosquitto (``$SYS`` every second) and the five services, each its own process as
 ``pegtwin up`` starts them (``runtime.stack.Stack``), then ramps up concurrent realtime 60 FPS games requested at
 the gateway. Every game has one WebSocket viewer at the gateway (the browser's default channels: poses, moves,
-plan, status), and the first game also an MJPEG stream, whose watch makes the renderer draw it. At each step, over
-``--seconds``:
+plan, status), and the first game also an MJPEG stream, whose watch makes the renderer draw it, at no more than
+``--watch-fps`` frames a second (the stream's ``?fps=``; default the gateway's 30, ``off`` for every pose; reported as
+``watch_fps``, null for uncapped). At each step, over ``--seconds``:
 
 - ``spacing``: at the viewers, for each pair of consecutive poses, how far the gap between their arrivals strays
   from the gap between their timestamps ``t`` (1/60 s for consecutive frames): p50/p99/max in ms over all viewers,
@@ -21,7 +22,7 @@ stream) through the same broker at 60 FPS for the same game counts, measured the
 Bounded: at most ``--max-games`` games, ``--seconds`` a step, loopback only; it stops itself. The machine is
 shared: ``load`` is the 1-minute load average at each step.
 
-    python bench/capacity.py [--steps 1,2,4,8] [--seconds 8] [--max-games 8]
+    python bench/capacity.py [--steps 1,2,4,8] [--seconds 8] [--max-games 8] [--watch-fps 30|off]
 """
 
 from __future__ import annotations
@@ -271,12 +272,22 @@ def raw_paho(host: str, port: int, payloads: list[bytes], games: int, seconds: f
 
 
 def main() -> int:
+    from pegtwin.bus.watch import DEFAULT_FRAME_FPS, parse_max_fps
+
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--steps", default="1,2,4,8", help="concurrent games at each step (default 1,2,4,8)")
     ap.add_argument("--seconds", type=float, default=8.0, help="measuring window of each step (default 8)")
     ap.add_argument("--max-games", type=int, default=8, help="never more games than this (default 8)")
     ap.add_argument("--score", type=int, default=1, help="target pegs left of each game (default 1: 31 moves)")
+    ap.add_argument("--watch-fps", default=f"{DEFAULT_FRAME_FPS:g}",
+                    help=f"frame-rate cap of the MJPEG stream's watch, or off (default {DEFAULT_FRAME_FPS:g}, the "
+                         "gateway's)")
     args = ap.parse_args()
+    try:
+        watch_fps = parse_max_fps(args.watch_fps)
+    except ValueError as exc:
+        print(f"capacity: --watch-fps {exc}", file=sys.stderr)
+        return 2
     try:
         steps = sorted({min(int(s), args.max_games) for s in args.steps.split(",") if s.strip()})
     except ValueError:
@@ -291,7 +302,8 @@ def main() -> int:
     port = free_port()
     base = f"http://127.0.0.1:{port}"
     stack = Stack(url, SERVICES, {"gateway": ["--host", "127.0.0.1", "--port", str(port)]}, quiet=True)
-    result: dict[str, Any] = {"bench": "capacity", "targets": TARGETS, "cores": os.cpu_count(), "load_start": load()}
+    result: dict[str, Any] = {"bench": "capacity", "targets": TARGETS, "cores": os.cpu_count(), "load_start": load(),
+                              "watch_fps": watch_fps}
     counters = SysCounters("127.0.0.1", broker.port)
     viewers: Viewers | None = None
     mjpeg: Mjpeg | None = None
@@ -312,7 +324,7 @@ def main() -> int:
                 time.sleep(0.2)
                 request(base, gid, args.score)
                 if not games:
-                    mjpeg = Mjpeg(f"{base}/api/games/{gid}/video.mjpeg")
+                    mjpeg = Mjpeg(f"{base}/api/games/{gid}/video.mjpeg?fps={watch_fps or 'off'}")
                 games.append(gid)
             deadline = time.monotonic() + 180
             while time.monotonic() < deadline and any(not viewers.arrivals.get(g) for g in games):
