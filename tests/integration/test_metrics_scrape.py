@@ -53,7 +53,8 @@ NON_ZERO = {
     "pegtwin_bus_messages_published": "pegtwin_bus_messages_published_total",
     "pegtwin_service_up": "pegtwin_service_up",
 }
-PRESENT = ("pegtwin_animator_poses_dropped", "pegtwin_renderer_poses_dropped", "pegtwin_renderer_frames_per_second",
+PRESENT = ("pegtwin_animator_poses_dropped", "pegtwin_renderer_poses_dropped", "pegtwin_renderer_poses_capped",
+           "pegtwin_renderer_frames_per_second",
            "pegtwin_gateway_viewer_drops", "pegtwin_gateway_viewers", "pegtwin_gateway_games",
            "pegtwin_animator_active_games", "pegtwin_bus_connected", "pegtwin_bus_dropped")
 
