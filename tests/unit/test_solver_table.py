@@ -5,9 +5,11 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from pegtwin.boards import parse_board
+from pegtwin.solver import census as cen
 from pegtwin.solver import table as tbl
 from pegtwin.solver.bitboard import BitboardLayout, geometry_of
 
@@ -74,3 +76,49 @@ def test_background_builds_on_a_thread(tmp_path: Path) -> None:
     table = bg.wait(120)
     assert table is not None and bg.error is None and table.scores
     assert tbl.Background(_geom(), tmp_path).ready.is_set()  # the next one opens the cache at once
+
+
+def _board_geom(layout: list[str], empty: list[int]) -> BitboardLayout:
+    return geometry_of(parse_board({
+        "name": "t", "rows": len(layout), "cols": len(layout[0]), "layout": layout, "start_empty": empty,
+        "directions": [[-1, 0], [1, 0], [0, -1], [0, 1]], "symmetry": "dihedral8",
+        "geometry": {"spacing": 0.5, "top_y": 0, "thickness": 0.1, "hole_radius": 0.1, "peg_radius": 0.05,
+                     "peg_height": 0.2}}))
+
+
+# a 36-cell board (codes of 64 bits) with 10 pegs, so its census stays small
+WIDE_EMPTY = [c for c in range(36) if c not in (7, 8, 9, 13, 14, 15, 16, 20, 21, 27)]
+
+
+FULL = tbl.COMMON
+
+
+@pytest.mark.parametrize(("layout", "empty", "common"), [
+    (["ooooo"] * 3, [0], FULL),
+    (["ooooo"] * 3, [0], 4),  # palettes cut short: most masks in the rare list
+    ([".ooo.", "ooooo", "oo.oo", "ooooo", ".ooo."], [7], 8),
+    (["oooooo"] * 6, WIDE_EMPTY, FULL),
+    (["oooooo"] * 6, WIDE_EMPTY, 3),
+])
+def test_the_table_on_disk_holds_every_position_and_mask_of_the_census(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, layout: list[str], empty: list[int], common: int) -> None:
+    """Every level's sorted positions and their masks read back from the files as the census made them."""
+    monkeypatch.setattr(tbl, "COMMON", common)
+    geom = _board_geom(layout, empty)
+    store = cen.MemoryStore()
+    cen.run(geom, store, threads=1)
+    table = tbl.build(geom, tmp_path, show_progress=False)
+    assert table.offsets == list(np.cumsum([0] + [len(c) for c in store.level_codes]))
+    rare = 0
+    for lev, keys in enumerate(store.level_keys):
+        lo, hi = table.offsets[lev], table.offsets[lev + 1]
+        assert np.array_equal(table.keys[lo:hi], keys)
+        assert np.array_equal(table.masks[lo:hi], store.level_masks[lev].astype(np.uint64))
+        assert [table.mask(int(x)) for x in keys] == [int(m) for m in store.level_masks[lev]]
+        assert [table.mask(int(x)) for x in table.keys[lo:hi:3]] == [int(m) for m in table.masks[lo:hi:3]]
+        rare += len(np.unique(store.level_masks[lev])) > common
+    assert (len(table.rare) > 0) == (rare > 0) and (rare > 0) == (common < FULL)  # the rare list, where it is needed
+    assert table.mask(0) is None and table.mask(geom.holes) is None
+    for score in table.scores:
+        path = table.walk(geom.start, score, [0.5] * len(geom.board.cells))
+        assert bin(path[-1]).count("1") == score and not geom.children(path[-1])

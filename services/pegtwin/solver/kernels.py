@@ -21,6 +21,10 @@ The slots the children took are the edges of the level (:func:`link`), kept for 
 folding a level back is then one pass over its edges, each a load from the masks of the
 level below laid out like its table (:func:`fold_edges`), with no child generated, encoded
 or looked up a second time.
+
+The score table's lookups (:func:`find_code`, :func:`mask_at`, :func:`walk`) read the layout
+:mod:`.table` describes: a code's bucket by its high part, then a binary search of that bucket's
+low halves; a mask from the position's byte and its level's palette, or from the rare list.
 """
 
 from __future__ import annotations
@@ -480,13 +484,104 @@ def search_sorted(keys: Any, lo: int, hi: int, key: np.uint64) -> int:
     return -1
 
 
+LOW_BITS = 16  # a table code splits into its high part (bucketed) and its low 16 bits (stored per position)
+LOW = U64((1 << LOW_BITS) - 1)
+RARE = 255  # a position's mask byte that says its mask is not in its level's palette but in the rare list
+
+
+@jit(nogil=True)
+def split_codes(codes: Any, first: int, lows: Any, highs: Any, starts: Any) -> int:
+    """A level's sorted codes as low halves (``lows``) under buckets of equal high parts; returns the buckets.
+
+    Bucket ``j`` holds the codes whose high part (``code >> 16``) is ``highs[j]``, from table position
+    ``starts[j]`` on (``first`` is the level's first position); the next bucket's start ends it.
+    """
+    n = 0
+    for i in range(codes.shape[0]):
+        c = U64(codes[i])
+        h = c >> U64(LOW_BITS)
+        if n == 0 or U64(highs[n - 1]) != h:
+            highs[n] = h
+            starts[n] = first + i
+            n += 1
+        lows[i] = c & LOW
+    return n
+
+
+@jit(nogil=True)
+def join_codes(lows: Any, highs: Any, starts: Any, lo: int, hi: int) -> U64s:
+    """The codes of table positions ``lo..hi`` from their low halves and their buckets' high parts."""
+    out = np.empty(max(0, hi - lo), np.uint64)
+    if hi <= lo:
+        return out
+    a, b = 0, highs.shape[0]  # the last bucket starting at or before ``lo``
+    while b - a > 1:
+        mid = (a + b) >> 1
+        if starts[mid] <= lo:
+            a = mid
+        else:
+            b = mid
+    j = a
+    for i in range(lo, hi):
+        while starts[j + 1] <= i:
+            j += 1
+        out[i - lo] = U64(highs[j]) << U64(LOW_BITS) | U64(lows[i])
+    return out
+
+
+@jit(inline="always")
+def find_code(code: np.uint64, b0: int, b1: int, lows: Any, highs: Any, starts: Any) -> Word:
+    """Table position of ``code`` in the level whose buckets are ``b0..b1``, or -1: its high part's bucket
+    first (a small index), then the low halves of that one bucket (a few hundred, a page or two)."""
+    j = search_sorted(highs, b0, b1, U64(code) >> U64(LOW_BITS))
+    if j < 0:
+        return -1
+    a: Word = np.int64(starts[j])  # signed, as search_sorted's bounds are: mixed with unsigned, numba would go float
+    b: Word = np.int64(starts[j + 1])
+    return search_sorted(lows, a, b, U64(code) & LOW)
+
+
+@jit()
+def find_one(code: np.uint64, b0: int, b1: int, lows: Any, highs: Any, starts: Any) -> int:
+    """:func:`find_code`, callable from Python."""
+    return find_code(code, b0, b1, lows, highs, starts)  # type: ignore[no-any-return]
+
+
+@jit(inline="always")
+def mask_at(i: int, level: int, marks: Any, palettes: U64s, rare: Any) -> np.uint64:
+    """The score mask of table position ``i`` of ``level``: its byte names one of the level's common masks
+    (``palettes[level]``), or :data:`RARE`, and then the mask is in ``rare`` (positions, then their masks)."""
+    b = marks[i]
+    if b != RARE:
+        return U64(palettes[level, b])
+    n = rare.shape[0] // 2
+    return U64(rare[n + search_sorted(rare, 0, n, U64(i))])
+
+
+@jit()
+def masks_of(lo: int, hi: int, offsets: I64s, marks: Any, palettes: U64s, rare: Any) -> U64s:
+    """Score masks of table positions ``lo..hi`` (level ``l`` spans ``offsets[l]..offsets[l+1]``)."""
+    out = np.empty(max(0, hi - lo), np.uint64)
+    for level in range(offsets.shape[0] - 1):
+        for i in range(max(lo, offsets[level]), min(hi, offsets[level + 1])):
+            out[i - lo] = mask_at(i, level, marks, palettes, rare)
+    return out
+
+
+@jit()
+def mask_one(i: int, level: int, marks: Any, palettes: U64s, rare: Any) -> np.uint64:
+    """:func:`mask_at`, callable from Python."""
+    return mask_at(i, level, marks, palettes, rare)
+
+
 @jit(nogil=True)
 def walk(
     x: np.uint64, bit: np.uint64, draws: Any, holes: np.uint64, shifts: I64s, group: int, width: int,
-    height: int, codes: Any, ids: Any, palette: U64s, offsets: I64s, pegs0: int, codec: U64s,
+    height: int, lows: Any, highs: Any, starts: Any, buckets: I64s, marks: Any, palettes: U64s, rare: Any,
+    offsets: I64s, pegs0: int, codec: U64s,
 ) -> U64s:
     """Positions from ``x`` to a dead end in ``bit``'s score, each step a uniform pick among the children
-    whose table mask (``palette[ids[i]]``) has ``bit`` (``draws[i]`` in [0, 1) makes pick ``i``).  Ends
+    whose table mask (:func:`mask_at`) has ``bit`` (``draws[i]`` in [0, 1) makes pick ``i``).  Ends
     early if the table has no such child (the caller checks the end)."""
     path = np.zeros(draws.shape[0] + 1, np.uint64)
     buf = np.empty(MAX_MOVES, np.uint64)
@@ -497,12 +592,12 @@ def walk(
         level = pegs0 - popcount(x) + 1
         if level + 1 >= offsets.shape[0]:
             break
-        lo, hi = offsets[level], offsets[level + 1]
+        b0, b1 = buckets[level], buckets[level + 1]
         m = children(x, holes, shifts, buf)
         q = 0
         for j in range(m):
-            idx = search_sorted(codes, lo, hi, encode(canonical(buf[j], group, width, height), codec))
-            if idx >= 0 and palette[ids[idx]] & bit:
+            idx = find_code(U64(encode(canonical(buf[j], group, width, height), codec)), b0, b1, lows, highs, starts)
+            if idx >= 0 and mask_at(idx, level, marks, palettes, rare) & bit:
                 ok[q] = buf[j]
                 q += 1
         if q == 0:

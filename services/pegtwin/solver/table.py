@@ -1,15 +1,24 @@
 """The score table on disk: every canonical position reachable from the start with its reachable dead-end scores.
 
-Layout of a cache entry ``<cache>/solver/<board>-<fingerprint>/``:
+Layout of a cache entry ``<cache>/solver/<board>-<fingerprint>/``, positions level after level, each level
+sorted by its compact codes (:func:`bitboard.make_codec`: the cells side by side, 32 bits on the English board):
 
-* ``codes.u32`` (``.u64`` on boards of more than 33 cells): canonical positions as compact
-  codes (:func:`bitboard.make_codec`: the cells side by side, 32 bits on the English board),
-  level after level, each level sorted;
-* ``masks.u16``: for each code, the index of its score mask in the palette (a board has few
-  distinct masks); a mask has bit ``s - 1`` set when a dead end with ``s`` pegs can still
-  be reached;
-* ``meta.json``, written last: format, board fingerprint, level offsets, the palette of
-  masks and the census figures.
+* ``lows.u16``: each position's code's low 16 bits;
+* ``highs.u16`` (``.u64`` on boards of more than 33 cells) and ``starts.u32``: the buckets of the codes,
+  level after level: bucket ``j`` holds the positions whose code's high part (``code >> 16``) is
+  ``highs[j]``, from position ``starts[j]`` to ``starts[j + 1]`` (one more start ends the last).
+  Only the high parts a level has get a bucket: an English level has at most 18,860 of the 65,536
+  (a few hundred positions each), so the index is 1.3 MB, where a dense one would take 65,537 starts a level;
+* ``masks.u8``: each position's score mask as a byte: its rank among the level's 255 commonest masks
+  (the ``palettes`` in ``meta.json``), or 255 when it is rarer (0.08 % of the English positions), and then
+  ``rare.u64`` has it: the rare positions ascending, then their masks.  A mask has bit ``s - 1`` set when a
+  dead end with ``s`` pegs can still be reached;
+* ``meta.json``, written last: format, board fingerprint, level offsets, each level's first bucket, the
+  palettes and the census figures.
+
+A lookup finds its level's bucket of the code's high part, then binary-searches that bucket's low halves:
+a page or two of the table, where one over the level's whole codes touched a page a probe.  The table
+is 72 MB for the English board, where 32-bit codes and 16-bit mask indices took 141 MB.
 
 The fingerprint hashes the board's data and the format version, so another board file
 or a new format gets its own entry and an old one is never read.  An entry is built
@@ -42,9 +51,11 @@ from . import census as cen
 from . import kernels as k
 from .bitboard import BitboardLayout, U64s, load_geometry
 
-FORMAT = 5
-PALETTE = 1 << 16  # masks a u16 index can name
+FORMAT = 6  # 6: low code halves under buckets of high parts, masks a byte a position
+PALETTE = 1 << 16  # distinct masks a level may have (their ids while the level's bytes are chosen are u16)
+COMMON = k.RARE  # masks a level's palette holds (at most RARE: that byte says the mask is in the rare list)
 ENV_DIR = "PEGTWIN_CACHE_DIR"
+LOWS_FILE, STARTS_FILE, MASK_FILE, RARE_FILE = "lows.u16", "starts.u32", "masks.u8", "rare.u64"
 
 
 def cache_root() -> Path:
@@ -68,64 +79,95 @@ class TableError(RuntimeError):
     """The cache entry is missing, stale or damaged; the message says which."""
 
 
+def high_dtype(code_bits: int) -> type[np.unsignedinteger[Any]]:
+    """The type of a code's high part: 16 bits when codes fit 32, else 64."""
+    return np.uint16 if code_bits <= 32 else np.uint64
+
+
+def highs_file(dtype: type[np.unsignedinteger[Any]]) -> str:
+    return "highs.u16" if dtype is np.uint16 else "highs.u64"
+
+
 class FileStore:
     """A :class:`census.LevelStore` writing straight into the entry's files, so levels leave memory."""
 
     def __init__(self, folder: Path) -> None:
         self.folder = folder
         self.offsets = [0]
-        self.code_dtype: type[np.unsignedinteger[Any]] = np.uint64
-        self.palette = np.zeros(PALETTE, np.uint64)
-        self._used = np.zeros(1, np.int64)
+        self.buckets = [0]  # level l's buckets are buckets[l]..buckets[l+1]
+        self.high_dtype: type[np.unsignedinteger[Any]] = np.uint64
+        self.palettes: dict[int, list[int]] = {}
+        self._rare: dict[int, tuple[npt.NDArray[np.uint64], npt.NDArray[np.uint64]]] = {}
         self._slots = np.full(2 * PALETTE, -1, np.int64)
-        self._keys: IO[bytes] | None = None
+        self._files: dict[str, IO[bytes]] = {}
         self._masks: IO[bytes] | None = None
 
     def begin(self, codec: U64s, pegs0: int) -> None:
-        self.code_dtype = np.uint32 if bb.code_bits(codec) <= 32 else np.uint64
-        self._keys = open(self.folder / code_file(self.code_dtype), "wb")  # noqa: SIM115 - closed in finish()
+        self.high_dtype = high_dtype(bb.code_bits(codec))
+        for name in (LOWS_FILE, highs_file(self.high_dtype), STARTS_FILE):
+            self._files[name] = open(self.folder / name, "wb")  # noqa: SIM115 - closed in finish()
 
     def put_keys(self, level: int, codes: cen.Codes) -> None:
-        assert level == len(self.offsets) - 1 and self._keys is not None
-        codes.tofile(self._keys)
-        self.offsets.append(self.offsets[-1] + len(codes))
+        assert level == len(self.offsets) - 1 and self._files
+        n = len(codes)
+        lows, highs, starts = np.empty(n, np.uint16), np.empty(n, self.high_dtype), np.empty(n, np.uint32)
+        if self.offsets[-1] + n >= 1 << 32:
+            raise TableError("the table has more than 2**32 positions; its bucket starts cannot index them")
+        m = int(k.split_codes(codes, self.offsets[-1], lows, highs, starts))
+        for name, a in ((LOWS_FILE, lows), (highs_file(self.high_dtype), highs[:m]), (STARTS_FILE, starts[:m])):
+            a.tofile(self._files[name])
+        self.offsets.append(self.offsets[-1] + n)
+        self.buckets.append(self.buckets[-1] + m)
+
+    def _read(self, name: str, dtype: type[np.generic], lo: int, hi: int) -> npt.NDArray[Any]:
+        f = self._files.get(name)
+        if f is not None and not f.closed:
+            f.flush()
+        size = np.dtype(dtype).itemsize
+        return np.fromfile(self.folder / name, dtype=dtype, count=hi - lo, offset=size * lo)
 
     def keys(self, level: int) -> cen.Codes:
-        if self._keys is not None and not self._keys.closed:
-            self._keys.close()
         a, b = self.offsets[level], self.offsets[level + 1]
-        size = np.dtype(self.code_dtype).itemsize
-        return np.fromfile(self.folder / code_file(self.code_dtype), dtype=self.code_dtype, count=b - a,
-                           offset=size * a)
+        b0, b1 = self.buckets[level], self.buckets[level + 1]
+        lows = self._read(LOWS_FILE, np.uint16, a, b)
+        highs = self._read(highs_file(self.high_dtype), self.high_dtype, b0, b1)
+        starts = np.append(self._read(STARTS_FILE, np.uint32, b0, b1), np.uint32(b)) - np.uint32(a)
+        codes = k.join_codes(lows, highs, starts, 0, b - a)
+        return codes.astype(np.uint32) if self.high_dtype is np.uint16 else codes
 
     def put_masks(self, level: int, masks: cen.Codes) -> None:
+        """A level's masks as bytes: the rank of each among the level's commonest masks, or RARE."""
         if self._masks is None:
             path = self.folder / MASK_FILE
             with open(path, "wb") as f:
-                f.truncate(self.offsets[-1] * 2)
+                f.truncate(self.offsets[-1])
             self._masks = open(path, "r+b")  # noqa: SIM115 - closed in finish()
+        self._slots.fill(-1)
+        values, used = np.zeros(PALETTE, np.uint64), np.zeros(1, np.int64)
         ids = np.empty(len(masks), np.uint16)
-        if not k.palette_ids(masks, self._slots, self.palette, self._used, ids):
-            raise TableError(f"the board has more than {PALETTE} distinct score masks; the table cannot index them")
-        self._masks.seek(self.offsets[level] * 2)
-        ids.tofile(self._masks)
-
-    @property
-    def masks_used(self) -> list[int]:
-        """The palette: the mask each index in the masks file stands for."""
-        return [int(x) for x in self.palette[: int(self._used[0])]]
+        if not k.palette_ids(masks, self._slots, values, used, ids):
+            raise TableError(f"level {level} has more than {PALETTE} distinct score masks; the table cannot index them")
+        counts = np.bincount(ids, minlength=int(used[0]))
+        common = np.argsort(-counts, kind="stable")[:COMMON]  # commonest first; ties keep first-seen order
+        byte = np.full(len(counts), k.RARE, np.uint8)
+        byte[common] = np.arange(len(common), dtype=np.uint8)
+        marks = byte[ids]
+        rare = np.flatnonzero(marks == k.RARE)
+        self._rare[level] = (rare.astype(np.uint64) + np.uint64(self.offsets[level]), masks[rare].astype(np.uint64))
+        self.palettes[level] = [int(x) for x in values[common]]
+        self._masks.seek(self.offsets[level])
+        marks.tofile(self._masks)
 
     def finish(self) -> None:
-        for f in (self._keys, self._masks):
+        if STARTS_FILE in self._files and not self._files[STARTS_FILE].closed:
+            np.array([self.offsets[-1]], np.uint32).tofile(self._files[STARTS_FILE])  # ends the last bucket
+        for f in [*self._files.values(), self._masks]:
             if f is not None:
                 f.close()
-
-
-MASK_FILE = "masks.u16"
-
-
-def code_file(dtype: type[np.unsignedinteger[Any]]) -> str:
-    return "codes.u32" if dtype is np.uint32 else "codes.u64"
+        levels = sorted(self._rare)
+        at = [self._rare[lev][0] for lev in levels]
+        masks = [self._rare[lev][1] for lev in levels]
+        np.concatenate([np.zeros(0, np.uint64), *at, *masks]).tofile(self.folder / RARE_FILE)
 
 
 def _map(path: Path, dtype: type[np.generic]) -> npt.NDArray[Any]:
@@ -147,6 +189,15 @@ def _read_ahead(a: npt.NDArray[Any]) -> None:
         base.madvise(mmap.MADV_WILLNEED)
 
 
+def _sliced(i: slice, n: int, read: Any) -> Any:
+    """``read(lo, hi)`` cut to the positions of slice ``i`` of a column of ``n`` entries."""
+    r = range(n)[i]
+    if not r:
+        return read(0, 0)
+    lo, hi = min(r[0], r[-1]), max(r[0], r[-1]) + 1
+    return read(lo, hi)[r.start - lo::r.step] if r.step > 0 else read(lo, hi)[::-1][::-r.step]
+
+
 class _View:
     """A read-only, array-like view of one column of a table, one entry a position."""
 
@@ -163,20 +214,20 @@ class _Positions(_View):
     def __getitem__(self, i: int | slice) -> Any:
         t = self._t
         if isinstance(i, slice):
-            lo, hi, step = i.indices(len(t))
-            return t.decode(lo, hi)[::step]
+            return _sliced(i, len(t), t.decode)
         at = i % len(t)
         return int(t.decode(at, at + 1)[0])
 
 
 class _Masks(_View):
-    """The table's score masks (``masks[i]``: of position ``i``), looked up in the palette."""
+    """The table's score masks (``masks[i]``: of position ``i``), read from the mask bytes."""
 
     def __getitem__(self, i: int | slice) -> Any:
         t = self._t
         if isinstance(i, slice):
-            return t.palette[t.mask_ids[i]]
-        return int(t.palette[t.mask_ids[i]])
+            return _sliced(i, len(t), t.masks_of)
+        at = i % len(t)
+        return int(t.masks_of(at, at + 1)[0])
 
 
 class Table:
@@ -192,21 +243,32 @@ class Table:
         if meta.get("format") != FORMAT or meta.get("fingerprint") != fingerprint(geom):
             raise TableError(f"{folder} holds another format or board")
         self.offsets: list[int] = [int(x) for x in meta["offsets"]]
+        self.buckets: list[int] = [int(x) for x in meta["buckets"]]
         self.census = cen.Census.from_json(meta["census"], meta.get("counts"))
-        code_dtype = np.uint32 if meta["code_dtype"] == "uint32" else np.uint64
-        self.palette: U64s = np.array([int(x) for x in meta["palette"]] or [0], np.uint64)
-        codes_path, masks_path = folder / code_file(code_dtype), folder / MASK_FILE
-        total = self.offsets[-1]
-        for path, size in ((codes_path, np.dtype(code_dtype).itemsize), (masks_path, 2)):
-            if not path.is_file() or path.stat().st_size != total * size:
+        hdtype = np.uint16 if meta["high_dtype"] == "uint16" else np.uint64
+        levels = len(self.offsets) - 1
+        self.palettes: U64s = np.zeros((max(1, levels), k.RARE + 1), np.uint64)
+        for lev, masks in enumerate(meta["palettes"]):
+            self.palettes[lev, : len(masks)] = [int(x) for x in masks]
+        total, nb = self.offsets[-1], self.buckets[-1]
+        files = {LOWS_FILE: (np.uint16, total), highs_file(hdtype): (hdtype, nb), STARTS_FILE: (np.uint32, nb + 1),
+                 MASK_FILE: (np.uint8, total), RARE_FILE: (np.uint64, None)}
+        arrays: dict[str, npt.NDArray[Any]] = {}
+        for name, (dtype, count) in files.items():
+            path, size = folder / name, np.dtype(dtype).itemsize
+            whole = count * size if count is not None else None  # the rare list: positions then masks, in pairs
+            if not path.is_file() or path.stat().st_size % (2 * size if whole is None else 1) \
+                    or whole not in (None, path.stat().st_size):
                 raise TableError(f"{path} is missing or truncated")
-        self.codes: npt.NDArray[Any] = _map(codes_path, code_dtype)
-        self.mask_ids: npt.NDArray[Any] = _map(masks_path, np.uint16)
+            arrays[name] = _map(path, dtype)
+        self.lows, self.highs, self.starts = arrays[LOWS_FILE], arrays[highs_file(hdtype)], arrays[STARTS_FILE]
+        self.marks, self.rare = arrays[MASK_FILE], arrays[RARE_FILE]
         self.codec = bb.make_codec(geom.holes, geom.height)
         self.pegs0 = bin(geom.start).count("1")
         self._holes = np.uint64(geom.holes)
         self._shifts = geom.shifts_array
         self._offsets = np.array(self.offsets, np.int64)
+        self._buckets = np.array(self.buckets, np.int64)
         self.keys = _Positions(self)  # bitboards, for checks; lookups use the codes
         self.masks = _Masks(self)
 
@@ -217,24 +279,27 @@ class Table:
     def __len__(self) -> int:
         return self.offsets[-1]
 
+    def codes(self, lo: int, hi: int) -> npt.NDArray[np.uint64]:
+        """The compact codes of positions ``lo..hi``."""
+        return k.join_codes(self.lows, self.highs, self.starts, lo, hi)
+
     def decode(self, lo: int, hi: int) -> U64s:
         """Positions ``lo..hi`` of the table as bitboards."""
-        return bb.decode_many(self.codes, lo, hi, self._offsets, self.pegs0, self.codec)
+        return bb.decode_many(self.codes(lo, hi), 0, hi - lo, self._offsets - lo, self.pegs0, self.codec)
 
-    def _span(self, position: int) -> tuple[int, int] | None:
-        level = self.pegs0 - bin(position).count("1")
-        if not 0 <= level < len(self.offsets) - 1:
-            return None
-        return self.offsets[level], self.offsets[level + 1]
+    def masks_of(self, lo: int, hi: int) -> U64s:
+        """Score masks of positions ``lo..hi``."""
+        return k.masks_of(lo, hi, self._offsets, self.marks, self.palettes, self.rare)
 
     def mask(self, position: int) -> int | None:
         """Reachable dead-end scores (bit s-1) of a position, or None when the start cannot reach it."""
-        span = self._span(position)
-        if span is None:
+        level = self.pegs0 - bin(position).count("1")
+        if not 0 <= level < len(self.offsets) - 1:
             return None
         code = bb.encode_one(np.uint64(self.geom.canonical(position)), self.codec)
-        idx = int(k.search_sorted(self.codes, span[0], span[1], code))
-        return None if idx < 0 else int(self.palette[self.mask_ids[idx]])
+        idx = int(k.find_one(code, self.buckets[level], self.buckets[level + 1], self.lows, self.highs,
+                             self.starts))
+        return None if idx < 0 else int(k.mask_one(idx, level, self.marks, self.palettes, self.rare))
 
     def warm(self) -> Table:
         """Load the walk's compiled code and read the table's pages in now, not on the first requests.
@@ -243,8 +308,8 @@ class Table:
         which would slow the first requests' moves many times over.  The pages are the page cache's, shared by
         every process that maps the table; each process maps only those its walks use.
         """
-        _read_ahead(self.codes)
-        _read_ahead(self.mask_ids)
+        for a in (self.lows, self.highs, self.starts, self.marks, self.rare):
+            _read_ahead(a)
         if self.scores:
             self.walk(self.geom.start, self.scores[0], [0.5] * self.pegs0)
         return self
@@ -253,8 +318,8 @@ class Table:
         """Positions from a table position toward a dead end with ``score`` pegs, picking with ``draws``."""
         g = self.geom
         path = k.walk(np.uint64(position), np.uint64(1 << (score - 1)), np.array(draws, np.float64), self._holes,
-                      self._shifts, g.group, g.width, g.height, self.codes, self.mask_ids, self.palette,
-                      self._offsets, self.pegs0, self.codec)
+                      self._shifts, g.group, g.width, g.height, self.lows, self.highs, self.starts, self._buckets,
+                      self.marks, self.palettes, self.rare, self._offsets, self.pegs0, self.codec)
         return [int(x) for x in path]
 
 
@@ -294,8 +359,9 @@ def build(geom: BitboardLayout, root: Path | None = None, progress: cen.Progress
             finally:
                 store.finish()
         meta = {"format": FORMAT, "fingerprint": fingerprint(geom), "board": geom.board.name,
-                "offsets": store.offsets, "code_dtype": np.dtype(store.code_dtype).name,
-                "palette": store.masks_used, "census": result.to_json(),
+                "offsets": store.offsets, "buckets": store.buckets, "high_dtype": np.dtype(store.high_dtype).name,
+                "palettes": [store.palettes.get(lev, []) for lev in range(len(store.offsets) - 1)],
+                "census": result.to_json(),
                 "counts": result.counts_json(),
                 "built": time.time()}
         (work / "meta.json").write_text(json.dumps(meta))
