@@ -541,12 +541,6 @@ def find_code(code: np.uint64, b0: int, b1: int, lows: Any, highs: Any, starts: 
     return search_sorted(lows, a, b, U64(code) & LOW)
 
 
-@jit()
-def find_one(code: np.uint64, b0: int, b1: int, lows: Any, highs: Any, starts: Any) -> int:
-    """:func:`find_code`, callable from Python."""
-    return find_code(code, b0, b1, lows, highs, starts)  # type: ignore[no-any-return]
-
-
 @jit(inline="always")
 def mask_at(i: int, level: int, marks: Any, palettes: U64s, rare: Any) -> np.uint64:
     """The score mask of table position ``i`` of ``level``: its byte names one of the level's common masks
@@ -569,9 +563,12 @@ def masks_of(lo: int, hi: int, offsets: I64s, marks: Any, palettes: U64s, rare: 
 
 
 @jit()
-def mask_one(i: int, level: int, marks: Any, palettes: U64s, rare: Any) -> np.uint64:
-    """:func:`mask_at`, callable from Python."""
-    return mask_at(i, level, marks, palettes, rare)
+def code_mask(code: np.uint64, level: int, lows: Any, highs: Any, starts: Any, buckets: I64s, marks: Any,
+              palettes: U64s, rare: Any) -> np.uint64:
+    """The score mask of the position of ``level`` whose code is ``code``, or 0 when the table lacks it
+    (a position it holds has a mask: it reaches a dead end)."""
+    i = find_code(code, buckets[level], buckets[level + 1], lows, highs, starts)
+    return U64(0) if i < 0 else mask_at(i, level, marks, palettes, rare)
 
 
 @jit(nogil=True)

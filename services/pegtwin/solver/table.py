@@ -8,7 +8,8 @@ sorted by its compact codes (:func:`bitboard.make_codec`: the cells side by side
   level after level: bucket ``j`` holds the positions whose code's high part (``code >> 16``) is
   ``highs[j]``, from position ``starts[j]`` to ``starts[j + 1]`` (one more start ends the last).
   Only the high parts a level has get a bucket: an English level has at most 18,860 of the 65,536
-  (a few hundred positions each), so the index is 1.3 MB, where a dense one would take 65,537 starts a level;
+  (204,814 buckets in all, 115 positions on average, at most 1,533), so the index takes 1.2 MB, where
+  a dense one (65,537 starts a level) would take 8.4 MB;
 * ``masks.u8``: each position's score mask as a byte: its rank among the level's 255 commonest masks
   (the ``palettes`` in ``meta.json``), or 255 when it is rarer (0.08 % of the English positions), and then
   ``rare.u64`` has it: the rare positions ascending, then their masks.  A mask has bit ``s - 1`` set when a
@@ -16,9 +17,10 @@ sorted by its compact codes (:func:`bitboard.make_codec`: the cells side by side
 * ``meta.json``, written last: format, board fingerprint, level offsets, each level's first bucket, the
   palettes and the census figures.
 
-A lookup finds its level's bucket of the code's high part, then binary-searches that bucket's low halves:
-a page or two of the table, where one over the level's whole codes touched a page a probe.  The table
-is 72 MB for the English board, where 32-bit codes and 16-bit mask indices took 141 MB.
+A lookup finds its level's bucket of the code's high part, then binary-searches that bucket's low halves
+(at most 3 KB), not a whole level's codes (up to 14.5 MB, a new page at most probes).  The English table takes
+72.1 MB on disk, where 32-bit codes and 16-bit indices into one palette of masks took 141.0 MB (format 5):
+a solver that has served many games maps about the whole table, so that is its memory too.
 
 The fingerprint hashes the board's data and the format version, so another board file
 or a new format gets its own entry and an old one is never read.  An entry is built
@@ -297,9 +299,9 @@ class Table:
         if not 0 <= level < len(self.offsets) - 1:
             return None
         code = bb.encode_one(np.uint64(self.geom.canonical(position)), self.codec)
-        idx = int(k.find_one(code, self.buckets[level], self.buckets[level + 1], self.lows, self.highs,
-                             self.starts))
-        return None if idx < 0 else int(k.mask_one(idx, level, self.marks, self.palettes, self.rare))
+        mask = int(k.code_mask(code, level, self.lows, self.highs, self.starts, self._buckets, self.marks,
+                               self.palettes, self.rare))
+        return mask or None
 
     def warm(self) -> Table:
         """Load the walk's compiled code and read the table's pages in now, not on the first requests.
