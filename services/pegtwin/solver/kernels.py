@@ -443,10 +443,11 @@ def gather(values: Any, at: Any, lo: int, hi: int, out: Any) -> None:
 
 
 @jit(nogil=True)
-def palette_ids(masks: Any, slots: I64s, values: U64s, used: I64s, ids: Any) -> bool:
+def palette_ids(masks: Any, slots: I64s, values: U64s, used: I64s, ids: Any, counts: I64s) -> bool:
     """Each mask's index in the palette ``values[:used[0]]`` into ``ids``, new masks appended; False once it is full.
 
-    ``slots`` is an open-addressing map (size a power of two, -1 free) from a mask's hash to its index.
+    ``slots`` is an open-addressing map (size a power of two, -1 free) from a mask's hash to its index;
+    ``counts[j]`` gets how many masks have index ``j``.
     """
     room = slots.shape[0] - 1
     for i in range(masks.shape[0]):
@@ -466,7 +467,21 @@ def palette_ids(masks: Any, slots: I64s, values: U64s, used: I64s, ids: Any) -> 
                 break
             s = (s + 1) & room
         ids[i] = at
+        counts[at] += 1
     return True
+
+
+@jit(nogil=True)
+def mark_ids(ids: Any, byte: Any, marks: Any, rare: Any) -> None:
+    """``marks[i] = byte[ids[i]]``, and the ``i`` whose byte is :data:`RARE` into ``rare``, ascending (it has their
+    number of rows)."""
+    r = 0
+    for i in range(ids.shape[0]):
+        b = byte[ids[i]]
+        marks[i] = b
+        if b == RARE:
+            rare[r] = i
+            r += 1
 
 
 @jit()

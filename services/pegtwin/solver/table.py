@@ -112,7 +112,8 @@ class FileStore:
     def put_keys(self, level: int, codes: cen.Codes) -> None:
         assert level == len(self.offsets) - 1 and self._files
         n = len(codes)
-        lows, highs, starts = np.empty(n, np.uint16), np.empty(n, self.high_dtype), np.empty(n, np.uint32)
+        room = min(n, 1 << 16) if self.high_dtype is np.uint16 else n  # at most one bucket a high part
+        lows, highs, starts = np.empty(n, np.uint16), np.empty(room, self.high_dtype), np.empty(room, np.uint32)
         if self.offsets[-1] + n >= 1 << 32:
             raise TableError("the table has more than 2**32 positions; its bucket starts cannot index them")
         m = int(k.split_codes(codes, self.offsets[-1], lows, highs, starts))
@@ -145,16 +146,16 @@ class FileStore:
                 f.truncate(self.offsets[-1])
             self._masks = open(path, "r+b")  # noqa: SIM115 - closed in finish()
         self._slots.fill(-1)
-        values, used = np.zeros(PALETTE, np.uint64), np.zeros(1, np.int64)
+        values, used, counts = np.zeros(PALETTE, np.uint64), np.zeros(1, np.int64), np.zeros(PALETTE, np.int64)
         ids = np.empty(len(masks), np.uint16)
-        if not k.palette_ids(masks, self._slots, values, used, ids):
+        if not k.palette_ids(masks, self._slots, values, used, ids, counts):
             raise TableError(f"level {level} has more than {PALETTE} distinct score masks; the table cannot index them")
-        counts = np.bincount(ids, minlength=int(used[0]))
+        counts = counts[: int(used[0])]
         common = np.argsort(-counts, kind="stable")[:COMMON]  # commonest first; ties keep first-seen order
         byte = np.full(len(counts), k.RARE, np.uint8)
         byte[common] = np.arange(len(common), dtype=np.uint8)
-        marks = byte[ids]
-        rare = np.flatnonzero(marks == k.RARE)
+        marks, rare = np.empty(len(masks), np.uint8), np.empty(len(masks) - int(counts[common].sum()), np.int64)
+        k.mark_ids(ids, byte, marks, rare)
         self._rare[level] = (rare.astype(np.uint64) + np.uint64(self.offsets[level]), masks[rare].astype(np.uint64))
         self.palettes[level] = [int(x) for x in values[common]]
         self._masks.seek(self.offsets[level])
