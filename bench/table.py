@@ -4,7 +4,8 @@ Prints one JSON object.  For this checkout and ``--baseline`` (another checkout'
 round after round, each step in a fresh process of its own and each checkout with its own empty cache folder:
 
 - build: ``table.build`` of the English board from an empty cache (the kernels loaded from numba's cache
-  first, on a small board, untimed): wall and CPU seconds, peak RSS in MB, and the entry's size on disk;
+  first, on a small board, untimed): wall and CPU seconds, peak RSS in MB, the seconds of it the store
+  spent writing the levels' codes and masks (``store_s``), and the entry's size on disk;
 - walks: the table opened and warmed as the solver service has it (``Table.warm``), then ``--walks`` requests'
   first moves from the start (``games.table_steps``: the whole walk, as ``bench/solver.py``'s warm core times
   it), p50/p99 in ms; the process's PSS and RSS (``/proc/self/smaps_rollup``) and the PSS and RSS of the
@@ -44,12 +45,21 @@ table.build(small, Path(tempfile.mkdtemp()), show_progress=False).warm()
 CHILD_BUILD = WARM_KERNELS + """
 import json, resource, sys, time
 from pegtwin.solver.bitboard import load_geometry
+spent = {"put_keys": 0.0, "put_masks": 0.0}  # seconds the store takes to write the layout, out of the build's
+for name in spent:
+    def timed(*a, _f=getattr(table.FileStore, name), _n=name):
+        t = time.perf_counter()
+        r = _f(*a)
+        spent[_n] += time.perf_counter() - t
+        return r
+    setattr(table.FileStore, name, timed)
 t, c = time.perf_counter(), time.process_time()
 tb = table.build(load_geometry(), Path(sys.argv[1]), show_progress=False)
 wall, cpu = time.perf_counter() - t, time.process_time() - c
 files = {f.name: f.stat().st_size for f in tb.folder.iterdir()}
 print(json.dumps({"wall_s": round(wall, 3), "cpu_s": round(cpu, 3),
                   "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
+                  "store_s": {k: round(v, 3) for k, v in spent.items()},
                   "on_disk_mb": round(sum(files.values()) / 1e6, 1), "files": files}))
 """
 

@@ -155,7 +155,7 @@ class FileStore:
         byte = np.full(len(counts), k.RARE, np.uint8)
         byte[common] = np.arange(len(common), dtype=np.uint8)
         marks, rare = np.empty(len(masks), np.uint8), np.empty(len(masks) - int(counts[common].sum()), np.int64)
-        k.mark_ids(ids, byte, marks, rare)
+        k.mark_ids(ids, byte, marks, rare)  # one pass, not bincount/take/flatnonzero: bench/table.py's store_s
         self._rare[level] = (rare.astype(np.uint64) + np.uint64(self.offsets[level]), masks[rare].astype(np.uint64))
         self.palettes[level] = [int(x) for x in values[common]]
         self._masks.seek(self.offsets[level])
