@@ -18,7 +18,7 @@ sorted by its compact codes (:func:`bitboard.make_codec`: the cells side by side
   palettes and the census figures.
 
 A lookup finds its level's bucket of the code's high part, then binary-searches that bucket's low halves
-(at most 3 KB), not a whole level's codes (up to 14.5 MB, a new page at most probes).  The English table takes
+(at most 3 KB), not a whole level's codes (up to 14.5 MB, most probes on a page of their own).  The English table takes
 72.1 MB on disk, where 32-bit codes and 16-bit indices into one palette of masks took 141.0 MB (format 5):
 a solver that has served many games maps about the whole table, so that is its memory too.
 
@@ -112,10 +112,10 @@ class FileStore:
     def put_keys(self, level: int, codes: cen.Codes) -> None:
         assert level == len(self.offsets) - 1 and self._files
         n = len(codes)
-        room = min(n, 1 << 16) if self.high_dtype is np.uint16 else n  # at most one bucket a high part
-        lows, highs, starts = np.empty(n, np.uint16), np.empty(room, self.high_dtype), np.empty(room, np.uint32)
         if self.offsets[-1] + n >= 1 << 32:
             raise TableError("the table has more than 2**32 positions; its bucket starts cannot index them")
+        room = min(n, 1 << 16) if self.high_dtype is np.uint16 else n  # at most one bucket a high part
+        lows, highs, starts = np.empty(n, np.uint16), np.empty(room, self.high_dtype), np.empty(room, np.uint32)
         m = int(k.split_codes(codes, self.offsets[-1], lows, highs, starts))
         for name, a in ((LOWS_FILE, lows), (highs_file(self.high_dtype), highs[:m]), (STARTS_FILE, starts[:m])):
             a.tofile(self._files[name])
