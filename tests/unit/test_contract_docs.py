@@ -89,6 +89,9 @@ def test_reference_documents_every_channel_message_and_field() -> None:
             assert f"| `{field}` |" in text and (info.description or "") in text.replace("\\|", "|")
     for heading in ("## Compatibility policy", "## Byte layout of `Pose.rotations`", "standard base64"):
         assert heading in text
+    # defaults are spelled as JSON, for readers in any language
+    assert "| `max_fps` | number or null | no (default `null`) |" in text
+    assert "default `None`" not in text and "default `False`" not in text and "default `True`" not in text
 
 
 def test_schema_check_command_fails_on_a_stale_reference(tmp_path: Path) -> None:

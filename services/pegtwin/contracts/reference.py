@@ -6,6 +6,7 @@ Everything in it comes from the models, the channel table and the policy text be
 
 from __future__ import annotations
 
+import json
 from typing import Any
 
 from .dashboard import JSON_MODELS
@@ -142,7 +143,8 @@ def _fields(schema: dict[str, Any]) -> list[str]:
     required = set(schema.get("required", []))
     rows = ["| field | type | required | bounds | description |", "|---|---|---|---|---|"]
     for name, node in schema.get("properties", {}).items():
-        default = "" if name in required or "default" not in node else f" (default `{node['default']!r}`)"
+        # the default as JSON spells it (null, false, "Idle"), since readers of the contract need not know Python
+        default = "" if name in required or "default" not in node else f" (default `{json.dumps(node['default'])}`)"
         rows.append(f"| `{name}` | {_cell(_type_of(node))} | {'yes' if name in required else 'no' + default} | "
                     f"{_cell(_bounds(node))} | {_cell(str(node.get('description', '')))} |")
     return rows
