@@ -24,7 +24,8 @@ from . import __version__
 
 # Modules that contribute subcommands through ``add_commands(subparsers)``, with the commands each adds.
 # Running one command imports only its module, so a service process does not carry the others' libraries
-# (numba, scipy, pyrender); ``--help`` imports them all. tests/unit/test_cli.py keeps this table true.
+# (numba, scipy, pyrender); ``--help`` imports them all, and each imports at its top only what its parser needs
+# (its handlers import the rest). tests/unit/test_cli.py keeps this table true and the parser light.
 COMMANDS: dict[str, tuple[str, ...]] = {
     "pegtwin.solver.commands": ("census", "solve", "verify", "solver"),
     "pegtwin.planner.commands": ("planner", "plan"),
@@ -32,7 +33,7 @@ COMMANDS: dict[str, tuple[str, ...]] = {
     "pegtwin.renderer.commands": ("renderer", "render"),
     "pegtwin.gateway.commands": ("gateway",),
     "pegtwin.runtime.commands": ("up", "demo", "replay", "watch"),
-    "pegtwin.contracts.commands": ("schemas",),
+    "pegtwin.schemas": ("schemas",),
     "pegtwin.export.commands": ("export",),
     "pegtwin.foxglove.record": ("record",),
     "pegtwin.boardsim": ("board-sim",),

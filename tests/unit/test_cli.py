@@ -77,3 +77,15 @@ def test_a_service_command_imports_only_its_own_area() -> None:
             "print(sorted(m for m in sys.modules if m.startswith(('numba', 'pyrender', 'aiohttp'))))")
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert res.stdout.strip() == "[]", res.stdout + res.stderr
+
+
+# What building the parser must not import: the CLI imports every area's commands module to build it, so one
+# heavy import there is paid by every command (pegtwin census's memory, every command's start-up).
+HEAVY = ("paho", "pydantic", "aiohttp", "numba", "prometheus_client", "pyrender", "OpenGL", "mcap")
+
+
+def test_building_the_whole_parser_imports_no_heavy_library() -> None:
+    code = ("import sys; from pegtwin.cli import build_parser; build_parser(); "
+            f"print(sorted({{m.split('.')[0] for m in sys.modules}} & {set(HEAVY)!r}))")
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert res.returncode == 0 and res.stdout.strip() == "[]", res.stdout + res.stderr

@@ -11,7 +11,7 @@ import pytest
 from aiohttp.test_utils import TestClient, TestServer
 
 from pegtwin.bus.memory import MemoryBroker
-from pegtwin.bus.watch import DEFAULT_FRAME_FPS, parse_max_fps
+from pegtwin.bus.watch import parse_max_fps
 from pegtwin.cli import build_parser, main
 from pegtwin.gateway import service as gateway_service
 from pegtwin.gateway.api import MAX_BODY
@@ -19,6 +19,7 @@ from pegtwin.gateway.app import make_app
 from pegtwin.gateway.hub import Hub
 from pegtwin.gateway.ratelimit import parse_rate_limit
 from pegtwin.gateway.service import DEFAULT_RATE_LIMIT, GatewayService
+from pegtwin.watchlimits import DEFAULT_FRAME_FPS
 
 
 @pytest.fixture

@@ -6,19 +6,22 @@ import argparse
 import threading
 import time
 from collections.abc import Iterator
+from typing import TYPE_CHECKING
 
-from ..checks.poses import Collector, GameReport, check_collected
+# pegtwin's CLI imports every commands module to build its parser: only what that needs is imported here, the
+# rest inside the handler that uses it (the bus, pydantic, numba, aiohttp... cost every command time and memory).
 from ..cli import CliError
-from ..contracts import BoardResync, DecodeError, Message, Move, Pose, Scene, Solution, decode
-from ..contracts import topics as tp
 from ..runtime.serve import add_bus_args, bus_from_args, serve
-from .service import attach
+
+if TYPE_CHECKING:
+    from ..checks.poses import Collector
+    from ..contracts import Message
 
 
 def add_commands(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p = sub.add_parser("animator", help="turn plan segments into skeleton poses at the game's frame rate")
     add_bus_args(p)
-    p.set_defaults(handler=lambda a: serve("animator", a, attach))
+    p.set_defaults(handler=_serve)
 
     c = sub.add_parser("check", help="verify that a pose stream is true to its game (exit 1 naming the first fault)")
     c.add_argument("recording", nargs="?", help="an MCAP recording (pegtwin record)")
@@ -29,7 +32,14 @@ def add_commands(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-
     c.set_defaults(handler=_check)
 
 
+def _serve(args: argparse.Namespace) -> int:
+    from .service import attach
+
+    return serve("animator", args, attach)
+
+
 def _records(path: str) -> Iterator[tuple[str, Message]]:
+    from ..contracts import DecodeError, decode
     from ..recording import read_recording
 
     for rec in read_recording(path):
@@ -42,6 +52,10 @@ def _records(path: str) -> Iterator[tuple[str, Message]]:
 
 
 def _live(args: argparse.Namespace) -> Collector:
+    from ..checks.poses import Collector
+    from ..contracts import BoardResync, Move, Pose, Scene, Solution
+    from ..contracts import topics as tp
+
     col = Collector()
     lock = threading.Lock()
     done = threading.Event()
@@ -73,6 +87,9 @@ def _live(args: argparse.Namespace) -> Collector:
 
 
 def _check(args: argparse.Namespace) -> int:
+    from ..checks.poses import Collector, GameReport, check_collected
+    from ..contracts import topics as tp
+
     if args.live:
         if not args.game:
             raise CliError("--live needs --game ID")

@@ -22,12 +22,12 @@ from enum import Enum
 from typing import Final, Literal
 
 from ..contracts import topics as t
-from ..contracts.frame import DEFAULT_WATCH_TTL_S, MAX_WATCH_FPS, Watch
+from ..contracts.frame import Watch
+from ..watchlimits import DEFAULT_WATCH_TTL_S, MAX_WATCH_FPS
 from .client import Bus, BusError
 
 log = logging.getLogger("pegtwin.bus.watch")
 UNCAPPED_WORDS = ("off", "none", "0")  # how a user says "every frame" (like --rate-limit off)
-DEFAULT_FRAME_FPS = 30.0  # frames a second the gateway asks for a frame client that names no cap (--frame-fps)
 
 
 class _Own(Enum):

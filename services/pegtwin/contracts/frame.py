@@ -6,6 +6,7 @@ from typing import Annotated, Literal
 
 from pydantic import Field
 
+from ..watchlimits import DEFAULT_WATCH_TTL_S, MAX_WATCH_FPS
 from .base import TYPE_DOC, Binary, GameId, Message, base64_schema
 from .pose import MAX_FRAME
 
@@ -41,10 +42,6 @@ class RenderStats(Message):
                         description="poses not drawn because the game's watches cap its frame rate "
                                     "(Watch.max_fps), running total for the game; not counted in dropped")
     backend: str = Field(max_length=64, description="offscreen GL platform in use: egl or osmesa")
-
-
-DEFAULT_WATCH_TTL_S = 5.0
-MAX_WATCH_FPS = 240.0
 
 
 class Watch(Message):

@@ -7,6 +7,8 @@ import os
 import sys
 from pathlib import Path
 
+# pegtwin's CLI imports every commands module to build its parser: only what that needs is imported here, the
+# rest inside the handler that uses it (the bus, pydantic, numba, aiohttp... cost every command time and memory).
 from ..cli import CliError
 
 SUFFIX = {"glb": ".glb", "bvh": ".bvh"}

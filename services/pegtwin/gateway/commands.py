@@ -6,9 +6,11 @@ import argparse
 import logging
 import os
 
-from ..bus.watch import DEFAULT_FRAME_FPS, parse_max_fps
+# pegtwin's CLI imports every commands module to build its parser: only what that needs is imported here, the
+# rest inside the handler that uses it (the bus, pydantic, numba, aiohttp... cost every command time and memory).
 from ..cli import CliError, port_number
 from ..runtime.serve import add_bus_args, serve
+from ..watchlimits import DEFAULT_FRAME_FPS
 from .ratelimit import DEFAULT_BURST, DEFAULT_SPEC, parse_rate_limit
 
 DEFAULT_PORT = 8080
@@ -48,6 +50,7 @@ def _valid_prefix(prefix: str) -> bool:
 
 def _gateway(args: argparse.Namespace) -> int:
     from ..bus import Bus
+    from ..bus.watch import parse_max_fps
     from .service import GatewayService
 
     burst_env = os.environ.get("PEGTWIN_GATEWAY_RATE_BURST")

@@ -19,7 +19,7 @@ from aiohttp import web
 
 from .. import __version__
 from ..bus import Bus
-from ..bus.watch import DEFAULT_FRAME_FPS, WatchHeartbeat
+from ..bus.watch import WatchHeartbeat
 from ..contracts import (
     BoardCensus,
     BoardObservation,
@@ -36,6 +36,7 @@ from ..contracts.metrics import MetricsReport
 from ..foxglove.live import FoxgloveEndpoint
 from ..loopthread import LoopThread
 from ..metrics import service_registry
+from ..watchlimits import DEFAULT_FRAME_FPS
 from .app import make_app
 from .census import Census
 from .dashboard import DashboardProjection, Outgoing, discovery_configs

@@ -3,11 +3,6 @@
 Pure core: :mod:`.library` (primitives as data), :mod:`.paths` (collision-free smooth timed paths),
 :mod:`.plan` (moves to segments) and :mod:`.games` (order, duplicates, game ends); :mod:`.service` wires it
 to the bus.  Table I is :mod:`pegtwin.statemachine`, the plan's checker :mod:`pegtwin.checks.plan`.
+
+This package imports nothing, so that the command line's parser can read :mod:`.commands` without pydantic.
 """
-
-from .library import Library, LibraryError, load_library
-from .plan import GamePlanner, IllegalMove, plan_game
-
-__all__ = [
-    "GamePlanner", "IllegalMove", "Library", "LibraryError", "load_library", "plan_game",
-]

@@ -6,18 +6,17 @@ import argparse
 import os
 import re
 import sys
+from typing import TYPE_CHECKING
 
-from ..boards import Board, load_board
-from ..checks.plan import check_plan
+# pegtwin's CLI imports every commands module to build its parser: only what that needs is imported here, the
+# rest inside the handler that uses it (the bus, pydantic, numba, aiohttp... cost every command time and memory).
 from ..cli import CliError
-from ..contracts.base import GAME_ID_PATTERN
-from ..game.csvfile import CsvError, read_games
-from ..game.rules import Jump
 from ..runtime.serve import add_bus_args, serve
-from .games import PlanBook
-from .library import Library, load_library
-from .paths import walk_graph
-from .plan import GamePlanner, plan_game
+
+if TYPE_CHECKING:
+    from ..boards import Board
+    from ..game.rules import Jump
+    from .library import Library
 
 
 def add_commands(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -39,7 +38,10 @@ def add_commands(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-
 
 
 def _serve(args: argparse.Namespace) -> int:
-    from .service import PlannerService  # the bus (paho) only when the service runs
+    from .games import PlanBook
+    from .paths import walk_graph
+    from .plan import GamePlanner
+    from .service import PlannerService
 
     board, library = _board_and_library(args)
     try:
@@ -51,6 +53,9 @@ def _serve(args: argparse.Namespace) -> int:
 
 
 def _board_and_library(args: argparse.Namespace) -> tuple[Board, Library]:
+    from ..boards import load_board
+    from .library import load_library
+
     try:
         return load_board(args.board), load_library(args.library)
     except (ValueError, OSError) as exc:
@@ -59,6 +64,9 @@ def _board_and_library(args: argparse.Namespace) -> tuple[Board, Library]:
 
 def read_csv(path: str) -> tuple[str, list[Jump]]:
     """The game id and the (from, over, to) moves of a file in the paper's Table VI format (one game)."""
+    from ..contracts.base import GAME_ID_PATTERN
+    from ..game.csvfile import CsvError, read_games
+
     try:
         with open(path, newline="") as fh:
             text = fh.read()
@@ -79,6 +87,8 @@ def read_csv(path: str) -> tuple[str, list[Jump]]:
 
 
 def _plan(args: argparse.Namespace) -> int:
+    from .plan import plan_game
+
     board, library = _board_and_library(args)
     start = None
     if args.start is not None:
@@ -99,6 +109,8 @@ def _plan(args: argparse.Namespace) -> int:
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
     if args.check:
+        from ..checks.plan import check_plan
+
         problems = check_plan(segments, moves, start=start, board=board, library=library)
         if problems:
             raise CliError(f"plan check failed ({len(problems)} problems): {problems[0]}", 1)

@@ -8,7 +8,10 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+# pegtwin's CLI imports every commands module to build its parser: only what that needs is imported here, the
+# rest inside the handler that uses it (the bus, pydantic, numba, aiohttp... cost every command time and memory).
 from ..cli import CliError
+from ..runtime.serve import add_bus_args, serve
 
 if TYPE_CHECKING:  # the real import must wait until gl.init() chose the backend
     from .scene import ViewOptions
@@ -39,8 +42,6 @@ def _view(args: argparse.Namespace) -> ViewOptions:
 
 
 def _serve(args: argparse.Namespace) -> int:
-    from ..runtime.serve import serve
-
     view = _view(args)
     if not 1 <= args.jpeg_quality <= 95:
         raise CliError(f"--jpeg-quality {args.jpeg_quality} is outside 1..95")
@@ -79,8 +80,6 @@ def _render(args: argparse.Namespace) -> int:
 
 
 def add_commands(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
-    from ..runtime.serve import add_bus_args
-
     p = sub.add_parser("renderer", help="live renderer: poses in, JPEG frames and render stats out")
     add_bus_args(p)
     _view_args(p, "554x703")

@@ -10,14 +10,13 @@ import sys
 import threading
 from typing import Any
 
-from ..bus.watch import WatchHeartbeat, parse_max_fps
+# pegtwin's CLI imports every commands module to build its parser: only what that needs is imported here, the
+# rest inside the handler that uses it (the bus, pydantic, numba, aiohttp... cost every command time and memory).
 from ..cli import CliError, port_number, positive_number
-from ..contracts import DecodeError, unpack
-from ..contracts import topics as t
-from ..contracts.frame import DEFAULT_WATCH_TTL_S
 from ..gateway.commands import DEFAULT_PORT
+from ..watchlimits import DEFAULT_WATCH_TTL_S
 from .serve import add_bus_args, bus_from_args
-from .stack import SERVICES, Stack
+from .stack import SERVICES
 
 
 def add_commands(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -78,6 +77,8 @@ def add_commands(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-
 
 
 def _up(args: argparse.Namespace) -> int:
+    from .stack import Stack
+
     services = [s.strip() for s in args.only.split(",") if s.strip()]
     unknown = sorted(set(services) - set(SERVICES))
     if unknown:
@@ -120,6 +121,10 @@ def jsonable(value: Any, full_bytes: bool = False) -> Any:
 
 
 def _watch(args: argparse.Namespace) -> int:
+    from ..bus.watch import WatchHeartbeat, parse_max_fps
+    from ..contracts import DecodeError, unpack
+    from ..contracts import topics as t
+
     if args.frames is not None:
         try:
             t.game(args.frames, "watch")

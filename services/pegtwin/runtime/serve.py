@@ -10,13 +10,12 @@ import signal
 import sys
 import threading
 from collections.abc import Callable
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
-from prometheus_client import CollectorRegistry
-
-from ..bus import Bus, BusError, parse_broker_url
 from ..cli import CliError
-from ..metrics import Reporter, interval_from_env
+
+if TYPE_CHECKING:  # the bus (paho, pydantic) and the metrics (prometheus_client) only when a service runs:
+    from ..bus import Bus  # every commands module imports this one for add_bus_args to build the parser
 
 DEFAULT_BROKER = "mqtt://127.0.0.1:1883"
 # A thread waiting for the GIL forces a switch after this long (Python's default is 5 ms): the animator's pacing
@@ -46,6 +45,8 @@ def add_bus_args(p: argparse.ArgumentParser, *, instance: bool = True) -> None:
 
 
 def bus_from_args(service: str, args: argparse.Namespace, **kwargs: object) -> Bus:
+    from ..bus import Bus, parse_broker_url
+
     try:
         url = parse_broker_url(args.broker, ca_file=args.ca, cert_file=args.cert, key_file=args.key)
     except ValueError as exc:
@@ -72,6 +73,11 @@ def tune_for_latency() -> None:
 def serve(service: str, args: argparse.Namespace, attach: Callable[[Bus], Closeable],
           stop: threading.Event | None = None) -> int:
     """Run one service until SIGINT/SIGTERM (or ``stop``); exit 0 on a clean stop, 1 if the broker is unreachable."""
+    from prometheus_client import CollectorRegistry
+
+    from ..bus import BusError
+    from ..metrics import Reporter, interval_from_env
+
     logging.basicConfig(level=getattr(args, "log_level", "INFO"),
                         format=f"%(asctime)s {service} %(levelname)s %(name)s: %(message)s")
     bus = bus_from_args(service, args)

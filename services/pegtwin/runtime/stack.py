@@ -23,9 +23,10 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
-from typing import IO
+from typing import IO, TYPE_CHECKING
 
-from .broker import AmqttBroker, MosquittoBroker, embedded_broker
+if TYPE_CHECKING:  # asyncio only when a stack starts its broker: pegtwin's parser reads SERVICES here
+    from .broker import AmqttBroker, MosquittoBroker
 
 SERVICES = ("solver", "planner", "animator", "renderer", "gateway")
 RESTART_BACKOFF_S = (0.2, 0.5, 1.0, 2.0, 5.0)
@@ -168,6 +169,8 @@ class Stack:
     def start(self) -> Stack:
         env = dict(os.environ)
         if self._given_url is None:
+            from .broker import embedded_broker
+
             self.broker = embedded_broker(self.prefer_broker)
             self.broker_url = self.broker.start()
             if self.broker.protocol != "auto":

@@ -6,13 +6,17 @@ import argparse
 import json
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
+# pegtwin's CLI imports every commands module to build its parser: only what that needs is imported here, the
+# rest inside the handler that uses it (the bus, pydantic, numba, aiohttp... cost every command time and memory).
 from ..cli import CliError, number_type
-from ..game.csvfile import CsvError, to_csv, verify
-from .bitboard import load_geometry
-from .census import Census
-from .games import Game, GameError, UnknownScore, from_board, from_start, parse_cells
-from .table import Table, load
+from ..runtime.serve import add_bus_args, serve
+
+if TYPE_CHECKING:
+    from .census import Census
+    from .games import Game
+    from .table import Table
 
 # The paper's Table V (score -> "total number of solutions") from its pruned search; it states
 # a total of 37,397 but its rows add up to 36,397, and it lists no 16- or 19-peg dead ends.
@@ -40,24 +44,30 @@ def add_commands(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-
     p.add_argument("file", type=Path)
     p.set_defaults(handler=_verify)
 
-    from ..runtime.serve import add_bus_args, serve
-    from .service import attach
-
     p = sub.add_parser("solver", help="run the solver service on the bus")
     add_bus_args(p)
     p.add_argument("--idle-timeout", type=_positive, default=30 * 60.0,
                    help="seconds without an observation after which a followed game ends (default 1800)")
     p.add_argument("--resync-after", type=_count, default=3, metavar="K",
                    help="the same unexplained board this many times in a row is taken as the truth (default 3)")
-    p.set_defaults(handler=lambda a: serve("solver", a, lambda bus: attach(
-        bus, idle_timeout_s=a.idle_timeout, resync_after=a.resync_after)))
+    p.set_defaults(handler=_serve)
 
 
 _positive = number_type(float, "a number of seconds", lambda v: v > 0, "give a positive number of seconds")
 _count = number_type(int, "a whole number", lambda n: n >= 1, "give a whole number of observations, 1 or more")
 
 
+def _serve(args: argparse.Namespace) -> int:
+    from .service import attach
+
+    return serve("solver", args, lambda bus: attach(bus, idle_timeout_s=args.idle_timeout,
+                                                    resync_after=args.resync_after))
+
+
 def _table(rebuild: bool = False) -> Table:
+    from .bitboard import load_geometry
+    from .table import load
+
     return load(load_geometry(), rebuild=rebuild)
 
 
@@ -95,12 +105,17 @@ def render_census(c: Census) -> str:
 
 
 def _print_game(game_id: str, game: Game) -> None:
+    from ..game.csvfile import to_csv
+
     sys.stdout.write(to_csv(game_id, game.score, game.moves))
 
 
 def _solve(args: argparse.Namespace) -> int:
     if args.score is None and args.board is None:
         raise CliError("give --score S or --board CELLS")
+    from .bitboard import load_geometry
+    from .games import GameError, UnknownScore, from_board, from_start, parse_cells
+
     geom = load_geometry()
     try:
         if args.board is not None:
@@ -121,6 +136,9 @@ def _solve(args: argparse.Namespace) -> int:
 
 
 def _verify(args: argparse.Namespace) -> int:
+    from ..game.csvfile import CsvError, verify
+    from .bitboard import load_geometry
+
     try:
         text = args.file.read_text()
     except (OSError, UnicodeDecodeError) as exc:

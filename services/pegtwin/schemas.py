@@ -1,11 +1,15 @@
-"""``pegtwin schemas [--check]``: write or verify ``schemas/`` from the models."""
+"""``pegtwin schemas [--check]``: write or verify ``schemas/`` from the models.
+
+Outside :mod:`pegtwin.contracts`, whose package imports every pydantic model: pegtwin's CLI imports every
+commands module to build its parser, so this one imports the contracts only when the command runs.
+"""
 
 from __future__ import annotations
 
 import argparse
 from pathlib import Path
 
-from ..cli import CliError
+from .cli import CliError
 
 
 def add_commands(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -18,7 +22,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-
 
 
 def _schemas(args: argparse.Namespace) -> int:
-    from . import schema_gen
+    from .contracts import schema_gen
 
     out, docs = Path(args.out), Path(args.docs)
     if args.check:
