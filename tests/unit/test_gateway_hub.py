@@ -98,6 +98,36 @@ def test_mjpeg_viewer_keeps_only_the_newest_frame() -> None:
     assert first == bytes([2]) and second is None
 
 
+def test_an_mjpeg_client_gets_no_more_frames_than_it_asked_for_and_always_the_last() -> None:
+    """The renderer draws at the highest cap among a game's clients; each MJPEG client is thinned to its own."""
+
+    def frame(i: int) -> Frame:
+        return Frame(game_id="g", frame=i, t=i / 60, width=2, height=2, jpeg=i.to_bytes(2, "big"))
+
+    async def run() -> tuple[list[int], list[int], bool]:
+        hub, _ = make_hub()
+        slow, every = hub.join_mjpeg("g", 10.0), hub.join_mjpeg("g", None)
+        got: dict[str, list[int]] = {"slow": [], "every": []}
+        replaced = False
+        for i in range(61):  # one second of a 60 FPS stream, each frame taken before the next comes
+            send(hub, "frame", frame(i))
+            for name, m in (("slow", slow), ("every", every)):
+                if m.ready.is_set():
+                    jpeg = await m.take(1.0)  # ready: returns at once
+                    assert jpeg is not None
+                    got[name].append(int.from_bytes(jpeg, "big"))
+        send(hub, "frame", frame(65))  # the game's last frame, 1/12 s after the one before: too soon for 10 FPS
+        replaced = slow.ready.is_set()
+        last = await slow.take(0.05)  # held back, then sent once no newer frame came
+        assert last is not None
+        got["slow"].append(int.from_bytes(last, "big"))
+        return got["slow"], got["every"], replaced
+
+    slow, every, replaced = asyncio.run(run())
+    assert slow == [0, 6, 12, 18, 24, 30, 36, 42, 48, 54, 60, 65] and not replaced
+    assert every == list(range(61))
+
+
 def test_request_is_published_once_and_a_reused_id_is_refused() -> None:
     hub, published = make_hub()
     req = GameRequest(game_id="g", score=1)

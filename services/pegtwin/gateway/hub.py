@@ -23,6 +23,7 @@ from typing import Protocol
 from ..boards import Board
 from ..bus.watch import OWN_CAP, Cap
 from ..contracts import BoardObservation, DeadLetter, Frame, GameRequest, Message, ServiceStatus
+from ..watchlimits import due
 from .api import parse_observation
 from .metrics import Metrics
 from .state import Games, is_durable
@@ -34,6 +35,8 @@ DEFAULT_VIEWER_CHANNELS = ALL_VIEWER_CHANNELS - {"frame", "stats"}  # frames go 
 
 class Watching(Protocol):
     """The games whose frames someone here wants (:class:`pegtwin.bus.watch.WatchHeartbeat`)."""
+
+    max_fps: float | None  # the cap of a client that names none (frames a second; None: every frame)
 
     def add(self, game_id: str, *, max_fps: Cap = OWN_CAP) -> None: ...
 
@@ -95,26 +98,43 @@ class Viewer:
 
 @dataclass(eq=False)
 class MjpegViewer:
-    """One MJPEG stream: only the newest frame waits to be sent."""
+    """One MJPEG stream: only the newest frame waits to be sent, at most ``cap`` frames a second of the game's clock.
+
+    The renderer draws at the highest cap any client of the game asks for, so a client that asked for fewer gets
+    them thinned here, by the same rule (:func:`pegtwin.watchlimits.due`).  A frame that comes too soon is held
+    back, not dropped: it goes out when no newer frame came for a take's timeout, so the game's last picture
+    always reaches the client.
+    """
 
     game_id: str
     max_fps: Cap = OWN_CAP  # the frame rate it asked for at most (None: every frame; OWN_CAP: the gateway's)
+    cap: float | None = None  # max_fps resolved: frames a second of the game's clock it is sent at most
     jpeg: bytes | None = None
     frame: int = -1
+    kept_t: float | None = None  # Frame.t of the latest frame let through
+    held: Frame | None = None  # the newest frame that came sooner than the cap allows
     ready: asyncio.Event = field(default_factory=asyncio.Event)
 
     def offer(self, frame: Frame) -> bool:
-        """Keep the frame; True when it replaced one not yet sent."""
+        """Keep the frame (or hold it back, under the cap); True when it replaced one not yet sent."""
+        if not due(frame.t, self.kept_t, self.cap):
+            self.held = frame
+            return False
         replaced = self.jpeg is not None
-        self.jpeg, self.frame = frame.jpeg, frame.frame
+        self.jpeg, self.frame, self.kept_t, self.held = frame.jpeg, frame.frame, frame.t, None
         self.ready.set()
         return replaced
 
     async def take(self, timeout: float) -> bytes | None:
+        """The next frame to send, waiting up to ``timeout`` seconds; then the held one, if any, else None."""
         try:
             await asyncio.wait_for(self.ready.wait(), timeout)
         except TimeoutError:
-            return None
+            held, self.held = self.held, None
+            if held is None:
+                return None
+            self.frame, self.kept_t = held.frame, held.t
+            return held.jpeg
         self.ready.clear()
         jpeg, self.jpeg = self.jpeg, None
         return jpeg
@@ -234,7 +254,8 @@ class Hub:
     def join_mjpeg(self, game_id: str, max_fps: Cap = OWN_CAP) -> MjpegViewer:
         """An MJPEG stream wanting at most ``max_fps`` frames a second (None: every frame; OWN_CAP: the gateway's
         own cap); the game's watch asks for the highest of its clients' wishes."""
-        viewer = MjpegViewer(game_id, max_fps)
+        own = self.watching.max_fps if self.watching is not None else None
+        viewer = MjpegViewer(game_id, max_fps, own if max_fps is OWN_CAP else max_fps)
         self.mjpeg.setdefault(game_id, set()).add(viewer)
         self.metrics.viewer("mjpeg", 1)
         if self.watching is not None:

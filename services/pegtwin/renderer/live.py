@@ -34,6 +34,7 @@ from ..contracts.frame import Frame, RenderStats
 from ..contracts.pose import BoardLog, Pose
 from ..contracts.scene import Scene
 from ..lru import BoundedLRU
+from ..watchlimits import due
 from . import encode
 from .board_state import BoardState
 from .scene import ViewOptions
@@ -50,7 +51,6 @@ LOG_WAIT_S = 1.0  # a game joined mid-way waits this long for its board log, the
 EVENT_POSES_KEPT = 256  # poses with board events kept per game, to replay on top of a newer board log
 SWEEP_EVERY_S = 0.25  # how often the render thread looks for watches that ran out
 MAX_CAPS = 16  # distinct frame-rate caps kept per watched game; more are merged (toward more frames)
-CAP_SLACK = 1e-3  # a pose this fraction of the cap's interval early still counts as due (t = frame / fps rounds)
 
 
 class WatchCaps:
@@ -246,11 +246,7 @@ class LiveRenderer:
         if pose.last or game.sampled_t is None:
             return True
         watches = self._watched.get(gid)
-        cap = watches.cap(now) if watches is not None else None
-        if cap is None:
-            return True
-        elapsed = pose.t - game.sampled_t
-        return elapsed < 0 or elapsed >= (1.0 - CAP_SLACK) / cap  # t going back: a new run or a replay
+        return due(pose.t, game.sampled_t, watches.cap(now) if watches is not None else None)
 
     def _game(self, gid: str, now: float) -> _GameRenderState:
         game = self._games.get(gid)
