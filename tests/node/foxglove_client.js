@@ -104,6 +104,7 @@ function follow(gameId) {
 const ids = gameId.split(",");
 Promise.all(ids.map(follow)).then((results) => {
   const single = results.length === 1;
-  process.stdout.write(JSON.stringify(single ? results[0] : { games: results }) + "\n");
-  process.exit(results.some((r) => r.error) ? 1 : 0);
+  // exit once the line is written: stdout to a pipe is asynchronous, and exiting at once cut longer reports at 64 KiB
+  const code = results.some((r) => r.error) ? 1 : 0;
+  process.stdout.write(JSON.stringify(single ? results[0] : { games: results }) + "\n", () => process.exit(code));
 });
