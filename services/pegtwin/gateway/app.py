@@ -198,14 +198,15 @@ async def avatar(request: web.Request) -> web.Response:
     from ..export.gltf import MEDIA_TYPE, avatar_glb
 
     games = request.app[HUB].games
-    shipped = load_skeleton().skeleton
     name = request.query.get("skeleton")
     if name is None:
-        skeleton = games.scene.skeleton if games.scene is not None else shipped
+        skeleton = games.scene.skeleton if games.scene is not None else load_skeleton().skeleton
     else:
-        found = games.skeletons.get(name) or (shipped if name == shipped.name else None)
-        if found is None:
-            return _error(404, f"no recent scene has a skeleton named {name[:64]!r}")
+        found = games.skeletons.get(name)
+        if found is None:  # the shipped skeleton is read from its file only when no recent scene has the name
+            found = load_skeleton().skeleton
+            if found.name != name:
+                return _error(404, f"no recent scene has a skeleton named {name[:64]!r}")
         skeleton = found
     return web.Response(body=avatar_glb(skeleton), content_type=MEDIA_TYPE, headers={"Cache-Control": "no-cache"})
 
