@@ -245,8 +245,7 @@ class LiveRenderer:
         """
         if pose.last or game.sampled_t is None:
             return True
-        watches = self._watched.get(gid)
-        return due(pose.t, game.sampled_t, watches.cap(now) if watches is not None else None)
+        return due(pose.t, game.sampled_t, self._cap_at(gid, now))
 
     def _game(self, gid: str, now: float) -> _GameRenderState:
         game = self._games.get(gid)
@@ -308,8 +307,11 @@ class LiveRenderer:
     def cap(self, game_id: str) -> float | None:
         """The frame-rate cap of the game's live watches now, frames per second; None for every pose."""
         with self._cv:
-            watches = self._watched.get(game_id)
-            return watches.cap(self._clock()) if watches is not None else None
+            return self._cap_at(game_id, self._clock())
+
+    def _cap_at(self, game_id: str, now: float) -> float | None:
+        watches = self._watched.get(game_id)
+        return watches.cap(now) if watches is not None else None
 
     def watched(self, game_id: str) -> bool:
         with self._cv:
@@ -360,9 +362,8 @@ class LiveRenderer:
             if g is None:
                 return None
             now = self._clock()
-            watches = self._watched.get(game_id)
             return GameCounts(g.rendered, g.dropped, g.pending is not None, self._watched_at(game_id, now),
-                              g.board_log is not None, g.capped, watches.cap(now) if watches is not None else None)
+                              g.board_log is not None, g.capped, self._cap_at(game_id, now))
 
     def board_pegs(self, game_id: str) -> frozenset[int] | None:
         """The pegs on the game's board as the renderer follows it (None before its first pose or scene)."""
