@@ -91,7 +91,7 @@ class WatchHeartbeat:
         """One more holder wants ``game_id``'s frames, at most ``max_fps`` a second (None: every frame; OWN_CAP:
         the heartbeat's); announced at once when it is the first or raises the game's cap."""
         t.game(game_id, "watch")  # ValueError for a bad id, before anything is kept
-        cap = self.max_fps if max_fps is OWN_CAP else max_fps
+        cap = self._resolve(max_fps)
         Watch(game_id=game_id, max_fps=cap)  # ValueError for a cap the contract refuses
         with self._lock:
             wishes = self._games.get(game_id)
@@ -105,7 +105,7 @@ class WatchHeartbeat:
     def discard(self, game_id: str, *, max_fps: Cap = OWN_CAP) -> None:
         """One holder less (the one that was added with this ``max_fps``); the last one leaving stops the beats
         (the renderer stops at the TTL)."""
-        cap = self.max_fps if max_fps is OWN_CAP else max_fps
+        cap = self._resolve(max_fps)
         with self._lock:
             wishes = self._games.get(game_id)
             if wishes is None or cap not in wishes:
@@ -116,6 +116,9 @@ class WatchHeartbeat:
                 del wishes[cap]
             if not wishes:
                 del self._games[game_id]
+
+    def _resolve(self, max_fps: Cap) -> float | None:
+        return self.max_fps if max_fps is OWN_CAP else max_fps
 
     def cap(self, game_id: str) -> float | None:
         """The cap the game's beats ask for: the highest of its holders', the heartbeat's own when none holds it."""
