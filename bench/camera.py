@@ -15,37 +15,41 @@ wooden, plastic and marble pegs) of ``--games`` recorded games; the peg ledger g
   solver's own follow core inferred in order from the published boards, ``games_with_a_wrong_move`` those where
   it inferred a move that was not played (or resynced).
 ``load_avg`` says how busy the shared machine was.
+
+Drawing the frames is most of the time (about a minute a view), so they are kept in ``--frames`` and read
+back by the next run with the same views and the same renderer.  ``--baseline REF`` scores a worktree of that
+git ref's adapter on the very same frames in the same run.
 """
 
 from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import json
 import os
 import random
 import statistics
+import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-sys.path[0] = str(Path(__file__).resolve().parent.parent)  # the repo, for tests/
+ROOT = Path(__file__).resolve().parent.parent
+sys.path[0] = str(ROOT)  # the repo, for tests/
 
 from pegtwin.renderer import gl  # noqa: E402
 
 gl.init(None)
 
 import cv2  # noqa: E402
-from tests.camera_views import cell_map, follow_game, random_view, still_boards  # noqa: E402
-from tests.export_game import record_game  # noqa: E402
+import numpy as np  # noqa: E402
 
 from pegtwin.boards import load_board  # noqa: E402
 from pegtwin.camera.adapter import Adapter  # noqa: E402
-from pegtwin.camera.find import find_board  # noqa: E402
-from pegtwin.solver.bitboard import load_geometry  # noqa: E402
-from pegtwin.solver.follow import start_game  # noqa: E402
 
 
 def main() -> int:
@@ -55,87 +59,160 @@ def main() -> int:
     ap.add_argument("--moves", type=int, default=3, help="moves of each game")
     ap.add_argument("--every", type=int, default=3, help="one frame every this many poses (30 a second)")
     ap.add_argument("--seed", type=int, default=26)
+    ap.add_argument("--frames", type=Path, default=Path.home() / ".cache" / "pegtwin-bench" / "camera",
+                    help="folder the drawn frames are kept in for the next run")
+    ap.add_argument("--baseline", default=None, help="a git ref whose adapter reads the same frames in the same run")
+    ap.add_argument("--draw-part", default=None, metavar="K/N",
+                    help="only draw every N-th view from the K-th into --frames, and stop (N processes draw at once)")
+    ap.add_argument("--score", type=Path, default=None, help=argparse.SUPPRESS)  # internal: score a run list
     args = ap.parse_args()
-    cv2.setNumThreads(1)
-    board = load_board()
-    geom = load_geometry()
+    if args.score is not None:
+        print(json.dumps(score(json.loads(args.score.read_text()))))
+        return 0
+    t_start = time.time()
+    runs = draw(args)
+    if args.draw_part:
+        return 0
+    result: dict[str, Any] = {"bench": "camera", "views": args.views, "games": args.games, "moves": args.moves,
+                              "seed": args.seed, "frames": str(args.frames),
+                              "drawing_s": round(time.time() - t_start, 1)}
+    listing = Path(tempfile.mkdtemp(prefix="camera-bench-")) / "runs.json"
+    listing.write_text(json.dumps(runs))
+    checkouts = [("this", ROOT / "services")]
+    with contextlib.ExitStack() as stack:
+        if args.baseline:
+            checkouts.append((f"baseline {args.baseline}", stack.enter_context(checkout(args.baseline)) / "services"))
+        for label, services in checkouts:
+            t0 = time.time()
+            env = {**os.environ, "PYTHONPATH": str(services)}
+            done = subprocess.run([sys.executable, __file__, "--score", str(listing)], env=env, check=True,
+                                  stdout=subprocess.PIPE, text=True)
+            result[label] = {**json.loads(done.stdout), "code": str(services), "seconds": round(time.time() - t0, 1)}
+    result["load_avg"] = [round(x, 2) for x in os.getloadavg()]
+    print(json.dumps(result))
+    return 0
+
+
+@contextlib.contextmanager
+def checkout(ref: str) -> Iterator[Path]:
+    """A worktree of ``ref``: the adapter before this change, scored beside it."""
+    path = Path(tempfile.mkdtemp(prefix="pegtwin-camera-base-"))
+    subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", str(path), ref], check=True,
+                   capture_output=True)
+    try:
+        yield path
+    finally:
+        subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(path)], capture_output=True)
+
+
+def draw(args: argparse.Namespace) -> list[dict[str, Any]]:
+    """Every view's frames of every game, drawn or found in ``--frames``: the runs to score."""
+    from tests.camera_views import frames_path, random_view, view_frames
+    from tests.export_game import record_game
+
+    t_start = time.time()
+    part, parts = (int(x) for x in (args.draw_part or "0/1").split("/"))
     tmp = Path(tempfile.mkdtemp(prefix="camera-bench-"))
     games = [record_game(tmp / f"g{s}.mcap", moves=args.moves, seed=s) for s in range(1, args.games + 1)]
     rng = random.Random(args.seed)
+    runs = []
+    for v_index in range(args.views):
+        view = random_view(rng)
+        for g_index, game in enumerate(games):
+            path = frames_path(args.frames, game.poses, view, args.every)
+            if not path.exists() and v_index % parts == part:
+                view_frames(game.scene, game.poses, view, args.every, cache=args.frames)
+            runs.append({"view": dataclasses.asdict(view), "game": g_index, "moves": args.moves, "frames": str(path)})
+        print(json.dumps({"drawn": v_index + 1, "of": args.views, "seconds": round(time.time() - t_start)}),
+              file=sys.stderr, flush=True)
+    return runs
+
+
+def score(runs: list[dict[str, Any]]) -> dict[str, Any]:
+    """The adapter importable here (``PYTHONPATH``: this checkout's or the baseline's) over every run's frames."""
+    from tests.camera_views import View, cell_map, follow_frames, load_frames, still_boards
+
+    from pegtwin.animator.scene_message import build_scene
+    from pegtwin.animator.skeleton import load_skeleton
+    from pegtwin.camera import look
+    from pegtwin.camera.find import find_board
+    from pegtwin.planner.plan import random_game
+    from pegtwin.solver.bitboard import load_geometry
+    from pegtwin.solver.follow import start_game
+
+    cv2.setNumThreads(1)
+    board = load_board()
+    scene = build_scene(board, load_skeleton().skeleton)
+    geom = load_geometry()
     frame_ms: list[float] = []
     search_ms: list[float] = []
     decode_ms: list[float] = []
     settle: list[float] = []
-    cells = right = published = wrong = still_n = still_ok = games_right = games_wrong = runs = not_following = 0
+    cells = right = published = wrong = still_n = still_ok = games_right = games_wrong = not_following = 0
     per_view: list[dict[str, Any]] = []
-    t_start = time.time()
-    for v_index in range(args.views):
-        view = random_view(rng)
-        for g_index, game in enumerate(games):
-            runs += 1
-            pub, adapter, shots, clear = follow_game(game.scene, game.poses, view, args.every)
-            if adapter.state != "following" or adapter.reader is None:
-                not_following += 1
-                per_view.append({"view": view.label(), "game": g_index, "state": adapter.state})
-                cells += len(board.cells) * len(clear)
-                continue
-            m = cell_map(adapter, game.scene, view)  # the scene's cell numbers from the adapter's
-            # unoccluded frames: every cell
-            from pegtwin.camera import look
-            for shot in clear:
-                r = adapter.reader.read(look.rectify(shot.frame, adapter.calibration.homography, adapter.regions.shape))
-                pegs = {m[c] for c in r.pegs}
-                unsure = {m[c] for c in r.uncertain}
-                for cell in board.cells:
-                    cells += 1
-                    right += cell not in unsure and (cell in pegs) == (cell in shot.truth)
-            published += len(pub)
-            bad = [p for p in pub if p.wrong]
-            wrong += len(bad)
-            stills = still_boards(shots)
-            previous: frozenset[int] | None = None
-            for t0, t1, b in stills:
-                still_n += 1
-                changed = b ^ previous if previous is not None else frozenset()
-                still_ok += any(t0 <= p.t <= t1 + 0.05 and not p.wrong and not (changed & p.uncertain) for p in pub)
-                previous = b
-            followed = start_game(geom, "g", None, 0.0)
-            moves = []
-            for i, p in enumerate(pub, 1):
-                out = followed.observe(i, sorted(p.pegs), p.t, uncertain=sorted(p.uncertain))
-                moves += [mv[1] for mv in out.moves]
-                if out.resync:
-                    moves.append((-1, -1, -1))
-            from pegtwin.planner.plan import random_game
-            truth_moves = [tuple(j) for j in random_game(g_index + 1, board=board)[:args.moves]]
-            games_right += moves == truth_moves
-            games_wrong += moves != truth_moves[:len(moves)]  # a wrong move (or a resync), not only one missing
-            per_view.append({"view": view.label(), "game": g_index, "published": len(pub), "wrong": len(bad),
-                             "moves_right": moves == truth_moves, "moves": len(moves)})
-            # timing on this view's frames
-            if g_index == 0:
-                for shot in shots[:60]:
-                    _, jpeg = cv2.imencode(".jpg", shot.frame)
-                    t0 = time.perf_counter()
-                    cv2.imdecode(jpeg, cv2.IMREAD_COLOR)
-                    decode_ms.append((time.perf_counter() - t0) * 1000)
-                    t0 = time.perf_counter()
-                    adapter.frame(1000.0 + shot.t, shot.frame)
-                    frame_ms.append((time.perf_counter() - t0) * 1000)
-                for shot in shots[:10]:
-                    t0 = time.perf_counter()
-                    with contextlib.suppress(ValueError):
-                        find_board(shot.frame, adapter.model)
-                    search_ms.append((time.perf_counter() - t0) * 1000)
-                settle.append(_settle(clear))
-        print(json.dumps({"view": v_index + 1, "of": args.views, "seconds": round(time.time() - t_start),
-                          "cell_accuracy": round(right / cells, 5) if cells else None, "published": published,
-                          "wrong": wrong, "still": still_n, "still_ok": still_ok,
-                          "games_right": f"{games_right}/{runs}", "not_following": not_following}),
-              file=sys.stderr, flush=True)
+    for run in runs:
+        d = dict(run["view"])
+        view = View(**{**d, "white_balance": tuple(d["white_balance"])})
+        g_index = run["game"]
+        frames = load_frames(Path(run["frames"]))
+        pub, adapter = follow_frames(frames, scene, view)
+        if adapter.state != "following" or adapter.reader is None:
+            not_following += 1
+            per_view.append({"view": view.label(), "game": g_index, "state": adapter.state})
+            cells += len(board.cells) * len(frames.clear)
+            continue
+        m = cell_map(adapter, scene, view)  # the scene's cell numbers from the adapter's
+        run_cells = run_right = 0
+        for shot in frames.clear:  # unoccluded frames: every cell
+            r = adapter.reader.read(look.rectify(shot.frame, adapter.calibration.homography, adapter.regions.shape))
+            pegs = {m[c] for c in r.pegs}
+            unsure = {m[c] for c in r.uncertain}
+            for cell in board.cells:
+                run_cells += 1
+                run_right += cell not in unsure and (cell in pegs) == (cell in shot.truth)
+        cells += run_cells
+        right += run_right
+        published += len(pub)
+        bad = [p for p in pub if p.wrong]
+        wrong += len(bad)
+        previous: frozenset[int] | None = None
+        missed = 0
+        for t0, t1, b in still_boards(frames.shots):
+            still_n += 1
+            changed = b ^ previous if previous is not None else frozenset()
+            ok = any(t0 <= p.t <= t1 + 0.05 and not p.wrong and not (changed & p.uncertain) for p in pub)
+            still_ok += ok
+            missed += not ok
+            previous = b
+        followed = start_game(geom, "g", None, 0.0)
+        moves = []
+        for i, p in enumerate(pub, 1):
+            out = followed.observe(i, sorted(p.pegs), p.t, uncertain=sorted(p.uncertain))
+            moves += [mv[1] for mv in out.moves]
+            if out.resync:
+                moves.append((-1, -1, -1))
+        truth_moves = [tuple(j) for j in random_game(g_index + 1, board=board)[:run["moves"]]]
+        games_right += moves == truth_moves
+        games_wrong += moves != truth_moves[:len(moves)]  # a wrong move (or a resync), not only one missing
+        per_view.append({"view": view.label(), "game": g_index, "published": len(pub), "wrong": len(bad),
+                         "cells_right": round(run_right / run_cells, 4), "still_missed": missed,
+                         "moves_right": moves == truth_moves, "moves": len(moves)})
+        if g_index == 0:  # timing, on this view's frames
+            for shot in frames.shots[:60]:
+                t0 = time.perf_counter()
+                cv2.imdecode(np.frombuffer(shot.jpeg, np.uint8), cv2.IMREAD_COLOR)
+                decode_ms.append((time.perf_counter() - t0) * 1000)
+                t0 = time.perf_counter()
+                adapter.frame(1000.0 + shot.t, shot.frame)
+                frame_ms.append((time.perf_counter() - t0) * 1000)
+            for shot in frames.shots[:10]:
+                t0 = time.perf_counter()
+                with contextlib.suppress(ValueError):
+                    find_board(shot.frame, adapter.model)
+                search_ms.append((time.perf_counter() - t0) * 1000)
+            settle.append(_settle(frames.clear))
     q = statistics.quantiles
-    result = {
-        "bench": "camera", "views": args.views, "games": args.games, "moves": args.moves,
+    return {
         "frame_ms": {"p50": round(statistics.median(frame_ms), 2), "p95": round(q(frame_ms, n=20)[18], 2),
                      "max": round(max(frame_ms), 2)} if frame_ms else None,
         "baseline_search_ms": {"p50": round(statistics.median(search_ms), 2)} if search_ms else None,
@@ -143,14 +220,11 @@ def main() -> int:
         "settle_ms": {"p50": round(statistics.median(settle), 1), "max": round(max(settle), 1)} if settle else None,
         "cell_accuracy": round(right / cells, 5) if cells else None,
         "boards_published": published, "boards_wrong": round(wrong / published, 5) if published else None,
-        "still_boards": still_n, "still_published": round(still_ok / still_n, 4) if still_n else None,
-        "games_moves_right": f"{games_right}/{runs}", "games_with_a_wrong_move": f"{games_wrong}/{runs}",
-        "runs_not_following": not_following,
-        "per_view": per_view, "load_avg": [round(x, 2) for x in os.getloadavg()],
-        "seconds": round(time.time() - t_start, 1),
+        "boards_wrong_n": wrong, "still_boards": still_n,
+        "still_published": round(still_ok / still_n, 4) if still_n else None,
+        "games_moves_right": f"{games_right}/{len(runs)}", "games_with_a_wrong_move": f"{games_wrong}/{len(runs)}",
+        "runs_not_following": not_following, "per_view": per_view,
     }
-    print(json.dumps(result))
-    return 0
 
 
 def _settle(clear: list[Any]) -> float:

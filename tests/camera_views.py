@@ -9,10 +9,12 @@ body, hands and arms hide what they hide; the peg ledger (``BoardState``) gives 
 
 from __future__ import annotations
 
+import hashlib
 import math
 import random
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, replace
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -86,6 +88,16 @@ def view_options(scene: Scene, view: View, size: tuple[int, int] = (640, 480)): 
 
 def degrade(image: U8, view: View, rng: np.random.Generator) -> U8:
     """What a cheap webcam does to a frame (RGB in, BGR out): white balance, motion blur, noise, JPEG."""
+    return decode(degrade_jpeg(image, view, rng))
+
+
+def decode(jpeg: bytes) -> U8:
+    frame: U8 = cv2.imdecode(np.frombuffer(jpeg, np.uint8), cv2.IMREAD_COLOR)
+    return frame
+
+
+def degrade_jpeg(image: U8, view: View, rng: np.random.Generator) -> bytes:
+    """:func:`degrade`'s frame as the camera's JPEG bytes (what the frame cache keeps)."""
     img = image[:, :, ::-1].astype(np.float32) * np.array(view.white_balance, np.float32)
     if view.blur > 1:
         k = np.zeros((view.blur, view.blur), np.float32)
@@ -99,8 +111,7 @@ def degrade(image: U8, view: View, rng: np.random.Generator) -> U8:
     out = np.clip(img, 0, 255).astype(np.uint8)
     ok, jpeg = cv2.imencode(".jpg", out, [cv2.IMWRITE_JPEG_QUALITY, view.jpeg_quality])
     assert ok
-    decoded: U8 = cv2.imdecode(jpeg, cv2.IMREAD_COLOR)
-    return decoded
+    return jpeg.tobytes()
 
 
 @dataclass(frozen=True)
@@ -109,6 +120,7 @@ class Shot:
     frame: U8  # BGR, as a camera gives it
     truth: frozenset[int]  # the cells where a peg stands (a peg in hand stands nowhere)
     held: bool  # a peg is in the avatar's hand
+    jpeg: bytes = b""  # the frame as the camera's JPEG (``frame`` is it decoded)
 
 
 def render_views(scene: Scene, poses: Sequence[Pose], view: View, *, every: int = 1, avatar: bool = True,
@@ -134,7 +146,8 @@ def render_views(scene: Scene, poses: Sequence[Pose], view: View, *, every: int 
             painter.twin.set_pegs(pegs)
             image = painter.twin.render(painter.target)
             rgb = image.array()
-            yield Shot(pose.t, degrade(rgb, view, rng), frozenset(board.occupied), board.held is not None)
+            jpeg = degrade_jpeg(rgb, view, rng)
+            yield Shot(pose.t, decode(jpeg), frozenset(board.occupied), board.held is not None, jpeg)
     finally:
         painter.close()
 
@@ -291,17 +304,92 @@ def drawn_board(pegs: frozenset[int] | set[int], *, px: int = 40, tilt: float = 
     return out
 
 
+@dataclass(frozen=True)
+class Frames:
+    """What a camera sees of one game through one view: the starting board alone (``start``), the game with the
+    avatar, ending with two seconds of the last board alone (``shots``), and unoccluded boards along it
+    (``clear``)."""
+
+    start: list[Shot]
+    shots: list[Shot]
+    clear: list[Shot]
+
+
+def view_frames(scene: Scene, poses: Sequence[Pose], view: View, every: int = 6,
+                cache: Path | None = None) -> Frames:
+    """A recorded game's :class:`Frames` through ``view``, drawn by the renderer, or read from ``cache`` (a
+    folder) where an earlier call drew the same game through the same view with the same code.
+
+    Drawing is most of the camera bench's time; the cache lets adapters be compared on the very same frames.
+    Its key covers the view, the game's poses, ``every`` and the source of the renderer and of this module."""
+    path = None if cache is None else frames_path(cache, poses, view, every)
+    if path is not None and path.exists():
+        return load_frames(path)
+    clear = list(render_views(scene, poses, view, every=max(1, len(poses) // 8), avatar=False))
+    shots = list(render_views(scene, poses, view, every=every))
+    shots += [replace(clear[-1], t=shots[-1].t + (k + 1) * 0.1) for k in range(20)]
+    frames = Frames(start_shots(scene, poses, view), shots, clear)
+    if path is not None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        _save_frames(path, frames)
+    return frames
+
+
+def frames_path(cache: Path, poses: Sequence[Pose], view: View, every: int) -> Path:
+    """Where :func:`view_frames` keeps these frames in ``cache``."""
+    import pegtwin.renderer
+
+    digest = hashlib.sha256(repr((view, every, len(poses))).encode())
+    for pose in poses[::max(1, len(poses) // 50)]:
+        digest.update(pose.model_dump_json(exclude={"ts"}).encode())  # ts: when it was made, not what it shows
+    sources = [Path(__file__), *sorted(Path(pegtwin.renderer.__file__).parent.glob("*.py"))]
+    for source in sources:
+        digest.update(source.read_bytes())
+    return cache / f"{digest.hexdigest()[:20]}.npz"
+
+
+def _save_frames(path: Path, frames: Frames) -> None:
+    parts = (frames.start, frames.shots, frames.clear)
+    every = [shot for part in parts for shot in part]
+    sizes = np.array([len(shot.jpeg) for shot in every], np.int64)
+    truth = np.zeros((len(every), 49), bool)
+    for i, shot in enumerate(every):
+        truth[i, sorted(shot.truth)] = True
+    tmp = path.with_suffix(".tmp.npz")
+    np.savez(tmp, jpeg=np.frombuffer(b"".join(shot.jpeg for shot in every), np.uint8), sizes=sizes,
+             t=np.array([shot.t for shot in every]), truth=truth, held=np.array([shot.held for shot in every]),
+             part=np.concatenate([np.full(len(part), k) for k, part in enumerate(parts)]))
+    tmp.replace(path)
+
+
+def load_frames(path: Path) -> Frames:
+    data = np.load(path)
+    ends = np.cumsum(data["sizes"])
+    raw = data["jpeg"].tobytes()
+    parts: tuple[list[Shot], list[Shot], list[Shot]] = ([], [], [])
+    for i, end in enumerate(ends):
+        jpeg = raw[int(end - data["sizes"][i]):int(end)]
+        truth = frozenset(int(c) for c in np.flatnonzero(data["truth"][i]))
+        parts[int(data["part"][i])].append(Shot(float(data["t"][i]), decode(jpeg), truth, bool(data["held"][i]), jpeg))
+    return Frames(*parts)
+
+
+def follow_frames(frames: Frames, scene: Scene, view: View):  # type: ignore[no-untyped-def]
+    """An adapter shown the starting board, then the game: the boards it published (in the scene's cell
+    numbers) and the adapter."""
+    published, adapter = learn_and_follow(frames.start, frames.shots)
+    if adapter.state != "following":
+        return [], adapter
+    m = cell_map(adapter, scene, view)
+    mapped = [Published(p.t, frozenset(m[c] for c in p.pegs), frozenset(m[c] for c in p.uncertain), p.truth)
+              for p in published]
+    return mapped, adapter
+
+
 def follow_game(scene: Scene, poses: Sequence[Pose], view: View, every: int = 6):  # type: ignore[no-untyped-def]
     """A recorded game through ``view`` for an adapter that is shown the starting board first: the boards it
     published (in the scene's cell numbers), the adapter, the game's shots (ending with two seconds of the last
     board alone: the player's hand gone) and unoccluded shots of boards along the game."""
-    clear = list(render_views(scene, poses, view, every=max(1, len(poses) // 8), avatar=False))
-    shots = list(render_views(scene, poses, view, every=every))
-    shots += [replace(clear[-1], t=shots[-1].t + (k + 1) * 0.1) for k in range(20)]
-    published, adapter = learn_and_follow(start_shots(scene, poses, view), shots)
-    if adapter.state != "following":
-        return [], adapter, shots, clear
-    m = cell_map(adapter, scene, view)
-    mapped = [Published(p.t, frozenset(m[c] for c in p.pegs), frozenset(m[c] for c in p.uncertain), p.truth)
-              for p in published]
-    return mapped, adapter, shots, clear
+    frames = view_frames(scene, poses, view, every)
+    mapped, adapter = follow_frames(frames, scene, view)
+    return mapped, adapter, frames.shots, frames.clear

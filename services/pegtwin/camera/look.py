@@ -30,8 +30,13 @@ FOOT = 0.17  # the hole's disc, in cells (the english board's hole is 0.18 of th
 PEG_CORE = 0.1  # where a standing peg surely is, for learning
 RING = (0.3, 0.46)  # bare board around the hole
 PATCH = 0.3  # the disc compared with the cell's learnt looks, full and empty (its patch)
-RATIO = 0.75  # a look is taken when its patch is this much nearer to it than to the other look
+# a look is taken when its patch is this much nearer to it than to the other look: a peg's look is its own
+# cell's, an empty hole's is learnt at the starting board's empty hole, so it fits other holes less closely
+RATIO_FULL, RATIO_EMPTY = 0.75, 0.85
 FULL_NEAR, EMPTY_NEAR = 0.5, 0.65  # and at most this far from it (in the distance between the two looks)
+# the empty look is matched this far (cells) off each hole's centre, at its best: it was learnt at one hole, and
+# the homography puts other holes up to a tenth of a cell off (a peg's look is learnt where it stands)
+EMPTY_SHIFT = 0.1
 OTHER_REACH = 0.3  # cells this near (in cells) an *other* pixel are uncertain
 HAND_HEIGHT = 0.8  # cells above a hole: a hand on a peg's top (or one holding a peg over it) hides it up to here
 HAND_AREA = 0.08  # square cells: a blob of *other* this big seen over a hole's column is a hand
@@ -254,13 +259,19 @@ def _hidden(rectified: U8, lut: U8, regions: Regions) -> npt.NDArray[np.bool_]:
 
 def _patches(rectified: U8, regions: Regions) -> F64:
     """(cells, patch pixels, 3): every cell's patch in Lab, its lightness less the median of its ring."""
-    lab = cv2.cvtColor(rectified, cv2.COLOR_BGR2LAB).reshape(-1, 3).astype(np.float64)
-    out = np.stack([lab[ix] for ix in regions.patch])
-    ring_l = np.array([np.median(lab[ix, 0]) for ix in regions.ring])
+    lab, ring_l = _normalised(rectified, regions)
+    out: F64 = lab[np.stack(regions.patch)]
     out[:, :, 0] -= ring_l[:, None]
-    out[:, :, 1:] *= 2.0  # colour tells peg from hole better than light does
-    result: F64 = out
-    return result
+    return out
+
+
+def _normalised(rectified: U8, regions: Regions) -> tuple[F64, F64]:
+    """The rectified frame in Lab, flat, its colour weighed double (it tells peg from hole better than light
+    does); and the median lightness of every cell's ring, which its patch's lightness is taken from."""
+    lab = cv2.cvtColor(rectified, cv2.COLOR_BGR2LAB).reshape(-1, 3).astype(np.float64)
+    ring_l = np.array([np.median(lab[ix, 0]) for ix in regions.ring])
+    lab[:, 1:] *= 2.0
+    return lab, ring_l
 
 
 def _fractions(rectified: U8, lut: U8, regions: Regions) -> F64:
@@ -302,6 +313,11 @@ class Reader:
         self._column_idx = np.concatenate(columns)
         self._centre_idx = np.array([round(cy - 0.5) * regions.shape[1] + round(cx - 0.5)
                                      for cx, cy in regions.centres_px])
+        self._patch_idx = np.stack(regions.patch)
+        reach = round(EMPTY_SHIFT * SCALE)  # a patch moved this far stays inside its cell
+        width = regions.shape[1]
+        self._offsets = np.array([dy * width + dx for dy in range(-reach, reach + 1) for dx in range(-reach, reach + 1)
+                                  if dx or dy], np.intp)
 
     def read(self, rectified: U8) -> Reading:
         cls = classify_pixels(rectified, self.lut)
@@ -326,12 +342,21 @@ class Reader:
         seen = ~hidden & (ro <= 0.25) & (fb <= 0.35)
         self.last_why = {"hidden": hidden, "ring_other": ro > 0.25, "disc_board": fb > 0.35}
         if a.full is not None and a.empty is not None and a.contrast > 0:
-            patches = _patches(rectified, self.regions)
+            lab, ring_l = _normalised(rectified, self.regions)
+            patches = lab[self._patch_idx]
+            patches[:, :, 0] -= ring_l[:, None]
             d_full = np.abs(patches - a.full).mean(axis=(1, 2)) / a.contrast
             d_empty = np.abs(patches - a.empty[None]).mean(axis=(1, 2)) / a.contrast
+            peg = seen & (d_full <= RATIO_FULL * d_empty) & (d_full <= FULL_NEAR)
+            empty = seen & (d_empty <= RATIO_EMPTY * d_full) & (d_empty <= EMPTY_NEAR)
+            retry = np.flatnonzero(seen & ~peg & ~empty)  # neither look here: is the empty one a little off?
+            if retry.size:
+                moved = lab[self._patch_idx[retry][None] + self._offsets[:, None, None]]
+                moved[..., 0] -= ring_l[retry][None, :, None]
+                best = np.abs(moved - a.empty[None, None]).mean(axis=(2, 3)).min(axis=0) / a.contrast
+                d_empty[retry] = np.minimum(d_empty[retry], best)
+                empty = seen & ~peg & (d_empty <= RATIO_EMPTY * d_full) & (d_empty <= EMPTY_NEAR)
             self.last_distances = (d_full, d_empty)
-            peg = seen & (d_full <= RATIO * d_empty) & (d_full <= FULL_NEAR)
-            empty = seen & (d_empty <= RATIO * d_full) & (d_empty <= EMPTY_NEAR)
         else:
             peg = seen & (fp >= a.peg_min)
             empty = seen & (fp <= a.empty_max) & (fh >= 0.4) & (rb >= 0.6)  # bare board around: no dark sleeve
