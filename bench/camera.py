@@ -11,7 +11,9 @@ wooden, plastic and marble pegs) of ``--games`` recorded games; the peg ledger g
 - accuracy: ``cell_accuracy`` over the cells of unoccluded frames (the board alone: a cell read right; an
   uncertain one counts as not right), ``boards_wrong`` the share of published boards wrong in any seen cell,
   ``still_published`` the share of boards still for a second (truth) for which an observation agreeing with
-  them and seeing every cell that changed was published, ``games_moves_right`` games whose every move the
+  them and seeing every cell that changed was published, ``still_seen_published`` the same share of those boards
+  whose changed cells the avatar left unhidden for a second of it (the renderer's own truth: the avatar drawn
+  alone), ``games_moves_right`` games whose every move the
   solver's own follow core inferred in order from the published boards, ``games_with_a_wrong_move`` those where
   it inferred a move that was not played (or resynced).
 ``load_avg`` says how busy the shared machine was.
@@ -130,7 +132,7 @@ def draw(args: argparse.Namespace) -> list[dict[str, Any]]:
 
 def score(runs: list[dict[str, Any]]) -> dict[str, Any]:
     """The adapter importable here (``PYTHONPATH``: this checkout's or the baseline's) over every run's frames."""
-    from tests.camera_views import View, cell_map, follow_frames, load_frames, still_boards
+    from tests.camera_views import View, cell_map, follow_frames, load_frames, seen_stretches, still_boards
 
     from pegtwin.animator.scene_message import build_scene
     from pegtwin.animator.skeleton import load_skeleton
@@ -148,7 +150,8 @@ def score(runs: list[dict[str, Any]]) -> dict[str, Any]:
     search_ms: list[float] = []
     decode_ms: list[float] = []
     settle: list[float] = []
-    cells = right = published = wrong = still_n = still_ok = games_right = games_wrong = not_following = 0
+    cells = right = published = wrong = still_n = still_ok = seen_n = seen_ok = 0
+    games_right = games_wrong = not_following = 0
     per_view: list[dict[str, Any]] = []
     for run in runs:
         d = dict(run["view"])
@@ -176,13 +179,17 @@ def score(runs: list[dict[str, Any]]) -> dict[str, Any]:
         bad = [p for p in pub if p.wrong]
         wrong += len(bad)
         previous: frozenset[int] | None = None
-        missed = 0
+        missed = seen_missed = 0
         for t0, t1, b in still_boards(frames.shots):
             still_n += 1
             changed = b ^ previous if previous is not None else frozenset()
             ok = any(t0 <= p.t <= t1 + 0.05 and not p.wrong and not (changed & p.uncertain) for p in pub)
             still_ok += ok
             missed += not ok
+            if seen_stretches(frames.shots, t0, t1, changed):  # its changed cells unhidden for a second
+                seen_n += 1
+                seen_ok += ok
+                seen_missed += not ok
             previous = b
         followed = start_game(geom, "g", None, 0.0)
         moves = []
@@ -196,6 +203,7 @@ def score(runs: list[dict[str, Any]]) -> dict[str, Any]:
         games_wrong += moves != truth_moves[:len(moves)]  # a wrong move (or a resync), not only one missing
         per_view.append({"view": view.label(), "game": g_index, "published": len(pub), "wrong": len(bad),
                          "cells_right": round(run_right / run_cells, 4), "still_missed": missed,
+                         "still_seen_missed": seen_missed,
                          "moves_right": moves == truth_moves, "moves": len(moves)})
         if g_index == 0:  # timing, on this view's frames
             for shot in frames.shots[:60]:
@@ -212,7 +220,10 @@ def score(runs: list[dict[str, Any]]) -> dict[str, Any]:
                 search_ms.append((time.perf_counter() - t0) * 1000)
             settle.append(_settle(frames.clear))
     q = statistics.quantiles
+    import pegtwin
+
     return {
+        "pegtwin": str(Path(pegtwin.__file__).parent),
         "frame_ms": {"p50": round(statistics.median(frame_ms), 2), "p95": round(q(frame_ms, n=20)[18], 2),
                      "max": round(max(frame_ms), 2)} if frame_ms else None,
         "baseline_search_ms": {"p50": round(statistics.median(search_ms), 2)} if search_ms else None,
@@ -222,6 +233,7 @@ def score(runs: list[dict[str, Any]]) -> dict[str, Any]:
         "boards_published": published, "boards_wrong": round(wrong / published, 5) if published else None,
         "boards_wrong_n": wrong, "still_boards": still_n,
         "still_published": round(still_ok / still_n, 4) if still_n else None,
+        "still_seen_boards": seen_n, "still_seen_published": round(seen_ok / seen_n, 4) if seen_n else None,
         "games_moves_right": f"{games_right}/{len(runs)}", "games_with_a_wrong_move": f"{games_wrong}/{len(runs)}",
         "runs_not_following": not_following, "per_view": per_view,
     }

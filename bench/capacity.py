@@ -18,7 +18,9 @@ bench measures windows of ``--seconds`` in turn, ``--rounds`` times each:
 
 With ``--realtime``, each of those modes is measured again as ``<mode>@realtime``: the threads of the pose path
 (the animator's, the gateway's and the broker's, every thread of each) switched to ``SCHED_FIFO`` for the window
-(``pegtwin.util.cpu_priority``, what ``PEGTWIN_CPU_PRIORITY=realtime`` gives them from the start), and back.
+(``pegtwin.util.cpu_priority``, what ``PEGTWIN_CPU_PRIORITY=realtime`` gives them from the start), and back;
+``--realtime-viewers`` switches the viewers' thread too, as a client on this machine may ask for (a viewer on
+another machine does not share the renderer's cores).
 
 ``--no-render`` measures only the first. For each mode, pooled over its windows (and per window in ``windows``):
 
@@ -193,6 +195,19 @@ class Viewers:
                         self.ended.add(game_id)
                     if len(self.samples) < 240:
                         self.samples.append(msg.data)
+
+    def prioritise(self, policy: str) -> None:
+        """The viewers' event loop thread under ``policy``."""
+        from pegtwin.util import cpu_priority
+
+        why = asyncio.run_coroutine_threadsafe(self._apply(cpu_priority.apply, policy), self.loop).result(5)
+        if why is not None:
+            raise SystemExit(f"capacity: cannot set the viewers' thread to {policy}: {why}")
+
+    @staticmethod
+    async def _apply(apply: Any, policy: str) -> str | None:
+        result: str | None = apply(policy)
+        return result
 
     def streaming(self, since: float) -> int:
         return sum(1 for items in list(self.arrivals.values()) if items and items[-1][0] >= since)
@@ -552,6 +567,8 @@ class Run:
             if (name.startswith(("animator", "gateway")) or name == "broker") \
                     and (why := cpu_priority.apply_process(policy, pid)) is not None:
                 raise SystemExit(f"capacity: cannot set {name}'s threads to {policy}: {why}")
+        if self.args.realtime_viewers and self.viewers is not None:
+            self.viewers.prioritise(policy)
 
     def window(self, n: int, mode: str) -> dict[str, Any]:
         """One measuring window of ``mode`` with ``n`` games; the games are topped up first."""
@@ -682,6 +699,9 @@ def main() -> int:
     ap.add_argument("--no-render", action="store_true", help="measure only the no_render windows")
     ap.add_argument("--realtime", action="store_true",
                     help="measure every mode again with the pose path at SCHED_FIFO (<mode>@realtime)")
+    ap.add_argument("--realtime-viewers", action="store_true",
+                    help="in the @realtime windows the viewers' thread runs at SCHED_FIFO too (a client that asks "
+                         "for it; on this machine the viewers share the cores the renderer draws on)")
     ap.add_argument("--no-burn", action="store_true", help="leave out the idle_burn windows")
     ap.add_argument("--max-games", type=int, default=8, help="never more games than this (default 8)")
     ap.add_argument("--score", type=int, default=1, help="target pegs left of each game (default 1: 31 moves)")
@@ -723,7 +743,8 @@ def main() -> int:
     result: dict[str, Any] = {"bench": "capacity", "targets": TARGETS, "cores": os.cpu_count(), "load_start": load(),
                               "watch_fps": watch_fps, "seconds": args.seconds, "rounds": args.rounds,
                               "code": str(Path(pegtwin.__file__).parents[1]),
-                              "render_priority": os.environ.get("PEGTWIN_RENDER_PRIORITY", "default")}
+                              "render_priority": os.environ.get("PEGTWIN_RENDER_PRIORITY", "default"),
+                              "realtime_viewers": args.realtime_viewers}
     windows: list[dict[str, Any]] = []
     try:
         result["stack_up_s"] = round(run.start(), 1)

@@ -10,6 +10,7 @@ body, hands and arms hide what they hide; the peg ledger (``BoardState``) gives 
 from __future__ import annotations
 
 import hashlib
+import inspect
 import math
 import random
 from collections.abc import Iterator, Sequence
@@ -121,6 +122,7 @@ class Shot:
     truth: frozenset[int]  # the cells where a peg stands (a peg in hand stands nowhere)
     held: bool  # a peg is in the avatar's hand
     jpeg: bytes = b""  # the frame as the camera's JPEG (``frame`` is it decoded)
+    occluded: frozenset[int] = frozenset()  # cells the avatar (or the peg it holds) hides, hole or ring
 
 
 def render_views(scene: Scene, poses: Sequence[Pose], view: View, *, every: int = 1, avatar: bool = True,
@@ -133,6 +135,7 @@ def render_views(scene: Scene, poses: Sequence[Pose], view: View, *, every: int 
     board = BoardState.from_scene(scene, start)
     painter = Painter(scene, view_options(scene, view, size))
     rng = np.random.default_rng(view.seed)
+    cells = _cell_pixels(scene, view, size) if avatar else {}
     try:
         for i, pose in enumerate(poses):
             board.apply(pose)
@@ -147,9 +150,48 @@ def render_views(scene: Scene, poses: Sequence[Pose], view: View, *, every: int 
             image = painter.twin.render(painter.target)
             rgb = image.array()
             jpeg = degrade_jpeg(rgb, view, rng)
-            yield Shot(pose.t, decode(jpeg), frozenset(board.occupied), board.held is not None, jpeg)
+            hidden = _avatar_pixels(painter).ravel() if avatar else None
+            occluded = frozenset(c for c, ix in cells.items() if hidden is not None and hidden[ix].any())
+            yield Shot(pose.t, decode(jpeg), frozenset(board.occupied), board.held is not None, jpeg, occluded)
     finally:
         painter.close()
+
+
+def _avatar_pixels(painter) -> npt.NDArray[np.bool_]:  # type: ignore[no-untyped-def]
+    """Where the avatar and what it carries are seen in the frame just drawn: they alone, drawn without shadows
+    (a shadow does not hide a hole), differ from the empty background."""
+    twin = painter.twin
+    was = [(mesh, mesh.is_visible) for mesh in twin.pr.meshes]
+    try:
+        for mesh, _ in was:
+            mesh.is_visible = mesh is twin.body_mesh or mesh is twin.moving_peg_mesh
+        alone = painter.target.render(twin.pr, shadows=False).array()
+        for mesh, _ in was:
+            mesh.is_visible = False
+        empty = painter.target.render(twin.pr, shadows=False).array()
+    finally:
+        for mesh, visible in was:
+            mesh.is_visible = visible
+    out: npt.NDArray[np.bool_] = np.any(alone != empty, axis=2)
+    return out
+
+
+def _cell_pixels(scene: Scene, view: View, size: tuple[int, int]) -> dict[int, npt.NDArray[np.intp]]:
+    """Every cell's hole and bare ring (0.46 of a cell about its centre, as the adapter reads it), as flat
+    pixel indices of the frame."""
+    from pegtwin.boards import load_board
+    from pegtwin.camera.geometry import BoardModel, project
+
+    model = BoardModel(load_board())
+    hom = true_homography(scene, view, size)
+    angles = np.linspace(0, 2 * np.pi, 24, endpoint=False)
+    out = {}
+    for cell, (cx, cy) in zip(model.cells, model.centres, strict=True):
+        ring = np.stack((cx + 0.46 * np.cos(angles), cy + 0.46 * np.sin(angles)), axis=1)
+        mask = np.zeros((size[1], size[0]), np.uint8)
+        cv2.fillPoly(mask, [np.round(project(hom, ring)).astype(np.int32)], (1,))
+        out[cell] = np.flatnonzero(mask)
+    return out
 
 
 def true_homography(scene: Scene, view: View, size: tuple[int, int] = (640, 480)) -> npt.NDArray[np.float64]:
@@ -238,6 +280,26 @@ def still_boards(shots: Sequence[Shot], still_s: float = 1.0) -> list[tuple[floa
     return out
 
 
+def seen_stretches(shots: Sequence[Shot], t0: float, t1: float, cells: frozenset[int],
+                   still_s: float = 1.0) -> list[tuple[float, float]]:
+    """(from, to) of every stretch within ``t0``..``t1`` of ``still_s`` or longer where no shot had any of
+    ``cells`` hidden by the avatar (the cells that changed: what a camera must see to tell the new board)."""
+    out = []
+    run: list[float] = []
+    for shot in shots:
+        if not t0 <= shot.t <= t1:
+            continue
+        if cells & shot.occluded:
+            if run and run[-1] - run[0] >= still_s:
+                out.append((run[0], run[-1]))
+            run = []
+        else:
+            run.append(shot.t)
+    if run and run[-1] - run[0] >= still_s:
+        out.append((run[0], run[-1]))
+    return out
+
+
 def start_shots(scene: Scene, poses: Sequence[Pose], view: View, frames: int = 6,
                 size: tuple[int, int] = (640, 480)) -> list[Shot]:
     """The starting board alone, ``frames`` times (each with its own sensor noise), as a player shows it."""
@@ -321,7 +383,8 @@ def view_frames(scene: Scene, poses: Sequence[Pose], view: View, every: int = 6,
     folder) where an earlier call drew the same game through the same view with the same code.
 
     Drawing is most of the camera bench's time; the cache lets adapters be compared on the very same frames.
-    Its key covers the view, the game's poses, ``every`` and the source of the renderer and of this module."""
+    Its key covers the view, the game's poses, ``every`` and the source of the renderer and of the functions
+    here that draw."""
     path = None if cache is None else frames_path(cache, poses, view, every)
     if path is not None and path.exists():
         return load_frames(path)
@@ -342,9 +405,11 @@ def frames_path(cache: Path, poses: Sequence[Pose], view: View, every: int) -> P
     digest = hashlib.sha256(repr((view, every, len(poses))).encode())
     for pose in poses[::max(1, len(poses) // 50)]:
         digest.update(pose.model_dump_json(exclude={"ts"}).encode())  # ts: when it was made, not what it shows
-    sources = [Path(__file__), *sorted(Path(pegtwin.renderer.__file__).parent.glob("*.py"))]
-    for source in sources:
+    for source in sorted(Path(pegtwin.renderer.__file__).parent.glob("*.py")):
         digest.update(source.read_bytes())
+    for function in (view_frames, render_views, start_shots, view_options, degrade_jpeg, _avatar_pixels,
+                     _cell_pixels, true_homography, _save_frames):  # what draws the frames, not what scores them
+        digest.update(inspect.getsource(function).encode())
     return cache / f"{digest.hexdigest()[:20]}.npz"
 
 
@@ -353,11 +418,14 @@ def _save_frames(path: Path, frames: Frames) -> None:
     every = [shot for part in parts for shot in part]
     sizes = np.array([len(shot.jpeg) for shot in every], np.int64)
     truth = np.zeros((len(every), 49), bool)
+    occluded = np.zeros((len(every), 49), bool)
     for i, shot in enumerate(every):
         truth[i, sorted(shot.truth)] = True
+        occluded[i, sorted(shot.occluded)] = True
     tmp = path.with_suffix(".tmp.npz")
     np.savez(tmp, jpeg=np.frombuffer(b"".join(shot.jpeg for shot in every), np.uint8), sizes=sizes,
-             t=np.array([shot.t for shot in every]), truth=truth, held=np.array([shot.held for shot in every]),
+             t=np.array([shot.t for shot in every]), truth=truth, occluded=occluded,
+             held=np.array([shot.held for shot in every]),
              part=np.concatenate([np.full(len(part), k) for k, part in enumerate(parts)]))
     tmp.replace(path)
 
@@ -370,7 +438,9 @@ def load_frames(path: Path) -> Frames:
     for i, end in enumerate(ends):
         jpeg = raw[int(end - data["sizes"][i]):int(end)]
         truth = frozenset(int(c) for c in np.flatnonzero(data["truth"][i]))
-        parts[int(data["part"][i])].append(Shot(float(data["t"][i]), decode(jpeg), truth, bool(data["held"][i]), jpeg))
+        occluded = frozenset(int(c) for c in np.flatnonzero(data["occluded"][i])) if "occluded" in data else frozenset()
+        parts[int(data["part"][i])].append(Shot(float(data["t"][i]), decode(jpeg), truth, bool(data["held"][i]), jpeg,
+                                                occluded))
     return Frames(*parts)
 
 

@@ -40,6 +40,9 @@ EMPTY_SHIFT = 0.1
 OTHER_REACH = 0.3  # cells this near (in cells) an *other* pixel are uncertain
 HAND_HEIGHT = 0.8  # cells above a hole: a hand on a peg's top (or one holding a peg over it) hides it up to here
 HAND_AREA = 0.08  # square cells: a blob of *other* this big seen over a hole's column is a hand
+# square cells: a blob of *other* smaller than this, clear of the board's edge, is a glint on a glossy peg (a
+# marble's highlight), not a hand; a hand is bigger, or reaches in over the edge
+GLINT_AREA = 0.04
 CLUSTERS = 10
 CONTRAST_MIN = 1.0  # an empty hole's patch differs from the pegs' at least as much as they differ among themselves
 BLEND = 20.0  # a colour cluster seen in few cells but this near a common one takes its class
@@ -90,6 +93,7 @@ class Regions:
         reach = 2 * round(OTHER_REACH * SCALE) + 1
         self.kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (reach, reach))
         self.speck = cv2.getStructuringElement(cv2.MORPH_RECT, (3, 3))
+        self.rim = self.inside - cv2.erode(self.inside, self.speck)  # the band along the edge of ``inside``
 
     def columns(self, lifted: F64 | None) -> list[npt.NDArray[np.intp]]:
         """Pixel indices where something over each hole may be seen: its disc widened by ``OTHER_REACH``, swept
@@ -251,10 +255,25 @@ def learn(rectified: U8, regions: Regions, model: BoardModel, start: frozenset[i
 def _hidden(rectified: U8, lut: U8, regions: Regions) -> npt.NDArray[np.bool_]:
     """Cells near a blob of *other* colour (a hand, an arm): their looks cannot be read or learnt."""
     cls = classify_pixels(rectified, lut)
-    other = ((cls.reshape(regions.shape) == OTHER) & (regions.inside > 0)).astype(np.uint8)
-    other = cv2.morphologyEx(other, cv2.MORPH_OPEN, regions.speck)  # a peg's rim blends colours: no hand
+    other = _hand_pixels(cls, regions)
     near = cv2.dilate(other, regions.kernel).ravel()
     return np.array([bool(near[ix].any()) for ix in regions.foot])
+
+
+def _hand_pixels(classes: U8, regions: Regions) -> U8:
+    """1 where something not learnt (a hand, an arm, a sleeve) may be over the board: pixels of *other* colour
+    inside it, less the specks a peg's blended rim leaves and the glints of a glossy peg."""
+    other: U8 = ((classes.reshape(regions.shape) == OTHER) & (regions.inside > 0)).astype(np.uint8)
+    other = cv2.morphologyEx(other, cv2.MORPH_OPEN, regions.speck)  # a peg's rim blends colours: no hand
+    count, labels, stats, _ = cv2.connectedComponentsWithStats(other, connectivity=8)
+    if count <= 1:
+        return other
+    glint = stats[:, cv2.CC_STAT_AREA] < GLINT_AREA * SCALE * SCALE
+    glint[0] = False  # the background
+    glint[np.unique(labels[regions.rim > 0])] = False  # reaching in over the edge: a hand, however little is seen
+    if glint.any():
+        other[glint[labels]] = 0
+    return other
 
 
 def _patches(rectified: U8, regions: Regions) -> F64:
@@ -329,8 +348,7 @@ class Reader:
         fh = np.bincount(self._foot_cell[foot == HOLE], minlength=n) / self._foot_n
         ro = np.bincount(self._ring_cell[ring == OTHER], minlength=n) / self._ring_n
         rb = np.bincount(self._ring_cell[ring == BOARD], minlength=n) / self._ring_n
-        other = ((cls.reshape(self.regions.shape) == OTHER) & (self.regions.inside > 0)).astype(np.uint8)
-        other = cv2.morphologyEx(other, cv2.MORPH_OPEN, self.regions.speck)  # a peg's rim blends colours: no hand
+        other = _hand_pixels(cls, self.regions)
         near = cv2.dilate(other, self.regions.kernel).ravel()
         hidden = np.bincount(self._foot_cell[near[self._foot_idx] > 0], minlength=n) > 0
         # further up the column over the hole only a blob a hand's size counts: a glossy peg's own highlight
