@@ -37,6 +37,7 @@ FULL_NEAR, EMPTY_NEAR = 0.5, 0.65  # and at most this far from it (in the distan
 # the empty look is matched this far (cells) off each hole's centre, at its best: it was learnt at one hole, and
 # the homography puts other holes up to a tenth of a cell off (a peg's look is learnt where it stands)
 EMPTY_SHIFT = 0.1
+EMPTY_SURE = 0.4  # a patch this near the empty look (farther than every peg's, nearer than a covered hole's)
 OTHER_REACH = 0.3  # cells this near (in cells) an *other* pixel are uncertain
 HAND_HEIGHT = 0.8  # cells above a hole: a hand on a peg's top (or one holding a peg over it) hides it up to here
 HAND_AREA = 0.08  # square cells: a blob of *other* this big seen over a hole's column is a hand
@@ -93,6 +94,8 @@ class Regions:
         reach = 2 * round(OTHER_REACH * SCALE) + 1
         self.kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (reach, reach))
         self.speck = cv2.getStructuringElement(cv2.MORPH_RECT, (3, 3))
+        self.off_patches = np.ones(self.shape, np.uint8)  # 0 on every cell's patch
+        self.off_patches.ravel()[np.concatenate(self.patch)] = 0
         self.rim = self.inside - cv2.erode(self.inside, self.speck)  # the band along the edge of ``inside``
 
     def columns(self, lifted: F64 | None) -> list[npt.NDArray[np.intp]]:
@@ -338,6 +341,17 @@ class Reader:
         self._offsets = np.array([dy * width + dx for dy in range(-reach, reach + 1) for dx in range(-reach, reach + 1)
                                   if dx or dy], np.intp)
 
+    def _hidden(self, other: U8) -> npt.NDArray[np.bool_]:
+        """Cells a hand may hide: hand pixels within ``OTHER_REACH`` of the hole's disc, or a hand-sized blob of
+        them up the column over it (further up only a blob a hand's size counts: a glossy peg's own highlight
+        is seen there too)."""
+        n = len(self.model.cells)
+        near = cv2.dilate(other, self.regions.kernel).ravel()
+        hidden = np.bincount(self._foot_cell[near[self._foot_idx] > 0], minlength=n) > 0
+        column = np.bincount(self._column_cell[other.ravel()[self._column_idx] > 0], minlength=n)
+        out: npt.NDArray[np.bool_] = hidden | (column >= HAND_AREA * SCALE * SCALE)
+        return out
+
     def read(self, rectified: U8) -> Reading:
         cls = classify_pixels(rectified, self.lut)
         n = len(self.model.cells)
@@ -348,23 +362,29 @@ class Reader:
         fh = np.bincount(self._foot_cell[foot == HOLE], minlength=n) / self._foot_n
         ro = np.bincount(self._ring_cell[ring == OTHER], minlength=n) / self._ring_n
         rb = np.bincount(self._ring_cell[ring == BOARD], minlength=n) / self._ring_n
-        other = _hand_pixels(cls, self.regions)
-        near = cv2.dilate(other, self.regions.kernel).ravel()
-        hidden = np.bincount(self._foot_cell[near[self._foot_idx] > 0], minlength=n) > 0
-        # further up the column over the hole only a blob a hand's size counts: a glossy peg's own highlight
-        # is seen there too
-        column = np.bincount(self._column_cell[other.ravel()[self._column_idx] > 0], minlength=n)
-        hidden |= column >= HAND_AREA * SCALE * SCALE
-        self.last_hidden = hidden
         a = self.appearance
-        seen = ~hidden & (ro <= 0.25) & (fb <= 0.35)
-        self.last_why = {"hidden": hidden, "ring_other": ro > 0.25, "disc_board": fb > 0.35}
-        if a.full is not None and a.empty is not None and a.contrast > 0:
+        looks = a.full is not None and a.empty is not None and a.contrast > 0
+        if looks:
+            assert a.full is not None and a.empty is not None
             lab, ring_l = _normalised(rectified, self.regions)
             patches = lab[self._patch_idx]
             patches[:, :, 0] -= ring_l[:, None]
             d_full = np.abs(patches - a.full).mean(axis=(1, 2)) / a.contrast
             d_empty = np.abs(patches - a.empty[None]).mean(axis=(1, 2)) / a.contrast
+        other = _hand_pixels(cls, self.regions)
+        hidden = self._hidden(other)
+        if looks:
+            # a patch this like the empty look has nothing over it: an unlearnt colour on it is the hole's own
+            # (light falls into a hole by the edge more than into the one the looks were learnt at), and only a
+            # hand beyond the patch hides the hole
+            sure = (d_empty <= EMPTY_SURE) & (d_empty <= RATIO_EMPTY * d_full)
+            if (sure & hidden).any():
+                hidden = np.where(sure, self._hidden(other * self.regions.off_patches), hidden)
+        self.last_hidden = hidden
+        seen = ~hidden & (ro <= 0.25) & (fb <= 0.35)
+        self.last_why = {"hidden": hidden, "ring_other": ro > 0.25, "disc_board": fb > 0.35}
+        if looks:
+            assert a.empty is not None
             peg = seen & (d_full <= RATIO_FULL * d_empty) & (d_full <= FULL_NEAR)
             empty = seen & (d_empty <= RATIO_EMPTY * d_full) & (d_empty <= EMPTY_NEAR)
             retry = np.flatnonzero(seen & ~peg & ~empty)  # neither look here: is the empty one a little off?
