@@ -216,3 +216,43 @@ def test_a_hand_seen_beyond_a_peg_where_its_top_is_makes_it_uncertain() -> None:
     assert 10 in adapter.reader.read(rect).uncertain
     flat = look.Reader(adapter.model, adapter.regions, adapter.reader.appearance)  # looking only around the hole
     assert 10 in flat.read(rect).pegs
+
+
+def _moved_cell(rect: np.ndarray, centre: np.ndarray, dx: int) -> np.ndarray:
+    """``rect`` with one cell's square drawn ``dx`` pixels to the right of where it was."""
+    out = rect.copy()
+    cx, cy, half = int(centre[0]), int(centre[1]), look.SCALE // 2
+    out[cy - half:cy + half, cx - half + dx:cx + half + dx] = rect[cy - half:cy + half, cx - half:cx + half]
+    return out
+
+
+def test_an_empty_hole_a_tenth_of_a_cell_off_the_grid_still_reads_empty(monkeypatch: pytest.MonkeyPatch) -> None:
+    adapter = following()
+    reader, regions, hom = adapter.reader, adapter.regions, adapter.calibration.homography
+    assert reader is not None and hom is not None
+    rect = look.rectify(drawn_board(MOVED), hom, regions.shape)
+    off = _moved_cell(rect, regions.centres_px[adapter.model.cells.index(17)], round(look.EMPTY_SHIFT * look.SCALE))
+    reading = reader.read(off)
+    assert 17 not in reading.pegs | reading.uncertain  # empty, as it is
+    monkeypatch.setattr(look, "EMPTY_SHIFT", 0.0)  # the empty look matched only where the grid puts the hole
+    assert 17 in look.Reader(adapter.model, regions, reader.appearance).read(off).uncertain
+    too_far = _moved_cell(rect, regions.centres_px[adapter.model.cells.index(17)], 2 * look.SCALE // 10 + 2)
+    assert 17 in reader.read(too_far).uncertain  # further off than the homography's error: not guessed
+
+
+def test_a_glint_on_a_peg_hides_nothing_but_a_hand_sized_blob_or_one_over_the_edge_does() -> None:
+    adapter = following()
+    reader, regions, hom = adapter.reader, adapter.regions, adapter.calibration.homography
+    assert reader is not None and hom is not None
+    rect = look.rectify(drawn_board(START), hom, regions.shape)
+    cx, cy = (int(v) for v in regions.centres_px[adapter.model.cells.index(31)])
+
+    def spot(x: int, y: int, size: int) -> look.Reading:
+        frame = rect.copy()
+        frame[y:y + size, x:x + size] = (255, 255, 255)  # a colour the board never showed
+        return reader.read(frame)
+
+    assert 31 in spot(cx + 4, cy - 6, 3).pegs  # a highlight on the peg: still a peg
+    assert 31 in spot(cx + 4, cy - 6, 5).uncertain  # bigger than a glint: maybe a fingertip
+    edge = round(regions.centres_px[adapter.model.cells.index(2)][1]) - look.SCALE // 2 + look.EDGE
+    assert 2 in spot(round(regions.centres_px[adapter.model.cells.index(2)][0]) + 3, edge, 3).uncertain  # over the edge

@@ -89,14 +89,15 @@ class Regions:
             x0, y0 = round((cx - 0.5) * SCALE), round((cy - 0.5) * SCALE)
             inside[y0:y0 + SCALE, x0:x0 + SCALE] = 1
         edge = cv2.getStructuringElement(cv2.MORPH_RECT, (2 * EDGE + 1, 2 * EDGE + 1))
-        self.inside = cv2.erode(inside, edge)  # the board's edge blends with the table in a blurred frame
+        # the board's edge blends with the table in a blurred frame (where the image ends too: the arms' ends)
+        self.inside = cv2.erode(inside, edge, borderType=cv2.BORDER_CONSTANT, borderValue=0)
         self.centres_px = model.centres * SCALE
         reach = 2 * round(OTHER_REACH * SCALE) + 1
         self.kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (reach, reach))
         self.speck = cv2.getStructuringElement(cv2.MORPH_RECT, (3, 3))
         self.off_patches = np.ones(self.shape, np.uint8)  # 0 on every cell's patch
         self.off_patches.ravel()[np.concatenate(self.patch)] = 0
-        self.rim = self.inside - cv2.erode(self.inside, self.speck)  # the band along the edge of ``inside``
+        self.rim = self.inside - cv2.erode(self.inside, self.speck, borderType=cv2.BORDER_CONSTANT, borderValue=0)
 
     def columns(self, lifted: F64 | None) -> list[npt.NDArray[np.intp]]:
         """Pixel indices where something over each hole may be seen: its disc widened by ``OTHER_REACH``, swept
@@ -388,7 +389,7 @@ class Reader:
             peg = seen & (d_full <= RATIO_FULL * d_empty) & (d_full <= FULL_NEAR)
             empty = seen & (d_empty <= RATIO_EMPTY * d_full) & (d_empty <= EMPTY_NEAR)
             retry = np.flatnonzero(seen & ~peg & ~empty)  # neither look here: is the empty one a little off?
-            if retry.size:
+            if retry.size and self._offsets.size:
                 moved = lab[self._patch_idx[retry][None] + self._offsets[:, None, None]]
                 moved[..., 0] -= ring_l[retry][None, :, None]
                 best = np.abs(moved - a.empty[None, None]).mean(axis=(2, 3)).min(axis=0) / a.contrast
