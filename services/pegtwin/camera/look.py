@@ -32,7 +32,7 @@ RING = (0.3, 0.46)  # bare board around the hole
 PATCH = 0.3  # the disc compared with the cell's learnt looks, full and empty (its patch)
 # a look is taken when its patch is this much nearer to it than to the other look: a peg's look is its own
 # cell's, an empty hole's is learnt at the starting board's empty hole, so it fits other holes less closely
-RATIO_FULL, RATIO_EMPTY = 0.75, 0.85
+RATIO_FULL, RATIO_EMPTY = 0.75, 0.9
 FULL_NEAR, EMPTY_NEAR = 0.5, 0.65  # and at most this far from it (in the distance between the two looks)
 # the empty look is matched this far (cells) off each hole's centre, at its best: it was learnt at one hole, and
 # the homography puts other holes up to a tenth of a cell off (a peg's look is learnt where it stands)
