@@ -36,13 +36,14 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path[0] = str(ROOT)  # the repo, for tests/
+sys.path.insert(1, str(ROOT / "bench"))
 
+import worktree  # noqa: E402
 from pegtwin.renderer import gl  # noqa: E402
 
 gl.init(None)
@@ -83,7 +84,8 @@ def main() -> int:
     checkouts = [("this", ROOT / "services")]
     with contextlib.ExitStack() as stack:
         if args.baseline:
-            checkouts.append((f"baseline {args.baseline}", stack.enter_context(checkout(args.baseline)) / "services"))
+            base = stack.enter_context(worktree.checkout(args.baseline, prefix="pegtwin-camera-base-"))
+            checkouts.append((f"baseline {args.baseline}", base / "services"))
         for label, services in checkouts:
             t0 = time.time()
             env = {**os.environ, "PYTHONPATH": str(services)}
@@ -93,18 +95,6 @@ def main() -> int:
     result["load_avg"] = [round(x, 2) for x in os.getloadavg()]
     print(json.dumps(result))
     return 0
-
-
-@contextlib.contextmanager
-def checkout(ref: str) -> Iterator[Path]:
-    """A worktree of ``ref``: the adapter before this change, scored beside it."""
-    path = Path(tempfile.mkdtemp(prefix="pegtwin-camera-base-"))
-    subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", str(path), ref], check=True,
-                   capture_output=True)
-    try:
-        yield path
-    finally:
-        subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(path)], capture_output=True)
 
 
 def draw(args: argparse.Namespace) -> list[dict[str, Any]]:

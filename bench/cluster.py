@@ -36,9 +36,7 @@ import json
 import os
 import signal
 import statistics
-import subprocess
 import sys
-import tempfile
 import threading
 import time
 import uuid
@@ -55,6 +53,7 @@ sys.path.insert(0, str(ROOT / "bench"))  # capacity.spacing: the same measure as
 
 from tests.natscluster import NatsCluster  # noqa: E402
 
+import worktree  # noqa: E402
 from capacity import TARGETS, spacing  # noqa: E402
 
 FPS = 60
@@ -440,16 +439,9 @@ def _solution_moves(log: RetainedLog, gid: str) -> list[Any]:
     return []
 
 
-@contextlib.contextmanager
-def checkout(ref: str) -> Iterator[Path]:
+def checkout(ref: str) -> contextlib.AbstractContextManager[Path]:
     """A worktree of ``ref``: the code before this change, run beside it."""
-    path = Path(tempfile.mkdtemp(prefix="pegtwin-cluster-base-"))
-    subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", str(path), ref], check=True,
-                   capture_output=True)
-    try:
-        yield path
-    finally:
-        subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(path)], capture_output=True)
+    return worktree.checkout(ref, prefix="pegtwin-cluster-base-")
 
 
 def main() -> int:
