@@ -200,14 +200,12 @@ class Viewers:
         """The viewers' event loop thread under ``policy``."""
         from pegtwin.util import cpu_priority
 
-        why = asyncio.run_coroutine_threadsafe(self._apply(cpu_priority.apply, policy), self.loop).result(5)
+        async def on_loop() -> str | None:  # the policy is a thread's: set it from the loop's own
+            return cpu_priority.apply(policy)
+
+        why = asyncio.run_coroutine_threadsafe(on_loop(), self.loop).result(5)
         if why is not None:
             raise SystemExit(f"capacity: cannot set the viewers' thread to {policy}: {why}")
-
-    @staticmethod
-    async def _apply(apply: Any, policy: str) -> str | None:
-        result: str | None = apply(policy)
-        return result
 
     def streaming(self, since: float) -> int:
         return sum(1 for items in list(self.arrivals.values()) if items and items[-1][0] >= since)

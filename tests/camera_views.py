@@ -438,7 +438,7 @@ def load_frames(path: Path) -> Frames:
     for i, end in enumerate(ends):
         jpeg = raw[int(end - data["sizes"][i]):int(end)]
         truth = frozenset(int(c) for c in np.flatnonzero(data["truth"][i]))
-        occluded = frozenset(int(c) for c in np.flatnonzero(data["occluded"][i])) if "occluded" in data else frozenset()
+        occluded = frozenset(int(c) for c in np.flatnonzero(data["occluded"][i]))
         parts[int(data["part"][i])].append(Shot(float(data["t"][i]), decode(jpeg), truth, bool(data["held"][i]), jpeg,
                                                 occluded))
     return Frames(*parts)

@@ -97,6 +97,8 @@ class Regions:
         self.speck = cv2.getStructuringElement(cv2.MORPH_RECT, (3, 3))
         self.off_patches = np.ones(self.shape, np.uint8)  # 0 on every cell's patch
         self.off_patches.ravel()[np.concatenate(self.patch)] = 0
+        self.foot_cell = np.concatenate([np.full(len(ix), i) for i, ix in enumerate(self.foot)])  # flat, by cell
+        self.foot_idx = np.concatenate(self.foot)
         self.rim = self.inside - cv2.erode(self.inside, self.speck, borderType=cv2.BORDER_CONSTANT, borderValue=0)
 
     def columns(self, lifted: F64 | None) -> list[npt.NDArray[np.intp]]:
@@ -229,7 +231,7 @@ def learn(rectified: U8, regions: Regions, model: BoardModel, start: frozenset[i
     appearance.peg_min = max(0.15, typical * 0.45)
     appearance.empty_max = min(0.08, appearance.peg_min / 3)
     patches = _patches(rectified, regions)
-    hidden = _hidden(rectified, lut, regions)
+    hidden = near_hand(_hand_pixels(classify_pixels(rectified, lut), regions), regions)
     good = [i for i in peg_cells if not hidden[i]]
     if len(good) < len(peg_cells) // 2:
         raise LearnError("more than half the pegs are hidden: show the starting board, unhidden")
@@ -256,12 +258,13 @@ def learn(rectified: U8, regions: Regions, model: BoardModel, start: frozenset[i
     return appearance
 
 
-def _hidden(rectified: U8, lut: U8, regions: Regions) -> npt.NDArray[np.bool_]:
-    """Cells near a blob of *other* colour (a hand, an arm): their looks cannot be read or learnt."""
-    cls = classify_pixels(rectified, lut)
-    other = _hand_pixels(cls, regions)
+def near_hand(other: U8, regions: Regions) -> npt.NDArray[np.bool_]:
+    """Cells with hand pixels (``other``, from :func:`_hand_pixels`) within ``OTHER_REACH`` of the hole's disc:
+    their looks cannot be read or learnt."""
     near = cv2.dilate(other, regions.kernel).ravel()
-    return np.array([bool(near[ix].any()) for ix in regions.foot])
+    out: npt.NDArray[np.bool_] = np.bincount(regions.foot_cell[near[regions.foot_idx] > 0],
+                                             minlength=len(regions.foot)) > 0
+    return out
 
 
 def _hand_pixels(classes: U8, regions: Regions) -> U8:
@@ -325,11 +328,9 @@ class Reader:
         self.appearance = appearance
         self.lut = appearance.table()
         n = len(model.cells)
-        self._foot_cell = np.concatenate([np.full(len(ix), i) for i, ix in enumerate(regions.foot)])
-        self._foot_idx = np.concatenate(regions.foot)
         self._ring_cell = np.concatenate([np.full(len(ix), i) for i, ix in enumerate(regions.ring)])
         self._ring_idx = np.concatenate(regions.ring)
-        self._foot_n = np.maximum(1, np.bincount(self._foot_cell, minlength=n))
+        self._foot_n = np.maximum(1, np.bincount(self.regions.foot_cell, minlength=n))
         self._ring_n = np.maximum(1, np.bincount(self._ring_cell, minlength=n))
         columns = regions.columns(lifted)
         self._column_cell = np.concatenate([np.full(len(ix), i) for i, ix in enumerate(columns)])
@@ -346,21 +347,18 @@ class Reader:
         """Cells a hand may hide: hand pixels within ``OTHER_REACH`` of the hole's disc, or a hand-sized blob of
         them up the column over it (further up only a blob a hand's size counts: a glossy peg's own highlight
         is seen there too)."""
-        n = len(self.model.cells)
-        near = cv2.dilate(other, self.regions.kernel).ravel()
-        hidden = np.bincount(self._foot_cell[near[self._foot_idx] > 0], minlength=n) > 0
-        column = np.bincount(self._column_cell[other.ravel()[self._column_idx] > 0], minlength=n)
-        out: npt.NDArray[np.bool_] = hidden | (column >= HAND_AREA * SCALE * SCALE)
+        column = np.bincount(self._column_cell[other.ravel()[self._column_idx] > 0], minlength=len(self.model.cells))
+        out: npt.NDArray[np.bool_] = near_hand(other, self.regions) | (column >= HAND_AREA * SCALE * SCALE)
         return out
 
     def read(self, rectified: U8) -> Reading:
         cls = classify_pixels(rectified, self.lut)
         n = len(self.model.cells)
-        foot = cls[self._foot_idx]
+        foot = cls[self.regions.foot_idx]
         ring = cls[self._ring_idx]
-        fp = np.bincount(self._foot_cell[foot == PEG], minlength=n) / self._foot_n
-        fb = np.bincount(self._foot_cell[foot == BOARD], minlength=n) / self._foot_n
-        fh = np.bincount(self._foot_cell[foot == HOLE], minlength=n) / self._foot_n
+        fp = np.bincount(self.regions.foot_cell[foot == PEG], minlength=n) / self._foot_n
+        fb = np.bincount(self.regions.foot_cell[foot == BOARD], minlength=n) / self._foot_n
+        fh = np.bincount(self.regions.foot_cell[foot == HOLE], minlength=n) / self._foot_n
         ro = np.bincount(self._ring_cell[ring == OTHER], minlength=n) / self._ring_n
         rb = np.bincount(self._ring_cell[ring == BOARD], minlength=n) / self._ring_n
         a = self.appearance
