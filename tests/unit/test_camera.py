@@ -179,18 +179,39 @@ def test_an_unplugged_camera_is_tried_again(monkeypatch: pytest.MonkeyPatch) -> 
     assert source.read()[1] is not None and not source.ended
 
 
+def _camera_over_the_board(elevation_deg: float, distance: float = 12.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(camera matrix, rvec, tvec) of a camera ``distance`` cells from the board's centre, in front of row 6 and
+    ``elevation_deg`` above the board (-z)."""
+    k = np.array([[600.0, 0, 320], [0, 600.0, 240], [0, 0, 1]])
+    el = np.radians(elevation_deg)
+    centre = np.array([3.5, 3.5 + distance * np.cos(el), -distance * np.sin(el)])
+    forward = np.array([3.5, 3.5, 0.0]) - centre
+    forward /= np.linalg.norm(forward)
+    right = np.cross(forward, [0.0, 0.0, -1.0] if elevation_deg < 89 else [0.0, 1.0, 0.0])
+    right /= np.linalg.norm(right)
+    rot = np.stack((right, np.cross(forward, right), forward))
+    return k, cv2.Rodrigues(rot)[0], -rot @ centre
+
+
+def test_a_point_above_a_hole_seen_from_straight_above_hardly_moves_when_the_focal_length_cannot_be_told() -> None:
+    model = BoardModel(BOARD)
+    k, rvec, tvec = _camera_over_the_board(88.0, distance=17.0)
+    plane = np.hstack((model.centres, np.zeros((len(model.centres), 1))))
+    seen = cv2.projectPoints(plane, rvec, tvec, k, None)[0].reshape(-1, 2)
+    seen += np.random.default_rng(3).normal(0, 0.3, seen.shape)  # a found board's holes are a little off
+    hom = cv2.findHomography(model.centres, seen)[0]
+    truth = project(np.linalg.inv(hom), cv2.projectPoints(plane - [0, 0, 0.8], rvec, tvec, k, None)[0].reshape(-1, 2))
+    got = lifted(model, hom, (640, 480), 0.8)
+    # the focal length from one view straight down is lost in the holes' noise: the guess stands in, and a hand
+    # 0.8 cells up is seen within a few tenths of a cell of the hole, never cells away
+    assert np.abs(got - truth).max() < 0.1
+    assert float(np.linalg.norm(got - model.centres, axis=1).max()) < 0.3
+
+
 def test_a_point_above_a_hole_is_seen_over_the_board_beyond_it_where_the_camera_puts_it() -> None:
     model = BoardModel(BOARD)
     size = (640, 480)
-    k = np.array([[600.0, 0, 320], [0, 600.0, 240], [0, 0, 1]])
-    el = np.radians(45)
-    centre = np.array([3.5, 3.5 + 12 * np.cos(el), -12 * np.sin(el)])  # in front of row 6 and above (-z)
-    forward = np.array([3.5, 3.5, 0.0]) - centre
-    forward /= np.linalg.norm(forward)
-    right = np.cross(forward, [0.0, 0.0, -1.0])
-    right /= np.linalg.norm(right)
-    rot = np.stack((right, np.cross(forward, right), forward))
-    rvec, tvec = cv2.Rodrigues(rot)[0], -rot @ centre
+    k, rvec, tvec = _camera_over_the_board(45.0)
     plane = np.hstack((model.centres, np.zeros((len(model.centres), 1))))
     seen = cv2.projectPoints(plane, rvec, tvec, k, None)[0].reshape(-1, 2)
     hom = cv2.findHomography(model.centres, seen)[0]

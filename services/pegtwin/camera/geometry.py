@@ -121,7 +121,8 @@ def lifted(model: BoardModel, h: F64, size: tuple[int, int], height: float) -> F
     flags = (cv2.CALIB_USE_INTRINSIC_GUESS | cv2.CALIB_FIX_PRINCIPAL_POINT | cv2.CALIB_FIX_ASPECT_RATIO
              | cv2.CALIB_ZERO_TANGENT_DIST | cv2.CALIB_FIX_K1 | cv2.CALIB_FIX_K2 | cv2.CALIB_FIX_K3)
     try:
-        _, k, dist, _, _ = cv2.calibrateCamera([obj], [img], (w, hgt), guess, np.zeros(5), flags=flags)
+        # a copy: OpenCV writes its estimate into the matrix it is given, and the guess is the fallback
+        _, k, dist, _, _ = cv2.calibrateCamera([obj], [img], (w, hgt), guess.copy(), np.zeros(5), flags=flags)
     except cv2.error:
         k, dist = guess, np.zeros(5)
     if not (np.isfinite(k).all() and 0.3 * w <= k[0, 0] <= 6 * w):
